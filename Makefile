@@ -1,0 +1,41 @@
+# fayet_ros — set-up, tests, demo, bundled bags, benchmarks, lint.
+# Every target that may start rclpy runs with DDS discovery on localhost only.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_DOMAIN_ID ?= 42
+export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
+export PYTHONUNBUFFERED := 1
+
+.PHONY: venv test demo bags bench lint clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt setup.py package.xml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+demo: $(STAMP)
+	$(PY) -m fayet_ros.demo bags/payload_noisy
+
+bags: $(STAMP)
+	$(PY) scripts/make_bags.py bags
+
+bench: $(STAMP)
+	$(PY) bench/run.py
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check fayet_ros test bench scripts
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

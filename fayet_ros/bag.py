@@ -1,0 +1,750 @@
+"""rosbag2 read and write with numpy arrays in and out (rosbags only, no rclpy).
+
+Arrays (n messages of one topic, in bag order = log-time order):
+
+- ``PoseArrays`` (``geometry_msgs/msg/PoseStamped``; pose of the body frame B in the frame
+  ``frame_id``, normally the world W):
+  ``stamps`` (n,) int64, header stamp in ns since the epoch (sec * 10**9 + nanosec);
+  ``positions`` (n, 3) float64, T = position of A (origin of B) in W, m;
+  ``quaternions`` (n, 4) float64, R (B to W) as x, y, z, w (scalar last, as in the message);
+  ``frame_id`` str, header.frame_id of the first message ('' when there is none).
+- ``WrenchArrays`` (``geometry_msgs/msg/WrenchStamped``; expressed in ``frame_id``):
+  ``stamps`` (n,) int64 ns; ``forces`` (n, 3) float64, N; ``torques`` (n, 3) float64, N m.
+- ``InertiaRecord`` (``geometry_msgs/msg/InertiaStamped``): ``stamp`` int ns, ``frame_id``,
+  ``mass`` kg, ``com`` (3,) m, ``inertia`` (3, 3) kg m^2, the symmetric tensor
+  [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]] with the message's ixx..izz
+  (URDF convention, ixy = -integral of x y dm); written from its upper triangle.
+
+Reading decodes the raw CDR bytes of many messages at once with numpy instead of one
+``deserialize_cdr`` call per message. For a stamped message the XCDR1 little-endian layout
+is fixed once the frame_id length is known (offsets from the start of the buffer)::
+
+    0   encapsulation header 00 01 00 00 (CDR_LE)
+    4   int32 stamp.sec          8   uint32 stamp.nanosec
+    12  uint32 s = len(frame_id) + 1     16  frame_id bytes, NUL
+    4 + p  float64 fields, p = 8 * ceil((12 + s) / 8) (alignment counts after the header)
+
+so messages with the same byte length L share p = L - 4 - 8 k (k float64 fields) and are
+stacked into an (m, L) uint8 array whose columns are viewed as the fields. A message that
+does not fit (big-endian, XCDR2, length or string length inconsistent) goes through
+``typestore.deserialize_cdr`` instead. Writing uses the same layout, vectorised.
+
+Errors of this layer are ``BagError``; no rosbags exception leaves ``list_topics``,
+``iter_chunks``, ``read_inertia`` or ``write_bag``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass
+from functools import lru_cache
+from itertools import islice
+import os
+from pathlib import Path
+import shutil
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.reader import DirectoryReader
+from rosbags.rosbag2.storage_mcap import McapReader
+from rosbags.rosbag2.storage_mcap import decompress as mcap_decompress
+from rosbags.typesys import Stores, get_typestore
+
+POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
+WRENCH_TYPE = 'geometry_msgs/msg/WrenchStamped'
+INERTIA_TYPE = 'geometry_msgs/msg/InertiaStamped'
+
+_NS = 1_000_000_000
+_STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+_MAX_LOG_NS = 2**63 - 1
+
+
+class BagError(Exception):
+    """A bag cannot be read or written as asked (the one exception type of this layer)."""
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic of a bag: name, message type and message count."""
+
+    name: str
+    msgtype: str
+    count: int
+
+
+def _as_array(value: Any, dtype: Any, shape: tuple[int | None, ...], what: str) -> NDArray:
+    """Return value as a C-contiguous array of dtype; None in shape matches any length."""
+    try:
+        arr = np.ascontiguousarray(value, dtype=dtype)
+    except (TypeError, ValueError) as err:
+        raise BagError(f'expected {what} as an array of {np.dtype(dtype)}, got {err}') from None
+    if arr.ndim != len(shape) or any(
+        s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)
+    ):
+        want = '(' + ', '.join('n' if s is None else str(s) for s in shape)
+        want += ',)' if len(shape) == 1 else ')'
+        raise BagError(f'expected {what} of shape {want}, got {arr.shape}')
+    return arr
+
+
+def _as_stamps(value: Any, what: str, n: int | None = None) -> NDArray[np.int64]:
+    """Integer nanosecond stamps as int64 (floats are refused: they lose nanoseconds)."""
+    arr = np.asarray(value)
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        raise BagError(f'expected {what} as integer nanoseconds, got dtype {arr.dtype}')
+    return _as_array(arr, np.int64, (n,), what)
+
+
+@dataclass(frozen=True, eq=False)
+class PoseArrays:
+    """PoseStamped messages as arrays (see the module docstring for units and frames)."""
+
+    stamps: NDArray[np.int64]
+    positions: NDArray[np.float64]
+    quaternions: NDArray[np.float64]
+    frame_id: str = ''
+
+    def __post_init__(self) -> None:
+        stamps = _as_stamps(self.stamps, 'pose stamps')
+        n = stamps.shape[0]
+        object.__setattr__(self, 'stamps', stamps)
+        object.__setattr__(
+            self, 'positions', _as_array(self.positions, np.float64, (n, 3), 'pose positions')
+        )
+        object.__setattr__(
+            self,
+            'quaternions',
+            _as_array(self.quaternions, np.float64, (n, 4), 'pose quaternions (x, y, z, w)'),
+        )
+        if not isinstance(self.frame_id, str):
+            raise BagError(f'expected pose frame_id as str, got {type(self.frame_id).__name__}')
+
+    @classmethod
+    def empty(cls, frame_id: str = '') -> PoseArrays:
+        """No messages: arrays of shape (0,), (0, 3), (0, 4)."""
+        return cls(np.empty(0, np.int64), np.empty((0, 3)), np.empty((0, 4)), frame_id)
+
+    def __len__(self) -> int:
+        return int(self.stamps.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class WrenchArrays:
+    """WrenchStamped messages as arrays (see the module docstring for units and frames)."""
+
+    stamps: NDArray[np.int64]
+    forces: NDArray[np.float64]
+    torques: NDArray[np.float64]
+    frame_id: str = ''
+
+    def __post_init__(self) -> None:
+        stamps = _as_stamps(self.stamps, 'wrench stamps')
+        n = stamps.shape[0]
+        object.__setattr__(self, 'stamps', stamps)
+        object.__setattr__(
+            self, 'forces', _as_array(self.forces, np.float64, (n, 3), 'wrench forces')
+        )
+        object.__setattr__(
+            self, 'torques', _as_array(self.torques, np.float64, (n, 3), 'wrench torques')
+        )
+        if not isinstance(self.frame_id, str):
+            raise BagError(f'expected wrench frame_id as str, got {type(self.frame_id).__name__}')
+
+    @classmethod
+    def empty(cls, frame_id: str = '') -> WrenchArrays:
+        """No messages: arrays of shape (0,), (0, 3), (0, 3)."""
+        return cls(np.empty(0, np.int64), np.empty((0, 3)), np.empty((0, 3)), frame_id)
+
+    def __len__(self) -> int:
+        return int(self.stamps.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class InertiaRecord:
+    """One InertiaStamped message: mass, centre of mass and inertia tensor."""
+
+    stamp: int
+    frame_id: str
+    mass: float
+    com: NDArray[np.float64]
+    inertia: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        if isinstance(self.stamp, bool) or not isinstance(self.stamp, (int, np.integer)):
+            raise BagError(f'expected inertia stamp as int ns, got {type(self.stamp).__name__}')
+        object.__setattr__(self, 'stamp', int(self.stamp))
+        object.__setattr__(self, 'mass', float(self.mass))
+        object.__setattr__(self, 'com', _as_array(self.com, np.float64, (3,), 'inertia com'))
+        inertia = _as_array(self.inertia, np.float64, (3, 3), 'inertia tensor')
+        scale = float(np.max(np.abs(inertia), initial=0.0))
+        if not np.allclose(inertia, inertia.T, rtol=0.0, atol=1e-12 * scale):
+            raise BagError(f'expected a symmetric inertia tensor, got {inertia.tolist()}')
+        object.__setattr__(self, 'inertia', inertia)
+
+
+@dataclass(frozen=True, eq=False)
+class Chunk:
+    """The pose and wrench messages of one stretch of a bag, each in bag order.
+
+    ``frame_id`` of each part is that of its first message in this chunk.
+    """
+
+    pose: PoseArrays
+    wrench: WrenchArrays
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+@lru_cache(maxsize=1)
+def _typestore() -> Any:
+    """The Jazzy typestore (0.1 s to build, so built only when needed)."""
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _one_line(err: BaseException) -> str:
+    text = ' '.join(str(err).split())
+    return text or type(err).__name__
+
+
+def _bag_path(path: str | os.PathLike[str]) -> Path:
+    """Check that path is a rosbag2 directory (or a bare .mcap / .db3 file)."""
+    try:
+        bag = Path(os.fspath(path))
+    except TypeError:
+        raise BagError(f'expected a bag path (str or os.PathLike), got {path!r}') from None
+    if not bag.exists():
+        raise BagError(f'no such bag: {str(bag)!r} (path does not exist)')
+    if bag.is_dir():
+        if not (bag / 'metadata.yaml').is_file():
+            raise BagError(f'{str(bag)!r} is not a rosbag2 directory (no metadata.yaml)')
+    elif bag.suffix not in ('.mcap', '.db3'):
+        raise BagError(
+            f'{str(bag)!r} is not a rosbag2 directory (expected a directory with '
+            f'metadata.yaml, or a .mcap or .db3 file)'
+        )
+    return bag
+
+
+def _read_failed(bag: Path, err: BaseException) -> BagError:
+    return BagError(f'cannot read bag {str(bag)!r} (damaged or truncated?): {_one_line(err)}')
+
+
+@contextmanager
+def _open_reader(bag: Path) -> Iterator[Reader]:
+    """Open a rosbags Reader; any failure of rosbags becomes a BagError."""
+    try:
+        reader = Reader(bag)
+        reader.open()
+    except Exception as err:  # rosbags raises ReaderError, OSError, struct.error, apsw ...
+        raise _read_failed(bag, err) from err
+    try:
+        yield reader
+    finally:
+        with suppress(Exception):
+            reader.close()
+
+
+def _guarded(messages: Iterator[Any], bag: Path) -> Iterator[Any]:
+    """Pass messages through, turning errors of the storage layer into BagError."""
+    try:
+        yield from messages
+    except Exception as err:
+        raise _read_failed(bag, err) from err
+
+
+def _topics(reader: Reader) -> list[TopicInfo]:
+    types: dict[str, set[str]] = {}
+    counts: dict[str, int] = {}
+    for conn in reader.connections:
+        types.setdefault(conn.topic, set()).add(conn.msgtype)
+        counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
+    return [
+        TopicInfo(name, ' | '.join(sorted(types[name])), counts[name]) for name in sorted(types)
+    ]
+
+
+def _connections(reader: Reader, bag: Path, topic: str, msgtype: str) -> list[Any]:
+    """The connections of topic, checked to carry msgtype."""
+    conns = [c for c in reader.connections if c.topic == topic]
+    if not conns:
+        topics = _topics(reader)
+        have = ', '.join(f'{t.name} ({t.msgtype})' for t in topics) or 'none'
+        raise BagError(f'no topic {topic!r} in bag {str(bag)!r}; topics in the bag: {have}')
+    got = sorted({c.msgtype for c in conns})
+    if got != [msgtype]:
+        raise BagError(
+            f'topic {topic!r} in bag {str(bag)!r}: expected {msgtype}, got {" | ".join(got)}'
+        )
+    return conns
+
+
+# ---------------------------------------------------------------------------- CDR codec
+
+
+def _decode_stamped(
+    raws: list[bytes],
+    nfloat: int,
+    msgtype: str,
+    floats_of: Callable[[Any], list[float]],
+    topic: str,
+) -> tuple[NDArray[np.int64], NDArray[np.float64], str]:
+    """Decode stamped messages whose body is nfloat float64 after the header.
+
+    Returns stamps (n,) int64 ns, values (n, nfloat) float64 and the first frame_id.
+    """
+    n = len(raws)
+    stamps = np.empty(n, np.int64)
+    values = np.empty((n, nfloat), np.float64)
+    if n == 0:
+        return stamps, values, ''
+    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
+    fast = np.zeros(n, dtype=bool)
+    first_frame_id: str | None = None
+    unique = np.unique(lengths)
+    for length in unique.tolist():
+        pad_end = length - 4 - 8 * nfloat  # p: end of header + padding, counted after 4 bytes
+        if pad_end < 16 or pad_end % 8:
+            continue
+        if unique.size == 1:
+            rows = np.arange(n)
+            buf = np.frombuffer(b''.join(raws), np.uint8).reshape(n, length)
+        else:
+            rows = np.flatnonzero(lengths == length)
+            buf = np.frombuffer(b''.join([raws[i] for i in rows.tolist()]), np.uint8)
+            buf = buf.reshape(rows.size, length)
+        # little-endian plain CDR (XCDR1): encapsulation id 0x0001
+        good = (buf[:, 0] == 0) & (buf[:, 1] == 1)
+        strlen = np.ascontiguousarray(buf[:, 12:16]).view('<u4')[:, 0].astype(np.int64)
+        # p = 8 ceil((12 + s) / 8), and the string ends in NUL
+        good &= (strlen >= 1) & ((12 + strlen + 7) // 8 * 8 == pad_end)
+        last = 15 + np.clip(strlen, 1, pad_end - 12)
+        good &= buf[np.arange(rows.size), last] == 0
+        if not good.any():
+            continue
+        sel = buf if good.all() else buf[good]
+        sec = np.ascontiguousarray(sel[:, 4:8]).view('<i4')[:, 0].astype(np.int64)
+        nsec = np.ascontiguousarray(sel[:, 8:12]).view('<u4')[:, 0].astype(np.int64)
+        idx = rows[good]
+        stamps[idx] = sec * _NS + nsec
+        values[idx] = np.ascontiguousarray(sel[:, 4 + pad_end :]).view('<f8')
+        fast[idx] = True
+        if rows[0] == 0 and good[0]:
+            with suppress(UnicodeDecodeError):
+                first_frame_id = buf[0, 16 : 15 + strlen[0]].tobytes().decode('utf-8')
+    slow = np.flatnonzero(~fast).tolist()
+    if first_frame_id is None and (not slow or slow[0] != 0):
+        slow.insert(0, 0)
+    for i in slow:
+        try:
+            msg = _typestore().deserialize_cdr(raws[i], msgtype)
+        except Exception as err:
+            raise BagError(
+                f'message {i} of a chunk on topic {topic!r} is not a valid {msgtype}: '
+                f'{_one_line(err)}'
+            ) from err
+        stamps[i] = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+        values[i] = floats_of(msg)
+        if i == 0:
+            first_frame_id = msg.header.frame_id
+    assert first_frame_id is not None
+    return stamps, values, first_frame_id
+
+
+def _pose_floats(msg: Any) -> list[float]:
+    p, q = msg.pose.position, msg.pose.orientation
+    return [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
+
+
+def _wrench_floats(msg: Any) -> list[float]:
+    f, t = msg.wrench.force, msg.wrench.torque
+    return [f.x, f.y, f.z, t.x, t.y, t.z]
+
+
+def _encode_stamped(
+    stamps: NDArray[np.int64], values: NDArray[np.float64], frame_id: str, what: str
+) -> tuple[bytes, int]:
+    """Serialise stamped messages (header + float64 body) as CDR_LE, all of one length.
+
+    Returns the concatenated messages and the length of one message.
+    """
+    n, nfloat = values.shape
+    fid = frame_id.encode('utf-8') + b'\x00'
+    pad_end = (12 + len(fid) + 7) // 8 * 8
+    length = 4 + pad_end + 8 * nfloat
+    sec, nsec = np.divmod(stamps, _NS)
+    if n and (sec.min() < -(2**31) or sec.max() >= 2**31):
+        raise BagError(
+            f'expected {what} stamps within the int32 seconds of builtin_interfaces/Time, '
+            f'got {int(stamps.min())} .. {int(stamps.max())} ns'
+        )
+    buf = np.zeros((n, length), np.uint8)
+    buf[:, 1] = 1  # CDR_LE encapsulation 00 01 00 00
+    buf[:, 4:8] = sec.astype('<i4').view(np.uint8).reshape(n, 4)
+    buf[:, 8:12] = nsec.astype('<u4').view(np.uint8).reshape(n, 4)
+    buf[:, 12:16] = np.frombuffer(np.array(len(fid), '<u4').tobytes(), np.uint8)
+    buf[:, 16 : 16 + len(fid)] = np.frombuffer(fid, np.uint8)
+    buf[:, 4 + pad_end :] = values.astype('<f8').view(np.uint8).reshape(n, 8 * nfloat)
+    return buf.tobytes(), length
+
+
+# ---------------------------------------------------------------------------- public API
+
+
+def list_topics(path: str | os.PathLike[str]) -> list[TopicInfo]:
+    """Topics of a bag, sorted by name, with message type and count."""
+    bag = _bag_path(path)
+    with _open_reader(bag) as reader:
+        return _topics(reader)
+
+
+def _mcap_storages(reader: Reader) -> list[Any] | None:
+    """The indexed MCAP storages behind reader, or None when the fast path does not apply."""
+    storage = getattr(reader, 'storage', None)
+    if isinstance(storage, McapReader):
+        storages = [storage]
+    elif isinstance(storage, DirectoryReader) and storage.metadata.compression_mode != 'message':
+        storages = list(storage.storages)
+    else:
+        return None
+    for st in storages:
+        if not isinstance(st, McapReader) or st.bio is None or not st.chunks:
+            return None  # unindexed MCAP: rosbags scans it record by record
+    return storages
+
+
+def _u64_at(buf: NDArray[np.uint8], offsets: NDArray[np.int64], shift: int) -> NDArray:
+    """Little-endian uint64 at offsets + shift of buf, as int64 (values < 2**63 here)."""
+    cols = buf[offsets[:, None] + (shift + np.arange(8))]
+    return cols.view('<u8')[:, 0].astype(np.int64)
+
+
+def _mcap_chunk_messages(
+    st: Any, chunk: Any, channels: dict[int, str], chunk_no: int
+) -> tuple[bytes, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """Decompress one MCAP chunk and locate our messages through its message indexes.
+
+    Returns the chunk records, and per message: log time, record offset, data end, channel.
+    """
+    bio = st.bio
+    # Chunk record: op u8, len u64, start u64, end u64, size u64, crc u32, compression str,
+    # records len u64, records (the same offsets rosbags' msgsrc uses).
+    bio.seek(chunk.chunk_start_offset + 9 + 24)
+    crc = int.from_bytes(bio.read(4), 'little')
+    bio.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
+    compressed = bio.read(chunk.compressed_size)
+    if len(compressed) != chunk.compressed_size:
+        raise BagError(f'truncated MCAP chunk at offset {chunk.chunk_start_offset}')
+    records = mcap_decompress(compressed, chunk.compression, chunk.uncompressed_size, crc)
+    buf = np.frombuffer(records, np.uint8)
+    logs, offs, chans = [], [], []
+    for cid in channels:
+        if not chunk.channel_count.get(cid, 0):
+            continue
+        # MessageIndex record: op 0x07, len u64, channel u16, records len u32, (log u64, off u64)*
+        bio.seek(chunk.message_index_offsets[cid])
+        head = bio.read(15)
+        size = int.from_bytes(head[11:15], 'little')
+        entries = bio.read(size)
+        if (
+            len(head) != 15
+            or head[0] != 0x07
+            or int.from_bytes(head[9:11], 'little') != cid
+            or len(entries) != size
+            or size % 16
+        ):
+            raise BagError(
+                f'damaged MCAP message index at offset {chunk.message_index_offsets[cid]}'
+            )
+        index = np.frombuffer(entries, '<u8').reshape(-1, 2).astype(np.int64)
+        logs.append(index[:, 0])
+        offs.append(index[:, 1])
+        chans.append(np.full(index.shape[0], cid, np.int64))
+    log = np.concatenate(logs) if logs else np.empty(0, np.int64)
+    off = np.concatenate(offs) if offs else np.empty(0, np.int64)
+    chan = np.concatenate(chans) if chans else np.empty(0, np.int64)
+    # Message record at off: op 0x05, len u64, channel u16, seq u32, log u64, publish u64, data
+    if off.size and (off.min() < 0 or off.max() + 31 > buf.size):
+        raise BagError(f'MCAP message index points outside chunk {chunk_no}')
+    reclen = _u64_at(buf, off, 1)
+    end = off + 9 + reclen
+    cid_at = buf[off + 9].astype(np.int64) | (buf[off + 10].astype(np.int64) << 8)
+    if off.size and (
+        (buf[off] != 0x05).any()
+        or (reclen < 22).any()
+        or (end > buf.size).any()
+        or (cid_at != chan).any()
+        or (_u64_at(buf, off, 15) != log).any()
+    ):
+        raise BagError(f'MCAP message index does not match the records of chunk {chunk_no}')
+    # rosbags yields only messages inside the chunk's declared time range
+    keep = (log >= chunk.message_start_time) & (log <= chunk.message_end_time)
+    if not keep.all():
+        log, off, end, chan = log[keep], off[keep], end[keep], chan[keep]
+    return records, log, off, end, chan
+
+
+def _mcap_messages(storages: list[Any], channel_topics: list[dict[int, str]]) -> Iterator[Any]:
+    """(topic, log time, CDR bytes) of the given channels, in the order rosbags yields them.
+
+    rosbags' Reader.messages merges the chunks of one storage file by
+    (log time, chunk offset, record order) with one Python object per record; this reads
+    the chunks' message indexes with numpy instead. A chunk is held until every message
+    before the next chunk's start time has been yielded, so memory stays O(chunk).
+    """
+    for st, channels in zip(storages, channel_topics, strict=True):
+        chunks = sorted(
+            (c for c in st.chunks if any(c.channel_count.get(cid, 0) for cid in channels)),
+            key=lambda c: (c.message_start_time, c.chunk_start_offset),
+        )
+        held: dict[int, bytes] = {}
+        pending = [np.empty(0, np.int64) for _ in range(6)]  # log, chunk, off, end, chan, no
+        for no, chunk in enumerate(chunks):
+            records, log, off, end, chan = _mcap_chunk_messages(st, chunk, channels, no)
+            held[no] = records
+            start = np.full(log.size, chunk.chunk_start_offset, np.int64)
+            number = np.full(log.size, no, np.int64)
+            fresh = (log, start, off, end, chan, number)
+            pending = [np.concatenate([a, b]) for a, b in zip(pending, fresh, strict=True)]
+            order = np.lexsort((pending[2], pending[1], pending[0]))
+            pending = [a[order] for a in pending]
+            if no + 1 < len(chunks):
+                ready = int(np.searchsorted(pending[0], chunks[no + 1].message_start_time))
+            else:
+                ready = pending[0].size
+            topics = [channels[c] for c in pending[4][:ready].tolist()]
+            for topic, t, o, e, n in zip(
+                topics,
+                pending[0][:ready].tolist(),
+                pending[2][:ready].tolist(),
+                pending[3][:ready].tolist(),
+                pending[5][:ready].tolist(),
+                strict=True,
+            ):
+                yield topic, t, held[n][o + 31 : e]
+            pending = [a[ready:] for a in pending]
+            for n in set(held) - set(pending[5].tolist()):
+                del held[n]
+
+
+def _raw_messages(
+    reader: Reader, bag: Path, conns: list[Any], fast: bool = True
+) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log time, CDR bytes) of conns in bag order; storage errors become BagError."""
+    storages = _mcap_storages(reader) if fast else None
+    if storages is not None:
+        wanted = {(c.topic, c.msgtype) for c in conns}
+        channel_topics = [
+            {c.id: c.topic for c in st.connections if (c.topic, c.msgtype) in wanted}
+            for st in storages
+        ]
+        return _guarded(_mcap_messages(storages, channel_topics), bag)
+    try:
+        messages = reader.messages(connections=conns)
+    except Exception as err:
+        raise _read_failed(bag, err) from err
+    return _guarded(((c.topic, t, d) for c, t, d in messages), bag)
+
+
+def _chunks(
+    bag: Path, pose_topic: str, wrench_topic: str, chunk_size: int, fast: bool = True
+) -> Iterator[Chunk]:
+    with _open_reader(bag) as reader:
+        conns = _connections(reader, bag, pose_topic, POSE_TYPE)
+        conns += _connections(reader, bag, wrench_topic, WRENCH_TYPE)
+        messages = _raw_messages(reader, bag, conns, fast)
+        while batch := list(islice(messages, chunk_size)):
+            pose_raw = [data for topic, _, data in batch if topic == pose_topic]
+            wrench_raw = [data for topic, _, data in batch if topic != pose_topic]
+            del batch
+            stamps, values, frame_id = _decode_stamped(
+                pose_raw, 7, POSE_TYPE, _pose_floats, pose_topic
+            )
+            pose = PoseArrays(stamps, values[:, :3], values[:, 3:], frame_id)
+            stamps, values, frame_id = _decode_stamped(
+                wrench_raw, 6, WRENCH_TYPE, _wrench_floats, wrench_topic
+            )
+            wrench = WrenchArrays(stamps, values[:, :3], values[:, 3:], frame_id)
+            yield Chunk(pose, wrench)
+
+
+def iter_chunks(
+    path: str | os.PathLike[str],
+    *,
+    pose_topic: str,
+    wrench_topic: str,
+    chunk_size: int = 20000,
+) -> Iterator[Chunk]:
+    """Stream the pose and wrench messages of a bag in log-time order.
+
+    Each Chunk holds the next chunk_size messages of the two topics together (the last one
+    fewer); memory is O(chunk_size). A bag with no such messages yields no chunk. The bag
+    and its topics are checked when this is called, not at the first next().
+    """
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)):
+        raise BagError(f'expected chunk_size as a positive int, got {chunk_size!r}')
+    if chunk_size < 1:
+        raise BagError(f'expected chunk_size >= 1, got {chunk_size}')
+    if pose_topic == wrench_topic:
+        raise BagError(f'expected two different topics, got {pose_topic!r} twice')
+    bag = _bag_path(path)
+    with _open_reader(bag) as reader:
+        _connections(reader, bag, pose_topic, POSE_TYPE)
+        _connections(reader, bag, wrench_topic, WRENCH_TYPE)
+    return _chunks(bag, pose_topic, wrench_topic, int(chunk_size))
+
+
+def read_inertia(
+    path: str | os.PathLike[str], *, topic: str = '/ground_truth/inertia'
+) -> InertiaRecord | None:
+    """The last InertiaStamped message on topic; None if the bag has no such topic."""
+    bag = _bag_path(path)
+    with _open_reader(bag) as reader:
+        if not any(c.topic == topic for c in reader.connections):
+            return None
+        conns = _connections(reader, bag, topic, INERTIA_TYPE)
+        raw = None
+        try:
+            messages = reader.messages(connections=conns)
+        except Exception as err:
+            raise _read_failed(bag, err) from err
+        for _, _, data in _guarded(messages, bag):
+            raw = data
+    if raw is None:
+        return None
+    try:
+        msg = _typestore().deserialize_cdr(raw, INERTIA_TYPE)
+    except Exception as err:
+        raise BagError(
+            f'last message on topic {topic!r} is not a valid {INERTIA_TYPE}: {_one_line(err)}'
+        ) from err
+    m = msg.inertia
+    return InertiaRecord(
+        stamp=msg.header.stamp.sec * _NS + msg.header.stamp.nanosec,
+        frame_id=msg.header.frame_id,
+        mass=m.m,
+        com=np.array([m.com.x, m.com.y, m.com.z]),
+        inertia=np.array([[m.ixx, m.ixy, m.ixz], [m.ixy, m.iyy, m.iyz], [m.ixz, m.iyz, m.izz]]),
+    )
+
+
+def _inertia_cdr(inertia: InertiaRecord) -> bytes:
+    store = _typestore()
+    types = store.types
+    sec, nsec = divmod(inertia.stamp, _NS)
+    if not -(2**31) <= sec < 2**31:
+        raise BagError(f'expected an inertia stamp within int32 seconds, got {inertia.stamp}')
+    c, i = inertia.com, inertia.inertia
+    msg = types[INERTIA_TYPE](
+        header=types['std_msgs/msg/Header'](
+            stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
+            frame_id=inertia.frame_id,
+        ),
+        inertia=types['geometry_msgs/msg/Inertia'](
+            m=inertia.mass,
+            com=types['geometry_msgs/msg/Vector3'](x=c[0], y=c[1], z=c[2]),
+            ixx=i[0, 0],
+            ixy=i[0, 1],
+            ixz=i[0, 2],
+            iyy=i[1, 1],
+            iyz=i[1, 2],
+            izz=i[2, 2],
+        ),
+    )
+    return bytes(store.serialize_cdr(msg, INERTIA_TYPE))
+
+
+def write_bag(
+    path: str | os.PathLike[str],
+    *,
+    pose: PoseArrays,
+    wrench: WrenchArrays,
+    inertia: InertiaRecord | None = None,
+    pose_topic: str = '/pose',
+    wrench_topic: str = '/wrench',
+    inertia_topic: str = '/ground_truth/inertia',
+    storage: str = 'mcap',
+    log_times: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
+) -> None:
+    """Write a new rosbag2 directory (version 9) with pose, wrench and optional inertia.
+
+    Each message is logged at its header stamp, or at log_times = (pose_log_ns,
+    wrench_log_ns) when given (to model late arrival); messages are written in log-time
+    order (stable: ties keep array order, pose before wrench). The inertia message is
+    written once, first, at the earliest log time (its header keeps inertia.stamp).
+    Every frame_id is that of its arrays. Same inputs give byte-identical files.
+    """
+    if not isinstance(pose, PoseArrays):
+        raise BagError(f'expected pose as PoseArrays, got {type(pose).__name__}')
+    if not isinstance(wrench, WrenchArrays):
+        raise BagError(f'expected wrench as WrenchArrays, got {type(wrench).__name__}')
+    if inertia is not None and not isinstance(inertia, InertiaRecord):
+        raise BagError(f'expected inertia as InertiaRecord or None, got {type(inertia).__name__}')
+    if storage not in _STORAGES:
+        raise BagError(f'expected storage mcap or sqlite3, got {storage!r}')
+    topics = [pose_topic, wrench_topic] + ([inertia_topic] if inertia is not None else [])
+    if len(set(topics)) != len(topics):
+        raise BagError(f'expected distinct topic names, got {topics}')
+    bag = Path(os.fspath(path))
+    if bag.exists() or bag.is_symlink():
+        raise BagError(f'{str(bag)!r} exists already; not overwriting')
+
+    npose, nwrench = len(pose), len(wrench)
+    if log_times is None:
+        pose_log, wrench_log = pose.stamps, wrench.stamps
+    else:
+        if len(log_times) != 2:
+            raise BagError(
+                f'expected log_times as (pose_log_ns, wrench_log_ns), got {log_times!r}'
+            )
+        pose_log = _as_stamps(log_times[0], 'pose log times', npose)
+        wrench_log = _as_stamps(log_times[1], 'wrench log times', nwrench)
+    all_log = np.concatenate([pose_log, wrench_log])
+    if all_log.size and all_log.min() < 0:
+        raise BagError(f'expected log times >= 0 ns, got {int(all_log.min())}')
+    order = np.argsort(all_log, kind='stable').tolist()
+    all_log_list = all_log.tolist()
+
+    pose_raw, pose_len = _encode_stamped(
+        pose.stamps, np.hstack([pose.positions, pose.quaternions]), pose.frame_id, 'pose'
+    )
+    wrench_raw, wrench_len = _encode_stamped(
+        wrench.stamps, np.hstack([wrench.forces, wrench.torques]), wrench.frame_id, 'wrench'
+    )
+    inertia_raw = _inertia_cdr(inertia) if inertia is not None else None
+    inertia_log = int(all_log.min()) if all_log.size else (inertia.stamp if inertia else 0)
+    if inertia_raw is not None and not 0 <= inertia_log <= _MAX_LOG_NS:
+        raise BagError(f'expected an inertia log time >= 0 ns, got {inertia_log}')
+
+    store = _typestore()
+    try:
+        writer = Writer(bag, version=9, storage_plugin=_STORAGES[storage])
+        writer.open()
+    except Exception as err:
+        raise BagError(f'cannot create bag {str(bag)!r}: {_one_line(err)}') from err
+    try:
+        pose_conn = writer.add_connection(pose_topic, POSE_TYPE, typestore=store)
+        wrench_conn = writer.add_connection(wrench_topic, WRENCH_TYPE, typestore=store)
+        if inertia_raw is not None:
+            inertia_conn = writer.add_connection(inertia_topic, INERTIA_TYPE, typestore=store)
+            writer.write(inertia_conn, inertia_log, inertia_raw)
+        write = writer.write
+        for k in order:
+            if k < npose:
+                write(pose_conn, all_log_list[k], pose_raw[k * pose_len : (k + 1) * pose_len])
+            else:
+                j = k - npose
+                write(
+                    wrench_conn, all_log_list[k], wrench_raw[j * wrench_len : (j + 1) * wrench_len]
+                )
+        writer.close()
+    except BaseException as err:
+        with suppress(Exception):
+            writer.abort()
+        shutil.rmtree(bag, ignore_errors=True)
+        if isinstance(err, Exception):
+            raise BagError(f'cannot write bag {str(bag)!r}: {_one_line(err)}') from err
+        raise

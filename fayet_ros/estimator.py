@@ -1,0 +1,248 @@
+"""Least-squares identification of the Fayet matrix H by conjugate gradients (seed, sections 3-4).
+
+Symbols (body form, see :mod:`fayet_ros.fayet`; ``<A, B> = tr(A B^T)``, the seed's scalar
+product, which is ``tr(A B)`` on symmetric matrices):
+
+- ``Psi_k``, ``Gamma_k``  (4, 4) kinematics and wrench of sample k, ``w_k`` its time weight [s]
+- ``A(H) = Psi H - H Psi^T``, the model wrench of a sample
+- ``J(H) = 1/4 ∫ ||A(H) - Gamma||^2 dt`` — the seed's functional, here
+  ``J(H) = 1/2 <H, L(H)> - <B, H> + c``, with the running sums
+
+    ``P = ∫ Psi^T Psi dt``                       (4, 4)
+    ``Q[i, j, k, l] = ∫ Psi_ij Psi_kl dt``       (4, 4, 4, 4)   [stored as (16, 16)]
+    ``B = 1/2 ∫ (Psi^T Gamma - Gamma Psi) dt``   (4, 4)  symmetric
+    ``c = 1/4 ∫ ||Gamma||^2 dt``                 scalar
+
+- ``L(H) = 1/2 ∫ (Psi^T Psi H + H Psi^T Psi - Psi H Psi - Psi^T H Psi^T) dt``
+  ``     = 1/2 (P H + H P - S - S^T)``, ``S_il = Σ_jk Q[i, j, k, l] H_jk`` — the seed's map L
+- ``grad J(H) = L(H) - B``: the seed's gradient in section 3 with its right-hand term as it must
+  be for a symmetric gradient (the printed ``Omega^T Gamma Theta + Theta^T Gamma Omega`` is
+  antisymmetric; ``1/2 (Omega^T Gamma Theta - Theta^T Gamma Omega)`` = ``B`` above is the
+  derivative of J).
+
+The sums are additive: the sums of two disjoint sets of samples add up to the sums of their
+union (:meth:`FayetSums.merge`), and memory is O(1) in recording length. ``L`` acts on the
+10-dimensional space of symmetric 4x4 matrices, where it is the normal matrix ``N`` of the
+problem in the coordinates ``vech(H)`` (:meth:`FayetSums.normal_equations`).
+
+Numpy only: this module is part of the ROS-free core.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from fayet_ros.fayet import unvech
+
+__all__ = ['FayetSums', 'CGResult', 'SolverSettings', 'conjugate_gradient', 'direct_solve']
+
+_BASIS = unvech(np.eye(10))  # (10, 4, 4): symmetric matrices E_a with vech(E_a) = e_a
+
+
+def _inner(A: NDArray[np.float64], B: NDArray[np.float64]) -> float:
+    # <A, B> = tr(A B^T)
+    return float(np.tensordot(A, B, axes=2))
+
+
+@dataclass
+class FayetSums:
+    """Running sums of the integrals in L, in the gradient and in J (see the module docstring)."""
+
+    P: NDArray[np.float64] = field(default_factory=lambda: np.zeros((4, 4)))
+    Q: NDArray[np.float64] = field(default_factory=lambda: np.zeros((16, 16)))
+    B: NDArray[np.float64] = field(default_factory=lambda: np.zeros((4, 4)))
+    c: float = 0.0
+    duration: float = 0.0
+    count: int = 0
+
+    def add(self, Psi: ArrayLike, Gamma: ArrayLike, weights: ArrayLike) -> None:
+        """Add samples: ``Psi, Gamma`` (n, 4, 4), ``weights`` (n,) integration weights [s]."""
+        Psi = np.asarray(Psi, dtype=np.float64)
+        Gamma = np.asarray(Gamma, dtype=np.float64)
+        w = np.asarray(weights, dtype=np.float64)
+        n = w.shape[0]
+        if Psi.shape != (n, 4, 4) or Gamma.shape != (n, 4, 4) or w.shape != (n,):
+            raise ValueError(
+                'Expected `Psi`, `Gamma` of shape (n, 4, 4) and `weights` of shape (n,), '
+                f'got {Psi.shape}, {Gamma.shape}, {w.shape}.'
+            )
+        if n == 0:
+            return
+        wPsi = Psi * w[:, None, None]
+        # P += ∫ Psi^T Psi dt
+        self.P += np.einsum('nki,nkj->ij', wPsi, Psi)
+        flat = Psi.reshape(n, 16)
+        # Q += ∫ vec(Psi) vec(Psi)^T dt
+        self.Q += wPsi.reshape(n, 16).T @ flat
+        # B += 1/2 ∫ (Psi^T Gamma - Gamma Psi) dt
+        X = np.einsum('nki,nkj->ij', wPsi, Gamma)
+        self.B += 0.5 * (X + X.T)
+        # c += 1/4 ∫ ||Gamma||^2 dt
+        self.c += 0.25 * float(np.einsum('n,nij,nij->', w, Gamma, Gamma))
+        self.duration += float(w.sum())
+        self.count += n
+
+    def merge(self, other: FayetSums) -> FayetSums:
+        """Sums of the union of two disjoint sample sets."""
+        return FayetSums(
+            self.P + other.P,
+            self.Q + other.Q,
+            self.B + other.B,
+            self.c + other.c,
+            self.duration + other.duration,
+            self.count + other.count,
+        )
+
+    def scaled(self, factor: float) -> FayetSums:
+        """All integrals times ``factor`` (exponential forgetting); the count is kept."""
+        return FayetSums(
+            self.P * factor,
+            self.Q * factor,
+            self.B * factor,
+            self.c * factor,
+            self.duration * factor,
+            self.count,
+        )
+
+    def copy(self) -> FayetSums:
+        return self.scaled(1.0)
+
+    def L(self, H: ArrayLike) -> NDArray[np.float64]:
+        """The seed's linear map ``L(H) = 1/2 (P H + H P - S - S^T)``."""
+        H = np.asarray(H, dtype=np.float64)
+        S = np.einsum('ijkl,jk->il', self.Q.reshape(4, 4, 4, 4), H)
+        PH = self.P @ H
+        return 0.5 * (PH + PH.T - S - S.T)
+
+    def gradient(self, H: ArrayLike) -> NDArray[np.float64]:
+        """``grad J(H) = L(H) - B`` (symmetric)."""
+        return self.L(H) - self.B
+
+    def J(self, H: ArrayLike) -> float:
+        """``J(H) = 1/2 <H, L(H)> - <B, H> + c``; never below 0 up to rounding."""
+        H = np.asarray(H, dtype=np.float64)
+        return 0.5 * _inner(H, self.L(H)) - _inner(self.B, H) + self.c
+
+    def normal_equations(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(N, b)``: ``J(H) = 1/2 x^T N x - b^T x + c`` for ``x = vech(H)``; (10, 10), (10,)."""
+        LE = np.stack([self.L(E) for E in _BASIS])  # (10, 4, 4)
+        N = np.einsum('aij,bij->ab', _BASIS, LE)
+        b = np.einsum('aij,ij->a', _BASIS, self.B)
+        return 0.5 * (N + N.T), b
+
+    def to_arrays(self) -> dict[str, NDArray[np.float64]]:
+        """Plain arrays for persistence (``numpy.savez``)."""
+        return {
+            'P': self.P,
+            'Q': self.Q,
+            'B': self.B,
+            'c': np.array(self.c),
+            'duration': np.array(self.duration),
+            'count': np.array(self.count),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray]) -> FayetSums:
+        """Inverse of :meth:`to_arrays`; checks shapes and finiteness."""
+        shapes = {'P': (4, 4), 'Q': (16, 16), 'B': (4, 4), 'c': (), 'duration': (), 'count': ()}
+        for key, shape in shapes.items():
+            if key not in arrays:
+                raise ValueError(f'Expected array `{key}` in the sums, got keys {sorted(arrays)}.')
+            value = np.asarray(arrays[key])
+            if value.shape != shape or not np.all(np.isfinite(value)):
+                raise ValueError(f'Expected `{key}` finite with shape {shape}, got {value.shape}.')
+        return cls(
+            np.array(arrays['P'], dtype=np.float64),
+            np.array(arrays['Q'], dtype=np.float64),
+            np.array(arrays['B'], dtype=np.float64),
+            float(arrays['c']),
+            float(arrays['duration']),
+            int(arrays['count']),
+        )
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Stopping rule of the conjugate gradients: ``|G| <= rtol |B| + atol`` or ``max_iterations``.
+
+    ``restart``: the search direction is reset to ``-G`` every ``restart`` iterations (the
+    dimension of the space of symmetric 4x4 matrices, after which CG has converged in exact
+    arithmetic).
+    """
+
+    rtol: float = 1e-13
+    atol: float = 0.0
+    max_iterations: int = 60
+    restart: int = 10
+
+    def __post_init__(self) -> None:
+        if not (self.rtol >= 0 and self.atol >= 0 and self.rtol + self.atol > 0):
+            raise ValueError(
+                f'Expected rtol, atol >= 0 and not both 0, got {self.rtol}, {self.atol}.'
+            )
+        if self.max_iterations < 1 or self.restart < 1:
+            raise ValueError(
+                'Expected max_iterations, restart >= 1, '
+                f'got {self.max_iterations}, {self.restart}.'
+            )
+
+
+@dataclass(frozen=True)
+class CGResult:
+    """Outcome of :func:`conjugate_gradient`."""
+
+    H: NDArray[np.float64]
+    iterations: int
+    gradient_norm: float
+    converged: bool
+
+
+def conjugate_gradient(
+    sums: FayetSums,
+    H0: ArrayLike | None = None,
+    *,
+    settings: SolverSettings = SolverSettings(),
+) -> CGResult:
+    """Minimise J over symmetric 4x4 matrices: the seed's steps 0-3, warm-started from ``H0``.
+
+    ``H0 = None`` is a cold start from the zero matrix.
+    """
+    H = np.zeros((4, 4)) if H0 is None else np.array(H0, dtype=np.float64)
+    if H.shape != (4, 4) or not np.all(np.isfinite(H)):
+        raise ValueError(f'Expected a finite (4, 4) initial H0, got shape {H.shape}.')
+    H = 0.5 * (H + H.T)
+    eps = settings.rtol * np.sqrt(_inner(sums.B, sums.B)) + settings.atol
+    # Step 0: G_0 = grad J(H_0), D_0 = -G_0
+    G = sums.gradient(H)
+    gg = _inner(G, G)
+    D = -G
+    p = 0
+    while np.sqrt(gg) > eps and p < settings.max_iterations:
+        # Step 1: mu_p = -<G_p, D_p> / <D_p, L(D_p)>  (exact line search, seed remark 1)
+        LD = sums.L(D)
+        curvature = _inner(D, LD)
+        if not curvature > 0.0:
+            break  # direction of zero curvature: the data do not determine H along D
+        mu = -_inner(G, D) / curvature
+        # Step 2: H_{p+1} = H_p + mu_p D_p, G_{p+1} = grad J(H_{p+1})
+        H = H + mu * D
+        G_next = sums.gradient(H)
+        gg_next = _inner(G_next, G_next)
+        p += 1
+        # Step 3: gamma_p = <G_{p+1}, G_{p+1} - G_p> / <G_p, G_p>, D_{p+1} = -G_{p+1} + gamma_p D_p
+        if p % settings.restart == 0:
+            D = -G_next
+        else:
+            gamma_p = max(_inner(G_next, G_next - G) / gg, 0.0)
+            D = -G_next + gamma_p * D
+        G, gg = G_next, gg_next
+    return CGResult(H, p, float(np.sqrt(gg)), bool(np.sqrt(gg) <= eps))
+
+
+def direct_solve(sums: FayetSums) -> NDArray[np.float64]:
+    """H from the normal equations ``N vech(H) = b`` by a dense solve. Test oracle only."""
+    N, b = sums.normal_equations()
+    return unvech(np.linalg.solve(N, b))

@@ -1,0 +1,345 @@
+"""Analytic simulator: prescribed motions with exact derivatives, Newton–Euler dynamics.
+
+Everything here is written independently of the Fayet form (:mod:`fayet_ros.fayet`) so that
+each checks the other. Symbols (SI units):
+
+- ``R`` (n, 3, 3) body B to world W; ``T`` (n, 3) position of A (origin of B) in W
+- ``omega_b``, ``alpha_b`` (n, 3) angular velocity and acceleration in B axes;
+  ``R^T R_d = omega_b×``, ``R^T R_dd = omega_b×^2 + alpha_b×``
+- ``gravity`` (3,) gravitational acceleration in W
+- wrench: F̃ (all external forces but gravity, applied TO the body) and its moment M̃(A)
+  about A, in B axes (``frame='body'``) or W axes (``frame='world'``)
+
+Newton–Euler about the reference point A, B axes (``u = R^T (T_dd - gravity)``,
+``I_A = I_G + m (|c|^2 E - c c^T)``)::
+
+    F = m (u + alpha × c + omega × (omega × c))
+    M = I_A alpha + omega × (I_A omega) + m c × u
+
+Two experiment kinds:
+
+- :class:`SumOfSines` — prescribed excitation (robot payload): position and Z-Y-X Euler
+  angles are sums of sines, every derivative analytic; the wrench is the inverse dynamics.
+- :func:`constant_force_motion` — the seed's section 5: a body initially at rest driven by a
+  constant world force applied at A (no moment about A), integrated by ``solve_ivp`` (DOP853).
+
+Sampling and noise: :func:`record` samples pose and wrench at independent rates (the wrench
+sampling grid offset from the pose grid), stamps them in integer nanoseconds, and adds seeded
+Gaussian noise: position [m], orientation (a random rotation vector of per-axis σ [rad]),
+force [N], torque [N m]; quaternion signs are random (q and -q are the same pose).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.integrate import solve_ivp
+
+from fayet_ros.inertia import InertialParameters
+from fayet_ros.kinematics import (
+    matrix_to_quaternion,
+    quaternion_to_matrix,
+    rotation_vector_to_matrix,
+)
+
+__all__ = [
+    'SumOfSines',
+    'MotionSamples',
+    'Noise',
+    'Recording',
+    'inverse_dynamics',
+    'constant_force_motion',
+    'record',
+    'STAMP_ORIGIN_NS',
+]
+
+# Recordings start at this stamp (2024-01-01T00:00:00Z) so that stamps look like real ones.
+STAMP_ORIGIN_NS = 1_704_067_200_000_000_000
+
+_AXES = np.eye(3)
+
+
+@dataclass(frozen=True)
+class MotionSamples:
+    """Exact kinematics at times ``t`` [s] (relative to the start of the recording)."""
+
+    t: NDArray[np.float64]
+    R: NDArray[np.float64]
+    T: NDArray[np.float64]
+    T_dd: NDArray[np.float64]
+    omega_b: NDArray[np.float64]
+    alpha_b: NDArray[np.float64]
+
+    @property
+    def R_dd(self) -> NDArray[np.float64]:
+        """``R_dd = R (omega_b×^2 + alpha_b×)``."""
+        from fayet_ros.fayet import skew
+
+        W = skew(self.omega_b)
+        return self.R @ (W @ W + skew(self.alpha_b))
+
+
+def _sines(
+    t: NDArray[np.float64],
+    amplitudes: NDArray[np.float64],
+    frequencies: NDArray[np.float64],
+    phases: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    # x(t) = Σ_k a_k sin(w_k t + p_k) per axis; amplitudes etc. have shape (3, K)
+    w = 2.0 * np.pi * frequencies
+    arg = w[None] * t[:, None, None] + phases[None]  # (n, 3, K)
+    s, c = np.sin(arg), np.cos(arg)
+    x = (amplitudes * s).sum(-1)
+    xd = (amplitudes * w * c).sum(-1)
+    xdd = -(amplitudes * w**2 * s).sum(-1)
+    return x, xd, xdd
+
+
+def _axis_rotation(angle: NDArray[np.float64], axis: int) -> NDArray[np.float64]:
+    # R(angle) = exp(angle e_axis×)
+    return rotation_vector_to_matrix(angle[:, None] * _AXES[axis])
+
+
+@dataclass(frozen=True)
+class SumOfSines:
+    """Excitation trajectory: ``T(t) = T0 + Σ a sin(2π f t + p)`` per axis, and the same for the
+    Z-Y-X Euler angles (yaw, pitch, roll) of ``R(t) = Rz(yaw) Ry(pitch) Rx(roll)``.
+
+    Each amplitude/frequency/phase array has shape (3, K): three axes, K sines each.
+    """
+
+    position_amplitudes: NDArray[np.float64]
+    position_frequencies: NDArray[np.float64]
+    position_phases: NDArray[np.float64]
+    angle_amplitudes: NDArray[np.float64]
+    angle_frequencies: NDArray[np.float64]
+    angle_phases: NDArray[np.float64]
+    origin: NDArray[np.float64] = field(default_factory=lambda: np.array([0.5, 0.0, 0.6]))
+
+    @classmethod
+    def robot_excitation(
+        cls,
+        rng: np.random.Generator,
+        *,
+        position_amplitude: float = 0.12,
+        angle_amplitude: float = 0.5,
+        base_frequency: float = 0.1,
+        harmonics: int = 4,
+    ) -> SumOfSines:
+        """A typical payload-identification trajectory: each of the six axes a sum of
+        ``harmonics`` sines at distinct multiples of ``base_frequency`` (up to about 1.5 Hz),
+        random phases, the amplitude falling off as 1/k so accelerations stay bounded."""
+        k = np.arange(1, 6 * harmonics + 1).reshape(harmonics, 6).T  # distinct per axis
+        freqs = base_frequency * (k + 2)  # (6, harmonics)
+        weights = 1.0 / np.arange(1, harmonics + 1)
+        amps = weights / weights.sum()
+        phases = rng.uniform(0.0, 2.0 * np.pi, size=(6, harmonics))
+        return cls(
+            position_amplitudes=np.tile(position_amplitude * amps, (3, 1)),
+            position_frequencies=freqs[:3],
+            position_phases=phases[:3],
+            angle_amplitudes=np.tile(angle_amplitude * amps, (3, 1)),
+            angle_frequencies=freqs[3:],
+            angle_phases=phases[3:],
+        )
+
+    def sample(self, t: ArrayLike) -> MotionSamples:
+        t = np.asarray(t, dtype=np.float64)
+        p, _, p_dd = _sines(
+            t, self.position_amplitudes, self.position_frequencies, self.position_phases
+        )
+        ang, ang_d, ang_dd = _sines(
+            t, self.angle_amplitudes, self.angle_frequencies, self.angle_phases
+        )
+        # R = Rz(yaw) Ry(pitch) Rx(roll); angular velocity in B by composing the body rates of
+        # each factor: omega_b = Rx^T Ry^T (yaw_d e_z) + Rx^T (pitch_d e_y) + roll_d e_x, and
+        # alpha_b as its exact time derivative.
+        yaw, pitch, roll = ang.T
+        Rz, Ry, Rx = _axis_rotation(yaw, 2), _axis_rotation(pitch, 1), _axis_rotation(roll, 0)
+        R = Rz @ Ry @ Rx
+        yd, pd, rd = ang_d.T
+        ydd, pdd, rdd = ang_dd.T
+        RxT = np.swapaxes(Rx, 1, 2)
+        RyT = np.swapaxes(Ry, 1, 2)
+        ez, ey, ex = _AXES[2], _AXES[1], _AXES[0]
+        v_z = RxT @ RyT @ ez  # e_z seen in B
+        v_y = RxT @ ey
+        omega_b = yd[:, None] * v_z + pd[:, None] * v_y + rd[:, None] * ex
+        # d/dt (Rx^T Ry^T e_z) = -(roll_d e_x + Rx^T pitch_d e_y) × (Rx^T Ry^T e_z), and
+        # d/dt (Rx^T e_y) = -(roll_d e_x) × (Rx^T e_y)  (for u = M^T e, d/dt u = -w × u with w
+        # the body rate of the composed rotations M)
+        w_zy = rd[:, None] * ex + pd[:, None] * v_y
+        w_y = rd[:, None] * ex
+        alpha_b = (
+            ydd[:, None] * v_z
+            + yd[:, None] * -np.cross(w_zy, v_z)
+            + pdd[:, None] * v_y
+            + pd[:, None] * -np.cross(w_y, v_y)
+            + rdd[:, None] * ex
+        )
+        return MotionSamples(t, R, self.origin + p, p_dd, omega_b, alpha_b)
+
+
+def inverse_dynamics(
+    body: InertialParameters,
+    motion: MotionSamples,
+    gravity: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Newton–Euler: ``(force, torque)`` about A in B axes that produce ``motion``, (n, 3) each."""
+    g = np.asarray(gravity, dtype=np.float64)
+    m, c = body.mass, body.com
+    I_A = body.inertia_about_origin
+    Rt = np.swapaxes(motion.R, 1, 2)
+    u = (Rt @ (motion.T_dd - g)[..., None])[..., 0]
+    w, al = motion.omega_b, motion.alpha_b
+    force = m * (u + np.cross(al, c) + np.cross(w, np.cross(w, c)))
+    Iw = w @ I_A.T
+    torque = al @ I_A.T + np.cross(w, Iw) + m * np.cross(c, u)
+    return force, torque
+
+
+def _quat_multiply(q: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
+    # Hamilton product, scalar-last (x, y, z, w)
+    qv, qw = q[..., :3], q[..., 3:]
+    rv, rw = r[..., :3], r[..., 3:]
+    v = qw * rv + rw * qv + np.cross(qv, rv)
+    w = qw * rw - np.sum(qv * rv, axis=-1, keepdims=True)
+    return np.concatenate([v, w], axis=-1)
+
+
+def constant_force_motion(
+    body: InertialParameters,
+    force_world: ArrayLike,
+    t: ArrayLike,
+    *,
+    gravity: ArrayLike,
+    rtol: float = 1e-12,
+    atol: float = 1e-12,
+) -> MotionSamples:
+    """Forward dynamics of the seed's experiment: the body starts at rest with B = W, and a
+    constant world force ``force_world`` acts at A (zero moment about A)."""
+    t = np.asarray(t, dtype=np.float64)
+    F_w = np.asarray(force_world, dtype=np.float64)
+    g = np.asarray(gravity, dtype=np.float64)
+    m, c = body.mass, body.com
+    I_A = body.inertia_about_origin
+    c_x = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
+    # [m E, -m c×; m c×, I_A] [u; alpha] = [F - m w×(w×c); M - w×(I_A w)]
+    A = np.block([[m * np.eye(3), -m * c_x], [m * c_x, I_A]])
+
+    def accelerations(q: NDArray, w: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        R = quaternion_to_matrix(q)
+        F_b = R.T @ F_w
+        rhs = np.concatenate([F_b - m * np.cross(w, np.cross(w, c)), -np.cross(w, I_A @ w)])
+        sol = np.linalg.solve(A, rhs)
+        u, alpha = sol[:3], sol[3:]
+        return R @ u + g, alpha, R
+
+    def rhs(_t: float, y: NDArray) -> NDArray:
+        v, q, w = y[3:6], y[6:10], y[10:13]
+        T_dd, alpha, _ = accelerations(q, w)
+        q_d = 0.5 * _quat_multiply(q, np.concatenate([w, [0.0]]))  # q_d = 1/2 q ⊗ (w_b, 0)
+        return np.concatenate([v, T_dd, q_d, alpha])
+
+    y0 = np.zeros(13)
+    y0[9] = 1.0
+    sol = solve_ivp(rhs, (0.0, float(t[-1])), y0, method='DOP853', t_eval=t, rtol=rtol, atol=atol)
+    if not sol.success:
+        raise RuntimeError(f'Forward dynamics failed: {sol.message}')
+    Y = sol.y.T
+    q = Y[:, 6:10] / np.linalg.norm(Y[:, 6:10], axis=1, keepdims=True)
+    T_dd = np.empty((t.size, 3))
+    alpha = np.empty((t.size, 3))
+    R = np.empty((t.size, 3, 3))
+    for i in range(t.size):
+        T_dd[i], alpha[i], R[i] = accelerations(q[i], Y[i, 10:13])
+    return MotionSamples(t, R, Y[:, 0:3], T_dd, Y[:, 10:13], alpha)
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Standard deviations of the additive Gaussian measurement noise (0 = none)."""
+
+    position: float = 0.0
+    orientation: float = 0.0
+    force: float = 0.0
+    torque: float = 0.0
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Sampled streams: pose of B in W and the wrench, header stamps in ns."""
+
+    pose_stamps: NDArray[np.int64]
+    positions: NDArray[np.float64]
+    quaternions: NDArray[np.float64]  # (n, 4) x, y, z, w
+    wrench_stamps: NDArray[np.int64]
+    forces: NDArray[np.float64]
+    torques: NDArray[np.float64]
+    wrench_frame: str
+    truth: InertialParameters
+
+
+def record(
+    body: InertialParameters,
+    motion_at: Callable[[NDArray[np.float64]], MotionSamples],
+    *,
+    duration: float,
+    pose_rate: float,
+    wrench_rate: float,
+    gravity: ArrayLike,
+    wrench_frame: str = 'body',
+    wrench_offset: float = 0.0,
+    noise: Noise = Noise(),
+    rng: np.random.Generator,
+    wrench_at: Callable[[MotionSamples], tuple[NDArray, NDArray]] | None = None,
+) -> Recording:
+    """Sample ``motion_at(t) -> MotionSamples`` (t in s from the start) at both rates.
+
+    The wrench grid is offset by ``wrench_offset`` [s] from the pose grid (unsynchronised
+    sensors sharing one clock); stamps are ``STAMP_ORIGIN_NS`` + sample time.
+    """
+    if wrench_frame not in ('body', 'world'):
+        raise ValueError(f"Expected wrench_frame 'body' or 'world', got {wrench_frame!r}.")
+    t_pose = np.arange(int(np.floor(duration * pose_rate)) + 1) / pose_rate
+    n_wrench = int(np.floor((duration - wrench_offset) * wrench_rate)) + 1
+    t_wrench = wrench_offset + np.arange(n_wrench) / wrench_rate
+    t_all, inverse = np.unique(np.concatenate([t_pose, t_wrench]), return_inverse=True)
+    motion = motion_at(t_all)
+    pose_idx, wrench_idx = inverse[: t_pose.size], inverse[t_pose.size :]
+
+    if wrench_at is None:
+        force_b, torque_b = inverse_dynamics(body, motion, gravity)
+    else:
+        force_b, torque_b = wrench_at(motion)
+    force_b, torque_b = force_b[wrench_idx], torque_b[wrench_idx]
+    if wrench_frame == 'world':
+        R_w = motion.R[wrench_idx]
+        force = (R_w @ force_b[..., None])[..., 0]
+        torque = (R_w @ torque_b[..., None])[..., 0]
+    else:
+        force, torque = force_b, torque_b
+
+    R = motion.R[pose_idx]
+    positions = motion.T[pose_idx]
+    if noise.orientation > 0:
+        dphi = rng.normal(0.0, noise.orientation, size=(R.shape[0], 3))
+        R = R @ rotation_vector_to_matrix(dphi)
+    if noise.position > 0:
+        positions = positions + rng.normal(0.0, noise.position, size=positions.shape)
+    quats = matrix_to_quaternion(R)
+    quats *= rng.choice([-1.0, 1.0], size=(quats.shape[0], 1))
+    if noise.force > 0:
+        force = force + rng.normal(0.0, noise.force, size=force.shape)
+    if noise.torque > 0:
+        torque = torque + rng.normal(0.0, noise.torque, size=torque.shape)
+
+    def stamps(t: NDArray[np.float64]) -> NDArray[np.int64]:
+        return STAMP_ORIGIN_NS + np.round(t * 1e9).astype(np.int64)
+
+    return Recording(
+        stamps(t_pose), positions, quats, stamps(t_wrench), force, torque, wrench_frame, body
+    )

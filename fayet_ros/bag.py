@@ -39,7 +39,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from functools import lru_cache
-from itertools import islice
+from itertools import compress, islice
 import os
 from pathlib import Path
 import shutil
@@ -60,6 +60,8 @@ INERTIA_TYPE = 'geometry_msgs/msg/InertiaStamped'
 _NS = 1_000_000_000
 _STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 _MAX_LOG_NS = 2**63 - 1
+
+Block = tuple[list[int], list[bytes]]  # topic code (0 pose, 1 wrench) and CDR bytes, in order
 
 
 class BagError(Exception):
@@ -233,14 +235,20 @@ def _read_failed(bag: Path, err: BaseException) -> BagError:
     return BagError(f'cannot read bag {str(bag)!r} (damaged or truncated?): {_one_line(err)}')
 
 
-@contextmanager
-def _open_reader(bag: Path) -> Iterator[Reader]:
+def _open(bag: Path) -> Reader:
     """Open a rosbags Reader; any failure of rosbags becomes a BagError."""
     try:
         reader = Reader(bag)
         reader.open()
     except Exception as err:  # rosbags raises ReaderError, OSError, struct.error, apsw ...
         raise _read_failed(bag, err) from err
+    return reader
+
+
+@contextmanager
+def _open_reader(bag: Path) -> Iterator[Reader]:
+    """An open rosbags Reader, closed on exit."""
+    reader = _open(bag)
     try:
         yield reader
     finally:
@@ -423,7 +431,7 @@ def _u64_at(buf: NDArray[np.uint8], offsets: NDArray[np.int64], shift: int) -> N
 
 
 def _mcap_chunk_messages(
-    st: Any, chunk: Any, channels: dict[int, str], chunk_no: int
+    st: Any, chunk: Any, channels: dict[int, int], chunk_no: int
 ) -> tuple[bytes, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """Decompress one MCAP chunk and locate our messages through its message indexes.
 
@@ -487,88 +495,159 @@ def _mcap_chunk_messages(
     return records, log, off, end, chan
 
 
-def _mcap_messages(storages: list[Any], channel_topics: list[dict[int, str]]) -> Iterator[Any]:
-    """(topic, log time, CDR bytes) of the given channels, in the order rosbags yields them.
+def _mcap_blocks(storages: list[Any], channel_codes: list[dict[int, int]]) -> Iterator[Block]:
+    """Blocks of (codes, CDR bytes) of the given channels, in the order rosbags yields them.
 
     rosbags' Reader.messages merges the chunks of one storage file by
-    (log time, chunk offset, record order) with one Python object per record; this reads
-    the chunks' message indexes with numpy instead. A chunk is held until every message
-    before the next chunk's start time has been yielded, so memory stays O(chunk).
+    (log time, chunk offset, record order), building Python objects for every record;
+    this reads the chunks' message indexes with numpy instead and yields the same
+    messages in the same order. A chunk is held only until every message before the
+    next chunk's start time has been yielded, so memory stays O(MCAP chunk).
     """
-    for st, channels in zip(storages, channel_topics, strict=True):
+    for st, codes in zip(storages, channel_codes, strict=True):
         chunks = sorted(
-            (c for c in st.chunks if any(c.channel_count.get(cid, 0) for cid in channels)),
+            (c for c in st.chunks if any(c.channel_count.get(cid, 0) for cid in codes)),
             key=lambda c: (c.message_start_time, c.chunk_start_offset),
         )
+        code_of = np.zeros(max(codes, default=0) + 1, np.int64)
+        code_of[list(codes)] = list(codes.values())
         held: dict[int, bytes] = {}
         pending = [np.empty(0, np.int64) for _ in range(6)]  # log, chunk, off, end, chan, no
         for no, chunk in enumerate(chunks):
-            records, log, off, end, chan = _mcap_chunk_messages(st, chunk, channels, no)
+            records, log, off, end, chan = _mcap_chunk_messages(st, chunk, codes, no)
             held[no] = records
             start = np.full(log.size, chunk.chunk_start_offset, np.int64)
             number = np.full(log.size, no, np.int64)
             fresh = (log, start, off, end, chan, number)
             pending = [np.concatenate([a, b]) for a, b in zip(pending, fresh, strict=True)]
+            # bag order: (log time, chunk offset, record offset)
             order = np.lexsort((pending[2], pending[1], pending[0]))
             pending = [a[order] for a in pending]
             if no + 1 < len(chunks):
                 ready = int(np.searchsorted(pending[0], chunks[no + 1].message_start_time))
             else:
                 ready = pending[0].size
-            topics = [channels[c] for c in pending[4][:ready].tolist()]
-            for topic, t, o, e, n in zip(
-                topics,
-                pending[0][:ready].tolist(),
-                pending[2][:ready].tolist(),
-                pending[3][:ready].tolist(),
-                pending[5][:ready].tolist(),
-                strict=True,
-            ):
-                yield topic, t, held[n][o + 31 : e]
+            if ready:
+                if len(held) == 1:
+                    datas = [
+                        records[o + 31 : e]
+                        for o, e in zip(
+                            pending[2][:ready].tolist(), pending[3][:ready].tolist(), strict=True
+                        )
+                    ]
+                else:
+                    datas = [
+                        held[n][o + 31 : e]
+                        for o, e, n in zip(
+                            pending[2][:ready].tolist(),
+                            pending[3][:ready].tolist(),
+                            pending[5][:ready].tolist(),
+                            strict=True,
+                        )
+                    ]
+                yield code_of[pending[4][:ready]].tolist(), datas
             pending = [a[ready:] for a in pending]
             for n in set(held) - set(pending[5].tolist()):
                 del held[n]
 
 
-def _raw_messages(
-    reader: Reader, bag: Path, conns: list[Any], fast: bool = True
-) -> Iterator[tuple[str, int, bytes]]:
-    """(topic, log time, CDR bytes) of conns in bag order; storage errors become BagError."""
+def _blocks(
+    reader: Reader, bag: Path, conns: list[Any], code: dict[str, int], fast: bool = True
+) -> Iterator[Block]:
+    """Blocks of (code of the topic, CDR bytes) of conns in bag order.
+
+    Errors of the storage layer become BagError. fast=False forces rosbags' own
+    per-message iteration (the reference the fast MCAP path is tested against).
+    """
     storages = _mcap_storages(reader) if fast else None
     if storages is not None:
         wanted = {(c.topic, c.msgtype) for c in conns}
-        channel_topics = [
-            {c.id: c.topic for c in st.connections if (c.topic, c.msgtype) in wanted}
+        channel_codes = [
+            {c.id: code[c.topic] for c in st.connections if (c.topic, c.msgtype) in wanted}
             for st in storages
         ]
-        return _guarded(_mcap_messages(storages, channel_topics), bag)
+        return _guarded(_mcap_blocks(storages, channel_codes), bag)
     try:
         messages = reader.messages(connections=conns)
     except Exception as err:
         raise _read_failed(bag, err) from err
-    return _guarded(((c.topic, t, d) for c, t, d in messages), bag)
+    return _guarded(_rosbags_blocks(messages, code), bag)
 
 
-def _chunks(
-    bag: Path, pose_topic: str, wrench_topic: str, chunk_size: int, fast: bool = True
-) -> Iterator[Chunk]:
-    with _open_reader(bag) as reader:
+def _rosbags_blocks(messages: Iterator[Any], code: dict[str, int]) -> Iterator[Block]:
+    while batch := list(islice(messages, 8192)):
+        yield [code[c.topic] for c, _, _ in batch], [d for _, _, d in batch]
+
+
+def _chunk_of(codes: list[int], datas: list[bytes], pose_topic: str, wrench_topic: str) -> Chunk:
+    pose_raw = list(compress(datas, [1 - c for c in codes]))
+    wrench_raw = list(compress(datas, codes))
+    stamps, values, frame_id = _decode_stamped(pose_raw, 7, POSE_TYPE, _pose_floats, pose_topic)
+    pose = PoseArrays(stamps, values[:, :3], values[:, 3:], frame_id)
+    stamps, values, frame_id = _decode_stamped(
+        wrench_raw, 6, WRENCH_TYPE, _wrench_floats, wrench_topic
+    )
+    wrench = WrenchArrays(stamps, values[:, :3], values[:, 3:], frame_id)
+    return Chunk(pose, wrench)
+
+
+class _ChunkIterator(Iterator[Chunk]):
+    """Chunks of an open reader; closes the reader when exhausted, closed or collected."""
+
+    def __init__(
+        self,
+        reader: Reader,
+        bag: Path,
+        pose_topic: str,
+        wrench_topic: str,
+        chunk_size: int,
+        fast: bool,
+    ) -> None:
+        self._reader: Reader | None = reader
+        self._gen = self._run(reader, bag, pose_topic, wrench_topic, chunk_size, fast)
+
+    def _run(
+        self,
+        reader: Reader,
+        bag: Path,
+        pose_topic: str,
+        wrench_topic: str,
+        chunk_size: int,
+        fast: bool,
+    ) -> Iterator[Chunk]:
         conns = _connections(reader, bag, pose_topic, POSE_TYPE)
         conns += _connections(reader, bag, wrench_topic, WRENCH_TYPE)
-        messages = _raw_messages(reader, bag, conns, fast)
-        while batch := list(islice(messages, chunk_size)):
-            pose_raw = [data for topic, _, data in batch if topic == pose_topic]
-            wrench_raw = [data for topic, _, data in batch if topic != pose_topic]
-            del batch
-            stamps, values, frame_id = _decode_stamped(
-                pose_raw, 7, POSE_TYPE, _pose_floats, pose_topic
-            )
-            pose = PoseArrays(stamps, values[:, :3], values[:, 3:], frame_id)
-            stamps, values, frame_id = _decode_stamped(
-                wrench_raw, 6, WRENCH_TYPE, _wrench_floats, wrench_topic
-            )
-            wrench = WrenchArrays(stamps, values[:, :3], values[:, 3:], frame_id)
-            yield Chunk(pose, wrench)
+        code = {pose_topic: 0, wrench_topic: 1}
+        codes: list[int] = []
+        datas: list[bytes] = []
+        for block_codes, block_datas in _blocks(reader, bag, conns, code, fast):
+            codes += block_codes
+            datas += block_datas
+            while len(datas) >= chunk_size:
+                yield _chunk_of(codes[:chunk_size], datas[:chunk_size], pose_topic, wrench_topic)
+                del codes[:chunk_size], datas[:chunk_size]
+        if datas:
+            yield _chunk_of(codes, datas, pose_topic, wrench_topic)
+
+    def __next__(self) -> Chunk:
+        if self._reader is None:
+            raise StopIteration
+        try:
+            return next(self._gen)
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Stop early and close the bag."""
+        reader, self._reader = self._reader, None
+        if reader is not None:
+            self._gen.close()
+            with suppress(Exception):
+                reader.close()
+
+    def __del__(self) -> None:
+        self.close()
 
 
 def iter_chunks(
@@ -584,6 +663,13 @@ def iter_chunks(
     fewer); memory is O(chunk_size). A bag with no such messages yields no chunk. The bag
     and its topics are checked when this is called, not at the first next().
     """
+    return _iter_chunks(path, pose_topic, wrench_topic, chunk_size, fast=True)
+
+
+def _iter_chunks(
+    path: str | os.PathLike[str], pose_topic: str, wrench_topic: str, chunk_size: int, fast: bool
+) -> Iterator[Chunk]:
+    """iter_chunks; fast=False reads through rosbags' own message iteration (reference)."""
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)):
         raise BagError(f'expected chunk_size as a positive int, got {chunk_size!r}')
     if chunk_size < 1:
@@ -591,10 +677,15 @@ def iter_chunks(
     if pose_topic == wrench_topic:
         raise BagError(f'expected two different topics, got {pose_topic!r} twice')
     bag = _bag_path(path)
-    with _open_reader(bag) as reader:
+    reader = _open(bag)
+    try:
         _connections(reader, bag, pose_topic, POSE_TYPE)
         _connections(reader, bag, wrench_topic, WRENCH_TYPE)
-    return _chunks(bag, pose_topic, wrench_topic, int(chunk_size))
+    except BaseException:
+        with suppress(Exception):
+            reader.close()
+        raise
+    return _ChunkIterator(reader, bag, pose_topic, wrench_topic, int(chunk_size), fast)
 
 
 def read_inertia(

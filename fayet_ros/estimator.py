@@ -36,8 +36,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fayet_ros.fayet import unvech
+from fayet_ros.inertia import InertialParameters
 
-__all__ = ['FayetSums', 'CGResult', 'SolverSettings', 'conjugate_gradient', 'direct_solve']
+__all__ = [
+    'FayetSums',
+    'CGResult',
+    'SolverSettings',
+    'conjugate_gradient',
+    'direct_solve',
+    'EstimatorSettings',
+    'Estimator',
+]
 
 _BASIS = unvech(np.eye(10))  # (10, 4, 4): symmetric matrices E_a with vech(E_a) = e_a
 
@@ -173,7 +182,7 @@ class SolverSettings:
     arithmetic).
     """
 
-    rtol: float = 1e-13
+    rtol: float = 1e-9
     atol: float = 0.0
     max_iterations: int = 60
     restart: int = 10
@@ -246,3 +255,73 @@ def direct_solve(sums: FayetSums) -> NDArray[np.float64]:
     """H from the normal equations ``N vech(H) = b`` by a dense solve. Test oracle only."""
     N, b = sums.normal_equations()
     return unvech(np.linalg.solve(N, b))
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """``solver``: CG stopping rule; ``half_life`` [s of data]: exponential forgetting of old
+    data for slowly changing payloads (0 = off, every sample counts the same)."""
+
+    solver: SolverSettings = SolverSettings()
+    half_life: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (self.half_life >= 0 and np.isfinite(self.half_life)):
+            raise ValueError(f'Expected half_life >= 0 s, got {self.half_life}.')
+
+
+class Estimator:
+    """Running sums plus the current estimate, re-solved by warm-started CG.
+
+    State in the open: ``sums`` (:class:`FayetSums`), ``H`` (the current estimate, None before
+    the first solve), ``result`` (the last :class:`CGResult`); changed only by
+    :meth:`update`, :meth:`solve` and :meth:`reset`.
+    """
+
+    def __init__(self, settings: EstimatorSettings = EstimatorSettings()) -> None:
+        self.settings = settings
+        self.sums = FayetSums()
+        self.H: NDArray[np.float64] | None = None
+        self.result: CGResult | None = None
+
+    def reset(self) -> None:
+        """Forget all data and the estimate (e.g. a new payload)."""
+        self.sums = FayetSums()
+        self.H = None
+        self.result = None
+
+    def update(self, Psi: ArrayLike, Gamma: ArrayLike, weights: ArrayLike) -> None:
+        """Add samples (see :meth:`FayetSums.add`), forgetting old data first if configured."""
+        w = np.asarray(weights, dtype=np.float64)
+        if self.settings.half_life > 0 and w.size:
+            # old integrals decay by 2^(-Δ/half_life) over the Δ seconds of new data
+            self.sums = self.sums.scaled(0.5 ** (float(w.sum()) / self.settings.half_life))
+        self.sums.add(Psi, Gamma, w)
+
+    def solve(self) -> CGResult:
+        """Re-solve H by CG, warm-started from the current estimate."""
+        self.result = conjugate_gradient(self.sums, self.H, settings=self.settings.solver)
+        self.H = self.result.H
+        return self.result
+
+    def merge(self, other: Estimator) -> Estimator:
+        """An estimator holding the data of both (its estimate is not solved yet)."""
+        merged = Estimator(self.settings)
+        merged.sums = self.sums.merge(other.sums)
+        merged.H = self.H
+        return merged
+
+    @property
+    def parameters(self) -> InertialParameters | None:
+        """(m, c, I_G) of the current H, or None before a solve or if the mass is not > 0."""
+        if self.H is None or not self.H[3, 3] > 0:
+            return None
+        return InertialParameters.from_pseudo_inertia(self.H)
+
+    @property
+    def residual_rms(self) -> float:
+        """RMS of the six wrench components' residual at the current H [N, N m mixed]."""
+        if self.H is None or self.sums.duration <= 0:
+            return float('nan')
+        # J = 1/4 ∫ ||A - Gamma||^2 = 1/2 ∫ |residual wrench|^2 dt
+        return float(np.sqrt(max(2.0 * self.sums.J(self.H), 0.0) / (6.0 * self.sums.duration)))

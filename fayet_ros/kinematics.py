@@ -19,7 +19,9 @@ Symbols (SI units; stamps are integer nanoseconds at the boundary, seconds insid
   zero mean.
 - wrench at ``t_n``: mean of the piecewise-linear wrench over the half-way window
   ``((t_{n-1}+t_n)/2, (t_n+t_{n+1})/2]`` (averages the faster wrench stream, works for any rate
-  ratio)
+  ratio); Psi is averaged over the same window from its quadratic interpolant, so the box
+  filter is the same on both sides (without it, the box's droop of ``(π f h)^2 / 6`` on the
+  wrench alone biases a payload's inertia by about 0.1 %)
 - ``w_n = (t_{n+1} - t_{n-1}) / 2``: trapezoidal time weight [s]
 - filter: the same causal linear-phase FIR low-pass applied to every entry of Psi and of
   Gamma_B (DESIGN.md section 4). Because ``Psi H - H Psi^T = Gamma`` is linear in
@@ -324,7 +326,7 @@ class Preprocessor:
         self._t0_ns: int | None = None
         # current pose segment: rows of [t, T, R]; rows [0, s) are history
         self._segment = np.zeros((0, _POSE_W))
-        # kinematic samples waiting for wrench coverage: t, a, b, w, T_dd(3), R(9), R_dd(9)
+        # samples waiting for wrench coverage: t, a, b, w, Psi rows 0-2 (12), R (9)
         self._waiting = np.zeros((0, 25))
         self._wrench_t = np.zeros(0)
         self._wrench_v = np.zeros((0, _WRENCH_W))
@@ -438,38 +440,56 @@ class Preprocessor:
         self._wrench_done_until = float(t[-1])
 
     def _append_poses(self, rows: NDArray) -> None:
-        s = self.settings.stencil
+        S = self.settings.stencil + 1  # rows of history (and look-ahead) a sample needs
         seg = np.concatenate([self._segment, rows])
         # split at dropouts: no derivative across an interval longer than max_gap
         gaps = np.flatnonzero(np.diff(seg[:, 0]) > self.settings.max_gap) + 1
         pieces = np.split(seg, gaps)
         for piece in pieces:
-            if piece.shape[0] >= 2 * s + 1:
+            if piece.shape[0] >= 2 * S + 1:
                 self._kinematics(piece)
         last = pieces[-1]
-        if last.shape[0] >= 2 * s + 1:
-            self._segment = last[last.shape[0] - 2 * s :]
-        else:
-            self._segment = last
+        self._segment = last[last.shape[0] - 2 * S :] if last.shape[0] >= 2 * S + 1 else last
 
     def _kinematics(self, seg: NDArray) -> None:
-        """Stencil derivatives at rows s .. len-s-1 of a gap-free piece."""
+        """Psi averaged over each sample's window, at rows S .. len-S-1 of a gap-free piece."""
         s = self.settings.stencil
-        n = seg.shape[0] - 2 * s
+        S = s + 1
+        n = seg.shape[0] - 2 * S
         t = seg[:, 0]
+        # stencil derivatives at rows S-1 .. len-S (one more on each side for the average)
         offs = np.concatenate([np.arange(-s, 0), np.arange(1, s + 1)])
-        idx = np.arange(s, s + n)[:, None] + offs[None]  # (n, 2s)
-        tau = t[idx] - t[s : s + n, None]
-        W = self._weights(tau)
+        d = np.arange(S - 1, S + n + 1)
+        idx = d[:, None] + offs[None]  # (n + 2, 2s)
+        W = self._weights(t[idx] - t[d, None])
         T_dd = np.einsum('nj,njk->nk', W, seg[idx, 1:4])
-        R_dd = np.einsum('nj,njk->nk', W, seg[idx, 4:13])
-        tc = t[s : s + n]
-        t_prev, t_next = t[s - 1 : s - 1 + n], t[s + 1 : s + 1 + n]
-        a = 0.5 * (t_prev + tc)
-        b = 0.5 * (tc + t_next)
-        w = b - a
+        R_dd = np.einsum('nj,njk->nk', W, seg[idx, 4:13]).reshape(-1, 3, 3)
+        R = seg[d, 4:13].reshape(-1, 3, 3)
+        Psi = psi(R, R_dd, T_dd, self.settings.gravity)[:, :3, :].reshape(-1, 12)
+        tc = t[S : S + n]
+        h1, h2 = tc - t[S - 1 : S - 1 + n], t[S + 1 : S + 1 + n] - tc
+        a, b = -0.5 * h1, 0.5 * h2
+        # The wrench is averaged over the window (a, b] around t_n (see _align); average Psi
+        # over the same window, integrating its quadratic interpolant through n-1, n, n+1,
+        # so that both sides of the equation see the same (box) filter. Uniform sampling
+        # gives the weights (1, 22, 1) / 24.
+        x = np.stack([-h1, np.zeros(n), h2], axis=1)
+        V = x[:, None, :] ** np.arange(3)[None, :, None]  # V[k, j] = x_j^k
+        moments = np.stack(
+            [np.ones(n), (b**2 - a**2) / (2 * (b - a)), (b**3 - a**3) / (3 * (b - a))], axis=1
+        )
+        c = np.linalg.solve(V, moments[..., None])[..., 0]  # (n, 3)
+        Psi_box = c[:, 0:1] * Psi[:-2] + c[:, 1:2] * Psi[1:-1] + c[:, 2:3] * Psi[2:]
         rows = np.concatenate(
-            [tc[:, None], a[:, None], b[:, None], w[:, None], T_dd, seg[s : s + n, 4:13], R_dd], 1
+            [
+                tc[:, None],
+                (tc + a)[:, None],
+                (tc + b)[:, None],
+                (b - a)[:, None],
+                Psi_box,
+                seg[S : S + n, 4:13],
+            ],
+            axis=1,
         )
         self._waiting = np.concatenate([self._waiting, rows])
 
@@ -519,9 +539,9 @@ class Preprocessor:
             keep_from = max(int(np.searchsorted(tw, b[-1], 'right')) - 2, 0)
         self._wrench_t, self._wrench_v = tw[keep_from:], vw[keep_from:]
         rows, mean = rows[ok], mean[ok]
-        R = rows[:, 7:16].reshape(-1, 3, 3)
-        R_dd = rows[:, 16:25].reshape(-1, 3, 3)
-        Psi = psi(R, R_dd, rows[:, 4:7], self.settings.gravity)
+        Psi = np.zeros((rows.shape[0], 4, 4))
+        Psi[:, :3, :] = rows[:, 4:16].reshape(-1, 3, 4)
+        R = rows[:, 16:25].reshape(-1, 3, 3)
         sign = self.settings.wrench_sign
         Rw = R if self.settings.wrench_frame == 'world' else None
         Gamma = gamma_body(sign * mean[:, 3:6], sign * mean[:, 0:3], Rw)

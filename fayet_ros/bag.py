@@ -51,7 +51,6 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.reader import DirectoryReader
 from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.rosbag2.storage_mcap import decompress as mcap_decompress
-from rosbags.typesys import Stores, get_typestore
 
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
 WRENCH_TYPE = 'geometry_msgs/msg/WrenchStamped'
@@ -203,7 +202,12 @@ class Chunk:
 
 @lru_cache(maxsize=1)
 def _typestore() -> Any:
-    """The Jazzy typestore (0.1 s to build, so built only when needed)."""
+    """The Jazzy typestore, built only when needed: the fast read path never needs it.
+
+    (Importing rosbags.typesys costs 20 ms and building the store 0.1 s.)
+    """
+    from rosbags.typesys import Stores, get_typestore
+
     return get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -212,12 +216,16 @@ def _one_line(err: BaseException) -> str:
     return text or type(err).__name__
 
 
-def _bag_path(path: str | os.PathLike[str]) -> Path:
-    """Check that path is a rosbag2 directory (or a bare .mcap / .db3 file)."""
+def _as_path(path: str | os.PathLike[str]) -> Path:
     try:
-        bag = Path(os.fspath(path))
+        return Path(os.fspath(path))
     except TypeError:
         raise BagError(f'expected a bag path (str or os.PathLike), got {path!r}') from None
+
+
+def _bag_path(path: str | os.PathLike[str]) -> Path:
+    """Check that path is a rosbag2 directory (or a bare .mcap / .db3 file)."""
+    bag = _as_path(path)
     if not bag.exists():
         raise BagError(f'no such bag: {str(bag)!r} (path does not exist)')
     if bag.is_dir():
@@ -431,7 +439,7 @@ def _u64_at(buf: NDArray[np.uint8], offsets: NDArray[np.int64], shift: int) -> N
 
 
 def _mcap_chunk_messages(
-    st: Any, chunk: Any, channels: dict[int, int], chunk_no: int
+    st: Any, chunk: Any, channels: dict[int, int]
 ) -> tuple[bytes, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """Decompress one MCAP chunk and locate our messages through its message indexes.
 
@@ -476,18 +484,23 @@ def _mcap_chunk_messages(
     chan = np.concatenate(chans) if chans else np.empty(0, np.int64)
     # Message record at off: op 0x05, len u64, channel u16, seq u32, log u64, publish u64, data
     if off.size and (off.min() < 0 or off.max() + 31 > buf.size):
-        raise BagError(f'MCAP message index points outside chunk {chunk_no}')
-    reclen = _u64_at(buf, off, 1)
-    end = off + 9 + reclen
+        raise BagError(
+            f'MCAP message index points outside the chunk at offset {chunk.chunk_start_offset}'
+        )
+    reclen = _u64_at(buf, off, 1)  # >= 2**63 turns negative and fails the checks below
     cid_at = buf[off + 9].astype(np.int64) | (buf[off + 10].astype(np.int64) << 8)
     if off.size and (
         (buf[off] != 0x05).any()
         or (reclen < 22).any()
-        or (end > buf.size).any()
+        or (reclen > buf.size - 9 - off).any()
         or (cid_at != chan).any()
         or (_u64_at(buf, off, 15) != log).any()
     ):
-        raise BagError(f'MCAP message index does not match the records of chunk {chunk_no}')
+        raise BagError(
+            'MCAP message index does not match the records of the chunk at offset '
+            f'{chunk.chunk_start_offset}'
+        )
+    end = off + 9 + reclen
     # rosbags yields only messages inside the chunk's declared time range
     keep = (log >= chunk.message_start_time) & (log <= chunk.message_end_time)
     if not keep.all():
@@ -514,7 +527,7 @@ def _mcap_blocks(storages: list[Any], channel_codes: list[dict[int, int]]) -> It
         held: dict[int, bytes] = {}
         pending = [np.empty(0, np.int64) for _ in range(6)]  # log, chunk, off, end, chan, no
         for no, chunk in enumerate(chunks):
-            records, log, off, end, chan = _mcap_chunk_messages(st, chunk, codes, no)
+            records, log, off, end, chan = _mcap_chunk_messages(st, chunk, codes)
             held[no] = records
             start = np.full(log.size, chunk.chunk_start_offset, np.int64)
             number = np.full(log.size, no, np.int64)
@@ -779,7 +792,7 @@ def write_bag(
     topics = [pose_topic, wrench_topic] + ([inertia_topic] if inertia is not None else [])
     if len(set(topics)) != len(topics):
         raise BagError(f'expected distinct topic names, got {topics}')
-    bag = Path(os.fspath(path))
+    bag = _as_path(path)
     if bag.exists() or bag.is_symlink():
         raise BagError(f'{str(bag)!r} exists already; not overwriting')
 

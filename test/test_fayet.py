@@ -1,0 +1,68 @@
+"""Oracles: the Fayet form against Newton–Euler dynamics written independently."""
+
+from __future__ import annotations
+
+from conftest import GRAVITY, payload_body
+import numpy as np
+
+from fayet_ros import estimator, fayet, simulate
+
+
+def _motion(t):
+    return simulate.SumOfSines.robot_excitation(np.random.default_rng(7)).sample(t)
+
+
+def test_simulator_derivatives_are_exact():
+    t = np.linspace(0.0, 10.0, 501)
+    h = 1e-5
+    m, mp, mm = _motion(t), _motion(t + h), _motion(t - h)
+    # central differences (error ~ h^2 |x'''|) agree with the analytic derivatives
+    np.testing.assert_allclose(
+        m.R @ fayet.skew(m.omega_b), (mp.R - mm.R) / (2 * h), rtol=0, atol=1e-7
+    )
+    np.testing.assert_allclose(m.alpha_b, (mp.omega_b - mm.omega_b) / (2 * h), rtol=0, atol=1e-6)
+    T_dd = (mp.T - 2 * m.T + mm.T) / h**2
+    np.testing.assert_allclose(m.T_dd, T_dd, rtol=0, atol=1e-3)
+
+
+def test_fayet_form_equals_newton_euler():
+    body = payload_body()
+    m = _motion(np.linspace(0.0, 30.0, 3001))
+    force, torque = simulate.inverse_dynamics(body, m, GRAVITY)
+    H = body.pseudo_inertia
+    # body form: Psi H - H Psi^T = Gamma_B
+    A = fayet.fayet_body(H, fayet.psi(m.R, m.R_dd, m.T_dd, GRAVITY))
+    np.testing.assert_allclose(A, fayet.gamma(torque, force), rtol=0, atol=1e-10)
+    # world form, the seed's (2.2): Theta H Omega^T - Omega H Theta^T = Gamma_W
+    Aw = fayet.fayet_world(H, fayet.omega(m.R), fayet.theta(m.R_dd, m.T_dd, GRAVITY))
+    Fw = (m.R @ force[..., None])[..., 0]
+    Mw = (m.R @ torque[..., None])[..., 0]
+    np.testing.assert_allclose(Aw, fayet.gamma(Mw, Fw), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(
+        fayet.gamma_body(Mw, Fw, m.R), fayet.gamma(torque, force), rtol=0, atol=1e-12
+    )
+
+
+def test_regressor_matches_matrix_form():
+    rng = np.random.default_rng(8)
+    Psi = fayet.psi(
+        _motion(np.array([0.3, 1.7])).R, rng.normal(size=(2, 3, 3)), rng.normal(size=(2, 3))
+    )
+    H = payload_body().pseudo_inertia
+    Y = fayet.regressor(Psi)
+    torque, force = fayet.wrench_from_gamma(fayet.fayet_body(H, Psi))
+    np.testing.assert_allclose(Y @ fayet.vech(H), np.concatenate([torque, force], -1), atol=1e-14)
+
+
+def test_exact_samples_recover_H():
+    body = payload_body()
+    t = np.linspace(0.0, 20.0, 2001)
+    m = _motion(t)
+    force, torque = simulate.inverse_dynamics(body, m, GRAVITY)
+    sums = estimator.FayetSums()
+    sums.add(fayet.psi(m.R, m.R_dd, m.T_dd, GRAVITY), fayet.gamma(torque, force),
+             np.full(t.size, t[1] - t[0]))
+    result = estimator.conjugate_gradient(sums)
+    print('H error (exact derivatives):', np.abs(result.H - body.pseudo_inertia).max())
+    np.testing.assert_allclose(result.H, body.pseudo_inertia, rtol=0, atol=1e-9)
+    assert sums.J(result.H) < 1e-18 * sums.c

@@ -54,6 +54,12 @@ __all__ = [
     'constant_force_motion',
     'record',
     'STAMP_ORIGIN_NS',
+    'SEED_FORCE_DIRECTION',
+    'SEED_FORCES',
+    'seed_parallelepiped',
+    'payload_body',
+    'seed_experiment',
+    'payload_experiment',
 ]
 
 # Recordings start at this stamp (2024-01-01T00:00:00Z) so that stamps look like real ones.
@@ -342,4 +348,98 @@ def record(
 
     return Recording(
         stamps(t_pose), positions, quats, stamps(t_wrench), force, torque, wrench_frame, body
+    )
+
+
+# ------------------------------------------------------------------ scenarios
+
+#: Direction (in W) of the seed experiment's constant force at the corner A.
+SEED_FORCE_DIRECTION = np.array([0.6, -0.3, 1.0]) / np.linalg.norm([0.6, -0.3, 1.0])
+#: Magnitudes [N] of the seed's five experiments ("only the magnitude of the force changes").
+SEED_FORCES = (1.0, 2.0, 3.0, 4.0, 5.0)
+
+
+def seed_parallelepiped() -> InertialParameters:
+    """The seed's section 5 body: homogeneous, 0.8 kg, edges 0.4, 0.3, 0.5 m, A at a corner."""
+    from fayet_ros.inertia import box
+
+    return box(0.8, [0.4, 0.3, 0.5], center=[0.2, 0.15, 0.25])
+
+
+def payload_body() -> InertialParameters:
+    """A 2 kg tool on a robot flange: a tilted block (1.5 kg) and an adapter cylinder (0.5 kg);
+    the flange centre is A, z along the tool axis."""
+    from fayet_ros.inertia import box, composite, cylinder
+
+    block = box(
+        1.5,
+        [0.1, 0.08, 0.06],
+        center=[0.01, -0.02, 0.07],
+        rotation=rotation_vector_to_matrix([0.2, 0.3, -0.1]),
+    )
+    return composite(block, cylinder(0.5, 0.04, 0.03, center=[0.0, 0.0, 0.015]))
+
+
+def seed_experiment(
+    force: float,
+    *,
+    duration: float = 1.0,
+    rate: float = 1000.0,
+    gravity: ArrayLike,
+    wrench_frame: str = 'body',
+    noise: Noise = Noise(),
+    rng: np.random.Generator,
+) -> Recording:
+    """One of the seed's experiments: the parallelepiped at rest, then a constant force of
+    ``force`` newtons along :data:`SEED_FORCE_DIRECTION` at A; pose and wrench at ``rate``."""
+    body = seed_parallelepiped()
+    F_w = force * SEED_FORCE_DIRECTION
+    g = np.asarray(gravity, dtype=np.float64)
+
+    def motion_at(t: NDArray[np.float64]) -> MotionSamples:
+        return constant_force_motion(body, F_w, t, gravity=g)
+
+    def wrench_at(m: MotionSamples) -> tuple[NDArray, NDArray]:
+        # the applied force in B; its moment about A, where it acts, is zero
+        return np.swapaxes(m.R, 1, 2) @ F_w, np.zeros((m.t.size, 3))
+
+    return record(
+        body,
+        motion_at,
+        duration=duration,
+        pose_rate=rate,
+        wrench_rate=rate,
+        gravity=g,
+        wrench_frame=wrench_frame,
+        noise=noise,
+        rng=rng,
+        wrench_at=wrench_at,
+    )
+
+
+def payload_experiment(
+    *,
+    duration: float = 30.0,
+    pose_rate: float = 200.0,
+    wrench_rate: float = 1000.0,
+    wrench_offset: float = 0.00037,
+    gravity: ArrayLike,
+    wrench_frame: str = 'body',
+    noise: Noise = Noise(),
+    rng: np.random.Generator,
+    body: InertialParameters | None = None,
+) -> Recording:
+    """A payload on a robot's F/T sensor under :meth:`SumOfSines.robot_excitation`."""
+    motion = SumOfSines.robot_excitation(rng)
+    return record(
+        payload_body() if body is None else body,
+        motion.sample,
+        duration=duration,
+        pose_rate=pose_rate,
+        wrench_rate=wrench_rate,
+        gravity=gravity,
+        wrench_frame=wrench_frame,
+        wrench_offset=wrench_offset,
+        noise=noise,
+        rng=rng,
     )

@@ -130,8 +130,8 @@ class SumOfSines:
         cls,
         rng: np.random.Generator,
         *,
-        position_amplitude: float = 0.12,
-        angle_amplitude: float = 0.5,
+        position_amplitude: float = 0.15,
+        angle_amplitude: float = 1.0,
         base_frequency: float = 0.1,
         harmonics: int = 4,
     ) -> SumOfSines:

@@ -119,8 +119,9 @@ def test_jitter_dropout_and_slow_wrench():
     err = errors(est, payload_body())
     print('jitter + dropout + 150 Hz wrench:', err)
     # a 150 Hz wrench is linearly interpolated between samples 6.7 ms apart: an error of
-    # h^2 w^2 / 8 ≈ 1e-3 of the signal at the top excitation frequency (2.6 Hz)
-    assert err['mass'] < 2e-4 and err['com'] < 1e-4 and err['inertia'] < 5e-3
+    # h^2 w^2 / 8 ≈ 1.5e-3 of the signal at the top excitation frequency (2.6 Hz); the
+    # 1 kHz bags have 1/44 of it
+    assert err['mass'] < 5e-4 and err['com'] < 1e-4 and err['inertia'] < 5e-3
 
 
 def test_bad_samples_are_counted_and_dropped(clean_recording):

@@ -76,6 +76,23 @@ def _pick_topic(topics: list[bag.TopicInfo], msgtype: str, given: str | None, wh
     return candidates[0]
 
 
+def _check_frames(pose_frame: str, wrench_frame_id: str, wrench_frame: str) -> None:
+    # the wrench's header frame_id says which axes it is in; a mismatch with the chosen
+    # convention is the most common way to get a wrong estimate, so say it
+    if wrench_frame == 'body' and wrench_frame_id and wrench_frame_id == pose_frame:
+        sys.stderr.write(
+            f'warning: the wrench is stamped in {wrench_frame_id!r}, the pose\'s parent frame; '
+            'if it is expressed in world axes, use --wrench-frame world\n'
+        )
+    elif wrench_frame == 'world' and wrench_frame_id and pose_frame and (
+        wrench_frame_id != pose_frame
+    ):
+        sys.stderr.write(
+            f'warning: --wrench-frame world, but the wrench is stamped in {wrench_frame_id!r} '
+            f'and the pose in {pose_frame!r}\n'
+        )
+
+
 def identify_bag(
     path: str,
     *,
@@ -108,8 +125,12 @@ def identify_bag(
             if est.parameters is not None:
                 history.append((est.sums.duration, est.parameters))
 
+    frames_checked = False
     for chunk in bag.iter_chunks(path, pose_topic=pose_topic, wrench_topic=wrench_topic):
         p, w = chunk.pose, chunk.wrench
+        if not frames_checked and len(p) and len(w):
+            frames_checked = True
+            _check_frames(p.frame_id, w.frame_id, preprocess.wrench_frame)
         pre.push_poses(p.stamps, p.positions, p.quaternions)
         pre.push_wrenches(w.stamps, w.forces, w.torques)
         feed(pre.step())

@@ -52,3 +52,29 @@ def errors(est: inertia.InertialParameters, truth: inertia.InertialParameters) -
             np.linalg.norm(est.inertia - truth.inertia) / np.linalg.norm(truth.inertia)
         ),
     }
+
+
+REPO = __import__('pathlib').Path(__file__).resolve().parents[1]
+BAGS = REPO / 'bags'
+
+
+def run_cli(name: str, *args: str, timeout: float = 120.0):
+    """Run a console script as a user would (the installed entry point when there is one)."""
+    import shutil
+    import subprocess
+    import sys
+
+    script = shutil.which(name, path=str(__import__('pathlib').Path(sys.executable).parent))
+    entry = {
+        'fayet_identify': 'fayet_ros.cli:identify_main',
+        'fayet_simulate': 'fayet_ros.cli:simulate_main',
+        'fayet_play': 'fayet_ros.play:main',
+        'fayet_node': 'fayet_ros.node:main',
+    }[name]
+    if script:
+        cmd = [script, *args]
+    else:
+        module, func = entry.split(':')
+        cmd = [sys.executable, '-c',
+               f'import sys; from {module} import {func}; sys.exit({func}(sys.argv[1:]))', *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=REPO)

@@ -1,0 +1,64 @@
+"""Regenerate the bundled recordings in bags/ (deterministic: fixed seeds, no wall clock).
+
+Usage: python scripts/make_bags.py [OUT_DIR]   (default: bags)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import shutil
+import sys
+
+import numpy as np
+
+from fayet_ros import simulate
+from fayet_ros.cli import recording_to_bag
+
+GRAVITY = (0.0, 0.0, -9.81)
+#: the noise of the issue: pose 0.1 mm / 1 mrad at 200 Hz, wrench 0.2 N / 0.01 N m at 1 kHz
+NOISY = simulate.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
+
+
+def bags() -> dict[str, tuple[callable, str]]:
+    out = {}
+    for force in simulate.SEED_FORCES:
+        out[f'seed_{force:g}N'] = (
+            lambda force=force: simulate.seed_experiment(
+                force, gravity=GRAVITY, rng=np.random.default_rng(0)
+            ),
+            'mcap',
+        )
+    out['payload_clean'] = (
+        lambda: simulate.payload_experiment(gravity=GRAVITY, rng=np.random.default_rng(1)),
+        'mcap',
+    )
+    out['payload_noisy'] = (
+        lambda: simulate.payload_experiment(
+            gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(1)
+        ),
+        'mcap',
+    )
+    out['payload_world_noisy'] = (
+        lambda: simulate.payload_experiment(
+            gravity=GRAVITY, noise=NOISY, wrench_frame='world', rng=np.random.default_rng(2)
+        ),
+        'sqlite3',
+    )
+    return out
+
+
+def main(argv: list[str]) -> int:
+    out_dir = Path(argv[1] if len(argv) > 1 else 'bags')
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name, (make, storage) in bags().items():
+        path = out_dir / name
+        if path.exists():
+            shutil.rmtree(path)
+        recording_to_bag(make(), str(path), storage=storage)
+        size = sum(f.stat().st_size for f in path.iterdir())
+        print(f'{path}: {size / 1e6:.2f} MB ({storage})')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv))

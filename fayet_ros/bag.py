@@ -615,8 +615,10 @@ class _ChunkIterator(Iterator[Chunk]):
         wrench_topic: str,
         chunk_size: int,
         fast: bool,
+        owns_reader: bool = True,
     ) -> None:
         self._reader: Reader | None = reader
+        self._owns_reader = owns_reader
         self._gen = self._run(reader, bag, pose_topic, wrench_topic, chunk_size, fast)
 
     def _run(
@@ -656,8 +658,9 @@ class _ChunkIterator(Iterator[Chunk]):
         reader, self._reader = self._reader, None
         if reader is not None:
             self._gen.close()
-            with suppress(Exception):
-                reader.close()
+            if self._owns_reader:
+                with suppress(Exception):
+                    reader.close()
 
     def __del__(self) -> None:
         self.close()
@@ -679,16 +682,20 @@ def iter_chunks(
     return _iter_chunks(path, pose_topic, wrench_topic, chunk_size, fast=True)
 
 
-def _iter_chunks(
-    path: str | os.PathLike[str], pose_topic: str, wrench_topic: str, chunk_size: int, fast: bool
-) -> Iterator[Chunk]:
-    """iter_chunks; fast=False reads through rosbags' own message iteration (reference)."""
+def _check_chunk_args(pose_topic: str, wrench_topic: str, chunk_size: int) -> None:
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)):
         raise BagError(f'expected chunk_size as a positive int, got {chunk_size!r}')
     if chunk_size < 1:
         raise BagError(f'expected chunk_size >= 1, got {chunk_size}')
     if pose_topic == wrench_topic:
         raise BagError(f'expected two different topics, got {pose_topic!r} twice')
+
+
+def _iter_chunks(
+    path: str | os.PathLike[str], pose_topic: str, wrench_topic: str, chunk_size: int, fast: bool
+) -> Iterator[Chunk]:
+    """iter_chunks; fast=False reads through rosbags' own message iteration (reference)."""
+    _check_chunk_args(pose_topic, wrench_topic, chunk_size)
     bag = _bag_path(path)
     reader = _open(bag)
     try:
@@ -704,35 +711,93 @@ def _iter_chunks(
 def read_inertia(
     path: str | os.PathLike[str], *, topic: str = '/ground_truth/inertia'
 ) -> InertiaRecord | None:
-    """The last InertiaStamped message on topic; None if the bag has no such topic."""
+    """The first InertiaStamped message on topic; None if the bag has no such topic.
+
+    (The first, not the last: reading stops there, which saves a pass over the bag.)
+    """
     bag = _bag_path(path)
     with _open_reader(bag) as reader:
-        if not any(c.topic == topic for c in reader.connections):
-            return None
-        conns = _connections(reader, bag, topic, INERTIA_TYPE)
-        raw = None
-        try:
-            messages = reader.messages(connections=conns)
-        except Exception as err:
-            raise _read_failed(bag, err) from err
-        for _, _, data in _guarded(messages, bag):
-            raw = data
+        return _read_inertia(reader, bag, topic)
+
+
+def _read_inertia(reader: Reader, bag: Path, topic: str) -> InertiaRecord | None:
+    if not any(c.topic == topic for c in reader.connections):
+        return None
+    conns = _connections(reader, bag, topic, INERTIA_TYPE)
+    raw = None
+    try:
+        messages = reader.messages(connections=conns)
+    except Exception as err:
+        raise _read_failed(bag, err) from err
+    for _, _, data in _guarded(messages, bag):
+        raw = data
+        break  # the first one: ground truth is written once, at the start
     if raw is None:
         return None
-    try:
-        msg = _typestore().deserialize_cdr(raw, INERTIA_TYPE)
-    except Exception as err:
-        raise BagError(
-            f'last message on topic {topic!r} is not a valid {INERTIA_TYPE}: {_one_line(err)}'
-        ) from err
-    m = msg.inertia
+    # the vectorised decoder avoids building the typestore (0.2 s) for one message
+    stamps, values, frame_id = _decode_stamped([raw], 10, INERTIA_TYPE, _inertia_floats, topic)
+    m, cx, cy, cz, ixx, ixy, ixz, iyy, iyz, izz = values[0].tolist()
     return InertiaRecord(
-        stamp=msg.header.stamp.sec * _NS + msg.header.stamp.nanosec,
-        frame_id=msg.header.frame_id,
-        mass=m.m,
-        com=np.array([m.com.x, m.com.y, m.com.z]),
-        inertia=np.array([[m.ixx, m.ixy, m.ixz], [m.ixy, m.iyy, m.iyz], [m.ixz, m.iyz, m.izz]]),
+        stamp=int(stamps[0]),
+        frame_id=frame_id,
+        mass=m,
+        com=np.array([cx, cy, cz]),
+        inertia=np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]),
     )
+
+
+class Bag:
+    """One opened bag for several reads (opening parses metadata.yaml: about 35 ms a time).
+
+    ``with Bag(path) as b: b.topics; b.iter_chunks(...); b.read_inertia()``.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = _bag_path(path)
+        self._reader: Reader | None = _open(self.path)
+
+    def _open_reader(self) -> Reader:
+        if self._reader is None:
+            raise BagError(f'bag {str(self.path)!r} is closed')
+        return self._reader
+
+    @property
+    def topics(self) -> list[TopicInfo]:
+        """Topics in the bag, sorted by name."""
+        return _topics(self._open_reader())
+
+    def iter_chunks(
+        self, *, pose_topic: str, wrench_topic: str, chunk_size: int = 20000
+    ) -> Iterator[Chunk]:
+        """As :func:`iter_chunks`, on this open bag."""
+        reader = self._open_reader()
+        _check_chunk_args(pose_topic, wrench_topic, chunk_size)
+        _connections(reader, self.path, pose_topic, POSE_TYPE)
+        _connections(reader, self.path, wrench_topic, WRENCH_TYPE)
+        return _ChunkIterator(
+            reader, self.path, pose_topic, wrench_topic, int(chunk_size), True, owns_reader=False
+        )
+
+    def read_inertia(self, *, topic: str = '/ground_truth/inertia') -> InertiaRecord | None:
+        """As :func:`read_inertia`, on this open bag."""
+        return _read_inertia(self._open_reader(), self.path, topic)
+
+    def close(self) -> None:
+        reader, self._reader = self._reader, None
+        if reader is not None:
+            with suppress(Exception):
+                reader.close()
+
+    def __enter__(self) -> Bag:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _inertia_floats(msg: Any) -> list[float]:
+    m = msg.inertia
+    return [m.m, m.com.x, m.com.y, m.com.z, m.ixx, m.ixy, m.ixz, m.iyy, m.iyz, m.izz]
 
 
 def _inertia_cdr(inertia: InertiaRecord) -> bytes:

@@ -54,6 +54,7 @@ class Identification:
     wrench_topic: str
     history: list[tuple[float, InertialParameters]] = field(default_factory=list)
     messages: tuple[int, int] = (0, 0)
+    truth: InertialParameters | None = None  # from /ground_truth/inertia, if the bag has it
 
 
 def _pick_topic(topics: list[bag.TopicInfo], msgtype: str, given: str | None, what: str) -> str:
@@ -81,7 +82,7 @@ def _check_frames(pose_frame: str, wrench_frame_id: str, wrench_frame: str) -> N
     # convention is the most common way to get a wrong estimate, so say it
     if wrench_frame == 'body' and wrench_frame_id and wrench_frame_id == pose_frame:
         sys.stderr.write(
-            f'warning: the wrench is stamped in {wrench_frame_id!r}, the pose\'s parent frame; '
+            f"warning: the wrench is stamped in {wrench_frame_id!r}, the pose's parent frame; "
             'if it is expressed in world axes, use --wrench-frame world\n'
         )
     elif wrench_frame == 'world' and wrench_frame_id and pose_frame and (
@@ -105,7 +106,22 @@ def identify_bag(
 ) -> Identification:
     """Stream a bag through the preprocessor and the estimator, re-solving every ``window``
     seconds of data (as the node does) and once at the end."""
-    topics = bag.list_topics(path)
+    with bag.Bag(path) as opened:
+        return _identify_open_bag(
+            opened, pose_topic, wrench_topic, preprocess, estimator, window, progress
+        )
+
+
+def _identify_open_bag(
+    opened: bag.Bag,
+    pose_topic: str | None,
+    wrench_topic: str | None,
+    preprocess: PreprocessSettings,
+    estimator: EstimatorSettings,
+    window: float,
+    progress: bool,
+) -> Identification:
+    topics = opened.topics
     pose_topic = _pick_topic(topics, POSE_TYPE, pose_topic, 'pose')
     wrench_topic = _pick_topic(topics, WRENCH_TYPE, wrench_topic, 'wrench')
     total = sum(t.count for t in topics if t.name in (pose_topic, wrench_topic))
@@ -126,7 +142,7 @@ def identify_bag(
                 history.append((est.sums.duration, est.parameters))
 
     frames_checked = False
-    for chunk in bag.iter_chunks(path, pose_topic=pose_topic, wrench_topic=wrench_topic):
+    for chunk in opened.iter_chunks(pose_topic=pose_topic, wrench_topic=wrench_topic):
         p, w = chunk.pose, chunk.wrench
         if not frames_checked and len(p) and len(w):
             frames_checked = True
@@ -157,6 +173,7 @@ def identify_bag(
         wrench_topic=wrench_topic,
         history=history,
         messages=pre.received,
+        truth=_truth(opened),
     )
 
 
@@ -170,8 +187,8 @@ def _errors(est: InertialParameters, truth: InertialParameters) -> dict[str, flo
     }
 
 
-def _truth(path: str) -> InertialParameters | None:
-    rec = bag.read_inertia(path, topic=TRUTH_TOPIC)
+def _truth(opened: bag.Bag) -> InertialParameters | None:
+    rec = opened.read_inertia(topic=TRUTH_TOPIC)
     if rec is None:
         return None
     return InertialParameters(rec.mass, rec.com, rec.inertia)
@@ -354,7 +371,7 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
                 'messages, none aligned (rejected: '
                 + (', '.join(f'{k} {v}' for k, v in res.rejected.items()) or 'none') + ')'
             )
-        truth = _truth(args.bag)
+        truth = res.truth
         if args.plot:
             _plot(res, truth, args.plot)
         if args.json:

@@ -80,17 +80,19 @@ class FayetSums:
             )
         if n == 0:
             return
-        wPsi = Psi * w[:, None, None]
+        # Rows (n, k) stacked: Σ_n Σ_k X[n, k, i] Y[n, k, j] is one (4n, 4)^T (4n, 4) product
+        wPsi = (Psi * w[:, None, None]).reshape(4 * n, 4)
+        rows, G = Psi.reshape(4 * n, 4), Gamma.reshape(4 * n, 4)
         # P += ∫ Psi^T Psi dt
-        self.P += np.einsum('nki,nkj->ij', wPsi, Psi)
-        flat = Psi.reshape(n, 16)
-        # Q += ∫ vec(Psi) vec(Psi)^T dt
-        self.Q += wPsi.reshape(n, 16).T @ flat
-        # B += 1/2 ∫ (Psi^T Gamma - Gamma Psi) dt
-        X = np.einsum('nki,nkj->ij', wPsi, Gamma)
+        self.P += wPsi.T @ rows
+        # Q += ∫ vec(Psi) vec(Psi)^T dt  (einsum, not BLAS: a threaded OpenBLAS gemm of this
+        # shape costs 0.2 s on a 2-core machine, einsum 1 ms)
+        self.Q += np.einsum('ni,nj->ij', wPsi.reshape(n, 16), Psi.reshape(n, 16))
+        # B += 1/2 ∫ (Psi^T Gamma - Gamma Psi) dt = sym(∫ Psi^T Gamma dt), Gamma antisymmetric
+        X = wPsi.T @ G
         self.B += 0.5 * (X + X.T)
         # c += 1/4 ∫ ||Gamma||^2 dt
-        self.c += 0.25 * float(np.einsum('n,nij,nij->', w, Gamma, Gamma))
+        self.c += 0.25 * float(w @ np.square(G).reshape(n, 16).sum(axis=1))
         self.duration += float(w.sum())
         self.count += n
 

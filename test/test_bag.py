@@ -189,7 +189,7 @@ def test_inertia_is_written_first_at_the_earliest_log_time(tmp_path: Path, stora
     assert first[1] == min(pose.stamps[0], wrench.stamps[0])
 
 
-def test_read_inertia_returns_the_last_message_and_none_without_topic(tmp_path: Path) -> None:
+def test_read_inertia_returns_the_first_message_and_none_without_topic(tmp_path: Path) -> None:
     out = tmp_path / 'b'
     with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         conn = writer.add_connection(
@@ -211,7 +211,7 @@ def test_read_inertia_returns_the_last_message_and_none_without_topic(tmp_path: 
             )
             writer.write(conn, T0 + k, TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
     got = read_inertia(out, topic='/mass')
-    assert got is not None and got.mass == 3.0 and got.stamp == T0 + 2
+    assert got is not None and got.mass == 1.0 and got.stamp == T0
     np.testing.assert_array_equal(got.inertia, [[1.0, 0.1, 0.2], [0.1, 2.0, 0.3], [0.2, 0.3, 3.0]])
     assert read_inertia(out) is None  # '/ground_truth/inertia' is absent
 

@@ -74,7 +74,7 @@ def _two_pose_topics(path):
     recording_to_bag(rec, str(path / 'a'))
     # a bag with a second PoseStamped topic (e.g. a target pose beside the measured one)
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-    from rosbags.typesys import get_typestore, Stores
+    from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
     with Reader(path / 'a') as reader, Writer(path / 'b', version=9,
@@ -99,7 +99,7 @@ def _no_wrench(path):
                   wrench=bag.WrenchArrays.empty('body'))
     # write_bag writes a wrench connection with no messages; drop it by rewriting
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-    from rosbags.typesys import get_typestore, Stores
+    from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
     with Reader(path / 'nw') as reader, Writer(path / 'nw2', version=9,

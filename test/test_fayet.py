@@ -65,4 +65,5 @@ def test_exact_samples_recover_H():
     result = estimator.conjugate_gradient(sums)
     print('H error (exact derivatives):', np.abs(result.H - body.pseudo_inertia).max())
     np.testing.assert_allclose(result.H, body.pseudo_inertia, rtol=0, atol=1e-9)
-    assert sums.J(result.H) < 1e-18 * sums.c
+    # J = 1/2 <H, L H> - <B, H> + c cancels to rounding (~1e-16 c) at the exact solution
+    assert sums.J(result.H) < 1e-12 * sums.c

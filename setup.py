@@ -18,7 +18,6 @@ setup(
                 '(Fayet global inertia tensor, conjugate gradients).',
     license='Apache-2.0',
     python_requires='>=3.10',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'fayet_identify = fayet_ros.cli:identify_main',

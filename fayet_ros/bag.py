@@ -725,13 +725,15 @@ def _read_inertia(reader: Reader, bag: Path, topic: str) -> InertiaRecord | None
         return None
     conns = _connections(reader, bag, topic, INERTIA_TYPE)
     raw = None
-    try:
-        messages = reader.messages(connections=conns)
-    except Exception as err:
-        raise _read_failed(bag, err) from err
-    for _, _, data in _guarded(messages, bag):
-        raw = data
-        break  # the first one: ground truth is written once, at the start
+    # the block reader, not reader.messages(): rosbags' merge primes every mcap chunk and
+    # scans each whole for a matching message (80 ms on a 30 s bag)
+    blocks = _blocks(reader, bag, conns, {topic: 0})
+    for _, datas in blocks:
+        if datas:
+            raw = datas[0]
+            break  # the first one: ground truth is written once, at the start
+    with suppress(Exception):
+        blocks.close()
     if raw is None:
         return None
     # the vectorised decoder avoids building the typestore (0.2 s) for one message

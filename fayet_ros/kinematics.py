@@ -174,6 +174,13 @@ class PreprocessSettings:
     - ``max_gap``: a pose or wrench interval longer than this [s] is a dropout: no derivative
       or wrench average across it
     - ``latency``: how long [s] a sample is held to let late messages fall into order
+    - ``jump``: a stream whose stamps step back by more than this [s] (and stay back: a
+      looped bag, a restarted simulation clock) starts over: what came before is processed
+      and flushed, and alignment restarts on the new stamps; the sums are kept. A lone old
+      stamp is rejected as out of order instead.
+    - ``spike_gate``: a wrench sample further than this many robust standard deviations from
+      the median of its 11 neighbours (in any component) is rejected as a spike; 0 = off.
+      The gate never goes below 10 % of the component's spread, so clean data pass.
     """
 
     wrench_frame: str = 'body'
@@ -183,6 +190,8 @@ class PreprocessSettings:
     stencil: int = 3
     max_gap: float = 0.05
     latency: float = 0.0
+    jump: float = 1.0
+    spike_gate: float = 8.0
 
     def __post_init__(self) -> None:
         if self.wrench_frame not in ('body', 'world'):
@@ -203,6 +212,12 @@ class PreprocessSettings:
             raise ValueError(
                 f'Expected max_gap > 0 and latency >= 0 s, got {self.max_gap}, {self.latency}.'
             )
+        if not (self.jump > self.latency and np.isfinite(self.jump)):
+            raise ValueError(
+                f'Expected jump > latency ({self.latency} s), got {self.jump} s.'
+            )
+        if not (self.spike_gate == 0 or self.spike_gate >= 3):
+            raise ValueError(f'Expected spike_gate 0 (off) or >= 3, got {self.spike_gate}.')
 
 
 @dataclass(frozen=True)
@@ -271,6 +286,73 @@ class _ReorderBuffer:
     def __len__(self) -> int:
         return int(self._stamps.size)
 
+    def reset(self) -> None:
+        """Forget held samples and the release frontier (a stream that starts over)."""
+        self._stamps = self._stamps[:0]
+        self._values = self._values[:0]
+        self._released_until = None
+
+
+class _SpikeGate:
+    """Streaming Hampel filter on (n, channels) wrench samples: rejects samples far from the
+    median of their neighbours. Holds ``half`` samples of look-ahead and of history.
+
+    The robust scale is 1.4826 × the median absolute deviation from the neighbours' median,
+    per channel, blended over batches. (Written out: scipy has no streaming Hampel filter.)
+    """
+
+    def __init__(self, gate: float, channels: int, half: int = 3) -> None:
+        self.gate = gate
+        self.half = half
+        self._t = np.zeros(0)
+        self._v = np.zeros((0, channels))
+        self._ready = 0  # samples of _t/_v already judged (the history part)
+        self._scale: NDArray | None = None  # robust σ of the deviations, per channel
+        self._spread: NDArray | None = None  # robust spread of the signal, per channel
+
+    def __call__(self, t: NDArray, v: NDArray, flush: bool) -> tuple[NDArray, NDArray, int]:
+        """Judged samples (t, v) that passed, and how many were rejected."""
+        if self.gate == 0:
+            return t, v, 0
+        self._t = np.concatenate([self._t, t])
+        self._v = np.concatenate([self._v, v])
+        k = self.half
+        n = self._t.size
+        end = n if flush else n - k  # judge samples with a full look-ahead
+        start = self._ready
+        if end <= start:
+            return t[:0], v[:0], 0
+        lo = max(start - k, 0)
+        hi = min(end + k, n)
+        x = self._v[lo:hi]
+        pad = ((start - lo < k) * (k - (start - lo)), (hi - end < k) * (k - (hi - end)))
+        xp = np.pad(x, ((pad[0], pad[1]), (0, 0)), mode='edge')
+        windows = np.lib.stride_tricks.sliding_window_view(xp, 2 * k + 1, axis=0)
+        # median of the 2k neighbours, without the sample itself (which would pull it and
+        # shrink the deviation of exactly the samples to judge)
+        med = np.median(np.delete(windows, k, axis=-1), axis=-1)  # (len(xp) - 2k, ch)
+        centre = self._v[start:end]
+        med = med[start - lo - (k - pad[0]) :][: end - start]
+        dev = np.abs(centre - med)
+        if end - start >= 50 or self._scale is None:
+            scale = 1.4826 * np.median(dev, axis=0)
+            spread = 1.4826 * np.median(np.abs(centre - np.median(centre, axis=0)), axis=0)
+            # the first estimate is used as is, later ones are blended in
+            self._scale = scale if self._scale is None else 0.8 * self._scale + 0.2 * scale
+            self._spread = spread if self._spread is None else 0.8 * self._spread + 0.2 * spread
+        threshold = np.maximum(self.gate * self._scale, 0.1 * self._spread + 1e-12)
+        bad = (dev > threshold).any(axis=1)
+        out_t, out_v = self._t[start:end][~bad], centre[~bad]
+        keep = max(end - k, 0)
+        self._t, self._v = self._t[keep:], self._v[keep:]
+        self._ready = end - keep
+        if flush:
+            self._t, self._v, self._ready = self._t[:0], self._v[:0], 0
+        return out_t, out_v, int(bad.sum())
+
+    def reset(self) -> None:
+        self._t, self._v, self._ready = self._t[:0], self._v[:0], 0
+
 
 class _FIR:
     """Causal FIR on (n, channels) blocks with carried state (zero initial state)."""
@@ -320,21 +402,36 @@ class Preprocessor:
     def __init__(self, settings: PreprocessSettings = PreprocessSettings()) -> None:
         self.settings = settings
         self._counts = _Counts()
+        self.events: Counter = Counter()
         latency_ns = int(round(settings.latency * 1e9))
+        self._jump_ns = int(round(settings.jump * 1e9))
         self._pose_in = _ReorderBuffer(7, latency_ns, self._counts.rejected, 'pose')
         self._wrench_in = _ReorderBuffer(_WRENCH_W, latency_ns, self._counts.rejected, 'wrench')
+        self._gate = _SpikeGate(settings.spike_gate, _WRENCH_W)
         self._t0_ns: int | None = None
-        # current pose segment: rows of [t, T, R]; rows [0, s) are history
+        self._fir: _FIR | None = None
+        self._rate: float | None = None
+        self._pending_for_design: list[tuple[NDArray, ...]] = []
+        self._flushed: list[Samples] = []  # output of streams that started over
+        # epochs: a stream that steps back in time starts a new epoch for both streams
+        self._epoch = 0
+        self._stream_epoch = {'pose': 0, 'wrench': 0}
+        self._newest: dict[str, int | None] = {'pose': None, 'wrench': None}
+        self._reset_stream()
+
+    def _reset_stream(self) -> None:
+        self._pose_in.reset()
+        self._wrench_in.reset()
+        self._gate.reset()
+        # current pose segment: rows of [t, T, R]; rows [0, S) are history
         self._segment = np.zeros((0, _POSE_W))
         # samples waiting for wrench coverage: t, a, b, w, Psi rows 0-2 (12), R (9)
         self._waiting = np.zeros((0, 25))
         self._wrench_t = np.zeros(0)
         self._wrench_v = np.zeros((0, _WRENCH_W))
         self._wrench_done_until = -np.inf  # wrench released up to this time [s]
-        self._fir: _FIR | None = None
-        self._rate: float | None = None
-        self._pending_for_design: list[tuple[NDArray, NDArray]] = []
-        self._uniform_weights: dict[int, NDArray] = {}
+        if self._fir is not None:
+            self._fir = _FIR(self._fir.taps, 18)
 
     # ------------------------------------------------------------------ input
     @property
@@ -375,8 +472,9 @@ class Preprocessor:
         bad = norm < 1e-6
         rej['pose_zero_quaternion'] += int((bad & ok).sum())
         ok &= ~bad
+        self.events['pose_quaternion_normalised'] += int((np.abs(norm[ok] - 1.0) > 1e-6).sum())
         q = quaternions[ok] / norm[ok, None]
-        self._pose_in.push(stamps[ok], np.concatenate([positions[ok], q], 1))
+        self._admit('pose', stamps[ok], np.concatenate([positions[ok], q], 1))
 
     def push_wrenches(self, stamps: ArrayLike, forces: ArrayLike, torques: ArrayLike) -> None:
         """Wrench samples: stamps (n,) int ns, forces (n, 3) [N], torques (n, 3) [N m] about A."""
@@ -397,7 +495,56 @@ class Preprocessor:
         bad = ~(np.isfinite(forces).all(1) & np.isfinite(torques).all(1))
         rej['wrench_nonfinite'] += int((bad & ok).sum())
         ok &= ~bad
-        self._wrench_in.push(stamps[ok], np.concatenate([forces[ok], torques[ok]], 1))
+        self._admit('wrench', stamps[ok], np.concatenate([forces[ok], torques[ok]], 1))
+
+    def _admit(self, name: str, stamps: NDArray[np.int64], values: NDArray) -> None:
+        """Into the reorder buffer, splitting at a jump back in time (see ``jump``)."""
+        buffer = self._pose_in if name == 'pose' else self._wrench_in
+        i, n = 0, stamps.size
+        while i < n:
+            newest = self._newest[name]
+            if self._stream_epoch[name] < self._epoch:
+                # the other stream started over: drop this one's tail of the old stream
+                old = 0
+                if newest is not None:
+                    tail = stamps[i:] >= newest - self._jump_ns
+                    old = int(np.argmin(tail)) if not tail.all() else tail.size
+                self._counts.rejected[f'{name}_before_restart'] += old
+                i += old
+                if i < n:
+                    self._stream_epoch[name] = self._epoch
+                    self._newest[name] = None
+                continue
+            seg = stamps[i:]
+            ahead = np.maximum.accumulate(seg) if newest is None else np.maximum.accumulate(
+                np.maximum(seg, newest)
+            )
+            prev = np.concatenate([[ahead[0] if newest is None else newest], ahead[:-1]])
+            back = seg < prev - self._jump_ns
+            # a jump is a step back that the next samples confirm (not a lone old stamp)
+            j = -1
+            for cand in np.flatnonzero(back[: seg.size]):
+                run = back[cand : cand + 10]
+                if run.all() and (run.size == 10 or cand + run.size == seg.size):
+                    j = int(cand)
+                    break
+            if j < 0:
+                buffer.push(seg, values[i:])
+                self._newest[name] = int(ahead[-1])
+                return
+            if j:
+                buffer.push(seg[:j], values[i : i + j])
+            self._start_over()
+            self._stream_epoch[name] = self._epoch
+            self._newest[name] = None
+            i += j
+
+    def _start_over(self) -> None:
+        """A stream stepped back in time: flush what came before, restart the alignment."""
+        self._flushed.append(self._run(flush=True))
+        self.events['time_jump_back'] += 1
+        self._epoch += 1
+        self._reset_stream()
 
     # ------------------------------------------------------------------ processing
     def _seconds(self, stamps: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -408,11 +555,22 @@ class Preprocessor:
 
     def step(self) -> Samples:
         """Process what is ready; returns the new filtered samples (possibly none)."""
-        return self._run(flush=False)
+        return self._with_flushed(self._run(flush=False))
 
     def finish(self) -> Samples:
         """End of the streams: process and flush everything, including the filter's tail."""
-        return self._run(flush=True)
+        return self._with_flushed(self._run(flush=True))
+
+    def _with_flushed(self, out: Samples) -> Samples:
+        if not self._flushed:
+            return out
+        parts, self._flushed = [*self._flushed, out], []
+        return Samples(
+            np.concatenate([p.Psi for p in parts]),
+            np.concatenate([p.Gamma for p in parts]),
+            np.concatenate([p.weights for p in parts]),
+            np.concatenate([p.stamps for p in parts]),
+        )
 
     def _run(self, flush: bool) -> Samples:
         w_stamps, w_values = self._wrench_in.release(flush)
@@ -422,8 +580,11 @@ class Preprocessor:
             if not first:
                 return Samples.empty()
             self._t0_ns = int(min(first))
-        if w_stamps.size:
-            self._append_wrench(self._seconds(w_stamps), w_values)
+        if w_stamps.size or flush:
+            t_w, v_w, spikes = self._gate(self._seconds(w_stamps), w_values, flush)
+            self._counts.rejected['wrench_spike'] += spikes
+            if t_w.size:
+                self._append_wrench(t_w, v_w)
         if p_stamps.size:
             t = self._seconds(p_stamps)
             R = _rotations(p_values[:, 3:7])

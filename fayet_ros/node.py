@@ -1,0 +1,813 @@
+"""``fayet_node``: live identification of a payload's inertia from pose and wrench topics.
+
+The node is a thin rclpy adapter around the ROS-free core: its subscription callbacks only
+store the serialized messages; every ``window`` seconds of data (header-stamp time) it turns
+them into arrays, pushes them into one :class:`fayet_ros.kinematics.Preprocessor`, adds the
+filtered samples to one :class:`fayet_ros.estimator.Estimator`, re-solves H by warm-started
+conjugate gradients and publishes the estimate.
+
+Words used at this edge (the core's symbols are defined in its modules):
+
+- ``pose`` (topic, geometry_msgs/PoseStamped): pose of the body frame B in the world W
+- ``wrench`` (topic, geometry_msgs/WrenchStamped): wrench applied to the body, about the
+  origin of B, in B or W axes (parameter ``wrench_frame``); see DESIGN.md section 1
+- ``inertia`` (topic, geometry_msgs/InertiaStamped): the estimate, mass [kg], centre of mass
+  [m] in B and inertia tensor about the centre of mass in B axes [kg m^2]
+- ``~/pseudo_inertia`` (std_msgs/Float64MultiArray): the Fayet matrix H, 4x4 row-major
+- ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): one status ``fayet_node: identification``
+- ``~/reset`` (std_srvs/Trigger): forget all data and the estimate (a new payload)
+- window: seconds of data between two estimates, measured on the header stamps, so that a
+  bag replayed at any rate gives the same windows
+- data duration: seconds of data in the running sums (the estimator's time weights)
+- latency: how long in data time a message is held so that late ones fall into order
+- idle flush: when no message has arrived for ``flush_after`` seconds (wall time), the end
+  of the stream is processed to the last sample (the core's ``finish``) and the next data
+  start a new stream; messages stamped before the flushed end are then rejected as late
+
+QoS: both inputs are best-effort (which matches best-effort and reliable publishers), keep
+last ``queue_depth`` messages. rclpy's executor rebuilds its wait set for every message it
+dispatches (about 0.2-0.3 ms, so about 4000 messages/s at most); each callback therefore takes
+every message already queued on its subscription (``take_message``), which keeps 1 kHz and
+faster streams lossless at a fraction of a core.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+import math
+import struct
+import sys
+import time
+from typing import Any, Callable
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Inertia, InertiaStamped, PoseStamped, WrenchStamped
+import numpy as np
+from numpy.typing import NDArray
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import Trigger
+
+from fayet_ros.estimator import Estimator, EstimatorSettings
+from fayet_ros.inertia import check_consistency
+from fayet_ros.kinematics import Preprocessor, PreprocessSettings
+
+__all__ = ['FayetNode', 'NodeSettings', 'decode_stamped', 'main']
+
+NODE_NAME = 'fayet_node'
+STATUS_NAME = 'fayet_node: identification'
+
+_NS = 1_000_000_000
+# Every raw message beyond this many in one input buffer forces a window (memory bound even
+# when the stamps never reach the window's end, e.g. a bag looped with its old stamps).
+_MAX_BUFFERED = 200_000
+# A stamp farther than this from the median stamp of its window is an outlier [s]
+_OUTLIER_MIN_SPAN = 10.0
+_DIAGNOSTICS_PERIOD = 1.0  # s of wall time between diagnostics when no window completes
+_IDLE_TICK = 0.1  # s of wall time between idle checks
+
+# Parameters of the core's PreprocessSettings: a change restarts the sums
+_RESTARTING = ('wrench_frame', 'wrench_sign', 'gravity', 'cutoff', 'latency', 'stencil', 'max_gap')
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """Settings of the node itself (the core's settings are in their own dataclasses).
+
+    - ``window``: seconds of data between two estimates (> 0)
+    - ``min_duration``: seconds of data in the sums before the first estimate (>= 0)
+    - ``body_frame``: header.frame_id of the published estimate (the body frame B)
+    - ``flush_after``: idle time [s, wall clock] after which the stream end is flushed;
+      0 = never
+    - ``max_condition``: condition number of the normal matrix above which diagnostics warn
+    """
+
+    window: float = 1.0
+    min_duration: float = 3.0
+    body_frame: str = 'body'
+    flush_after: float = 1.0
+    max_condition: float = 1e3
+
+    def __post_init__(self) -> None:
+        if not (self.window > 0 and math.isfinite(self.window)):
+            raise ValueError(f'Expected window > 0 s, got {self.window}.')
+        if not (self.min_duration >= 0 and math.isfinite(self.min_duration)):
+            raise ValueError(f'Expected min_duration >= 0 s, got {self.min_duration}.')
+        if not self.body_frame:
+            raise ValueError("Expected a non-empty body_frame, got ''.")
+        if not (self.flush_after >= 0 and math.isfinite(self.flush_after)):
+            raise ValueError(f'Expected flush_after >= 0 s, got {self.flush_after}.')
+        if not self.max_condition >= 1:
+            raise ValueError(f'Expected max_condition >= 1, got {self.max_condition}.')
+
+
+def _describe(
+    description: str,
+    *,
+    float_range: tuple[float, float] | None = None,
+    int_range: tuple[int, int, int] | None = None,
+    constraints: str = '',
+    read_only: bool = False,
+) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(
+        description=description, additional_constraints=constraints, read_only=read_only
+    )
+    if float_range is not None:
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=float_range[0], to_value=float_range[1], step=0.0)
+        ]
+    if int_range is not None:
+        descriptor.integer_range = [
+            IntegerRange(from_value=int_range[0], to_value=int_range[1], step=int_range[2])
+        ]
+    return descriptor
+
+
+_CORE = PreprocessSettings()
+# name: (default, descriptor)
+_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
+    'wrench_frame': (
+        _CORE.wrench_frame,
+        _describe(
+            "Axes of the wrench: 'body' (a body-mounted F/T sensor) or 'world' (e.g. a force "
+            'plate, moment transferred to the body origin). A change restarts the sums.',
+            constraints="'body' or 'world'",
+        ),
+    ),
+    'wrench_sign': (
+        int(_CORE.wrench_sign),
+        _describe(
+            '+1: the wrench is what acts on the body; -1: the sensor reports the reaction '
+            '(what the body applies to it). A change restarts the sums.',
+            int_range=(-1, 1, 2),
+        ),
+    ),
+    'gravity': (
+        list(_CORE.gravity),
+        _describe(
+            'Gravitational acceleration in the world frame [m/s^2]. A change restarts the sums.',
+            constraints='3 finite numbers',
+        ),
+    ),
+    'window': (
+        NodeSettings.window,
+        _describe(
+            'Seconds of data (header stamps) between two estimates; applies live.',
+            float_range=(0.01, 3600.0),
+        ),
+    ),
+    'half_life': (
+        EstimatorSettings.half_life,
+        _describe(
+            'Forgetting half-life [s of data] for slowly changing payloads; 0 = off (all data '
+            'count the same). Applies live.',
+            float_range=(0.0, 1e6),
+            constraints='0, or > min_duration * ln 2',
+        ),
+    ),
+    'min_duration': (
+        NodeSettings.min_duration,
+        _describe(
+            'Seconds of data in the sums before the first estimate is published.',
+            float_range=(0.0, 1e6),
+        ),
+    ),
+    'cutoff': (
+        _CORE.cutoff,
+        _describe(
+            'Low-pass cut-off applied to both sides of the equation [Hz]; 0 = no filter. '
+            'A change restarts the sums.',
+            float_range=(0.0, 1000.0),
+        ),
+    ),
+    'latency': (
+        0.5,
+        _describe(
+            'How long [s of data] messages are held so that late ones fall into order. '
+            'A change restarts the sums.',
+            float_range=(0.0, 10.0),
+        ),
+    ),
+    'stencil': (
+        _CORE.stencil,
+        _describe(
+            'Half-width of the finite-difference stencil of the accelerations. '
+            'A change restarts the sums.',
+            int_range=(2, 5, 1),
+        ),
+    ),
+    'max_gap': (
+        _CORE.max_gap,
+        _describe(
+            'A pose or wrench interval longer than this [s] is a dropout (no derivative or '
+            'wrench average across it). A change restarts the sums.',
+            float_range=(1e-4, 10.0),
+        ),
+    ),
+    'body_frame': (
+        NodeSettings.body_frame,
+        _describe('header.frame_id of the published estimate: the body frame B.'),
+    ),
+    'flush_after': (
+        NodeSettings.flush_after,
+        _describe(
+            'When no message has arrived for this long [s, wall clock], process the data to '
+            'their end (the end of a bag); 0 = never.',
+            float_range=(0.0, 3600.0),
+        ),
+    ),
+    'max_condition': (
+        NodeSettings.max_condition,
+        _describe(
+            'Diagnostics warn when the condition number of the normal matrix exceeds this '
+            '(poor excitation).',
+            float_range=(1.0, 1e300),
+        ),
+    ),
+    'queue_depth': (
+        5000,
+        _describe(
+            'Subscription queue depth (messages) of pose and wrench.',
+            int_range=(10, 1_000_000, 1),
+            read_only=True,
+        ),
+    ),
+}
+
+
+def settings_from(
+    values: dict[str, Any],
+) -> tuple[PreprocessSettings, EstimatorSettings, NodeSettings]:
+    """The three settings objects from parameter values; ValueError says what is wrong."""
+    gravity = tuple(float(x) for x in values['gravity'])
+    pre = PreprocessSettings(
+        wrench_frame=str(values['wrench_frame']),
+        wrench_sign=float(values['wrench_sign']),
+        gravity=gravity,  # type: ignore[arg-type]  # checked by PreprocessSettings
+        cutoff=float(values['cutoff']),
+        stencil=int(values['stencil']),
+        max_gap=float(values['max_gap']),
+        latency=float(values['latency']),
+    )
+    est = EstimatorSettings(half_life=float(values['half_life']))
+    node = NodeSettings(
+        window=float(values['window']),
+        min_duration=float(values['min_duration']),
+        body_frame=str(values['body_frame']),
+        flush_after=float(values['flush_after']),
+        max_condition=float(values['max_condition']),
+    )
+    # with forgetting the sums hold at most half_life / ln 2 seconds of data
+    if est.half_life > 0 and node.min_duration >= est.half_life / math.log(2):
+        raise ValueError(
+            f'Expected min_duration < half_life / ln 2 = {est.half_life / math.log(2):g} s '
+            f'(the most data the forgetting keeps), got min_duration {node.min_duration:g} s '
+            f'and half_life {est.half_life:g} s.'
+        )
+    return pre, est, node
+
+
+# ---------------------------------------------------------------------------- messages
+
+
+def _pose_values(msg: PoseStamped) -> list[float]:
+    p, q = msg.pose.position, msg.pose.orientation
+    return [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
+
+
+def _wrench_values(msg: WrenchStamped) -> list[float]:
+    f, t = msg.wrench.force, msg.wrench.torque
+    return [f.x, f.y, f.z, t.x, t.y, t.z]
+
+
+def decode_stamped(
+    raws: list[bytes],
+    nfloat: int,
+    msg_type: type,
+    values_of: Callable[[Any], list[float]],
+) -> tuple[NDArray[np.int64], NDArray[np.float64], int]:
+    """Header stamps and float64 body of serialized stamped messages, many at once.
+
+    ``raws`` are CDR-serialized messages whose body after the header is ``nfloat`` float64
+    (PoseStamped: 7, WrenchStamped: 6). Little-endian XCDR1, the layout rmw_fastrtps uses, is
+    decoded with numpy (offsets from the start of the buffer: 0 encapsulation 00 01, 4 int32
+    stamp.sec, 8 uint32 stamp.nanosec, 12 uint32 s = len(frame_id) + 1, 16 frame_id and NUL,
+    then the floats at 4 + 8 ceil((12 + s) / 8)); any other message is deserialized by rclpy.
+    Returns stamps (n,) int ns, values (n, nfloat) and the number of messages that could not
+    be decoded (left out).
+    """
+    n = len(raws)
+    stamps = np.zeros(n, np.int64)
+    values = np.zeros((n, nfloat))
+    done = np.zeros(n, bool)
+    if n == 0:
+        return stamps, values, 0
+    lengths = np.fromiter(map(len, raws), np.int64, n)
+    for length in np.unique(lengths).tolist():
+        pad_end = length - 4 - 8 * nfloat
+        if pad_end < 16 or pad_end % 8:
+            continue
+        rows = np.flatnonzero(lengths == length)
+        buf = np.frombuffer(b''.join([raws[i] for i in rows.tolist()]), np.uint8)
+        buf = buf.reshape(rows.size, length)
+        strlen = np.ascontiguousarray(buf[:, 12:16]).view('<u4')[:, 0].astype(np.int64)
+        good = (buf[:, 0] == 0) & (buf[:, 1] == 1) & (strlen >= 1)
+        good &= (12 + strlen + 7) // 8 * 8 == pad_end
+        good &= buf[np.arange(rows.size), 15 + np.clip(strlen, 1, pad_end - 12)] == 0
+        sel = buf[good]
+        sec = np.ascontiguousarray(sel[:, 4:8]).view('<i4')[:, 0].astype(np.int64)
+        nsec = np.ascontiguousarray(sel[:, 8:12]).view('<u4')[:, 0].astype(np.int64)
+        idx = rows[good]
+        stamps[idx] = sec * _NS + nsec
+        values[idx] = np.ascontiguousarray(sel[:, 4 + pad_end :]).view('<f8')
+        done[idx] = True
+    for i in np.flatnonzero(~done).tolist():
+        try:
+            msg = deserialize_message(raws[i], msg_type)
+            stamps[i] = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+            values[i] = values_of(msg)
+            done[i] = True
+        except Exception:  # noqa: B902 - any failure means: not a message of this type
+            pass
+    undecodable = int(n - done.sum())
+    if undecodable:
+        stamps, values = stamps[done], values[done]
+    return stamps, values, undecodable
+
+
+def _stamp_of(raw: bytes) -> int | None:
+    """Header stamp [ns] of a serialized stamped message (CDR, either byte order)."""
+    try:
+        sec, nsec = struct.unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 4)
+    except (IndexError, struct.error):
+        return None
+    return sec * _NS + nsec
+
+
+def _time_msg(stamp_ns: int) -> Time:
+    sec, nsec = divmod(int(stamp_ns), _NS)
+    return Time(sec=int(sec), nanosec=int(nsec))
+
+
+class _Inbox:
+    """Serialized messages of one input topic, taken from the subscription in bulk."""
+
+    def __init__(self, kind: str, nfloat: int, msg_type: type, values_of: Callable) -> None:
+        self.kind = kind  # 'pose' or 'wrench': prefix of the rejection causes
+        self.nfloat = nfloat
+        self.msg_type = msg_type
+        self.values_of = values_of
+        self.raws: list[bytes] = []
+        self.received = 0  # messages taken since the node started
+        self.subscription: Any = None
+
+    def take(self, first: bytes, limit: int) -> None:
+        """Store first and every message already queued on the subscription (up to limit)."""
+        raws = self.raws
+        raws.append(first)
+        count = 1
+        handle = self.subscription.handle
+        with handle:
+            while count < limit:
+                taken = handle.take_message(self.msg_type, True)
+                if taken is None:
+                    break
+                raws.append(taken[0])
+                count += 1
+        self.received += count
+
+    def decode(self) -> tuple[NDArray[np.int64], NDArray[np.float64], int]:
+        """Arrays of the stored messages (emptied)."""
+        raws, self.raws = self.raws, []
+        return decode_stamped(raws, self.nfloat, self.msg_type, self.values_of)
+
+
+@dataclass
+class _Window:
+    """What happened in the last processed window (for diagnostics)."""
+
+    pose_rate: float = float('nan')
+    wrench_rate: float = float('nan')
+    new_samples: int = 0
+    processing_ms: float = float('nan')
+    solve_ms: float = float('nan')
+
+
+def _rate(stamps: NDArray[np.int64]) -> float:
+    """Messages per second of header-stamp time [Hz]."""
+    if stamps.size < 2:
+        return float('nan')
+    span = float(stamps.max() - stamps.min()) / _NS
+    return (stamps.size - 1) / span if span > 0 else float('nan')
+
+
+class FayetNode(Node):
+    """The live identification node (see the module docstring for topics and words)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        for name, (default, descriptor) in _PARAMETERS.items():
+            self.declare_parameter(name, default, descriptor)
+        self._pre_settings, self._est_settings, self.settings = settings_from(self._values())
+        self.preprocessor = Preprocessor(self._pre_settings)
+        self.estimator = Estimator(self._est_settings)
+        self._retired: Counter = Counter()  # rejections of preprocessors replaced since reset
+        self._node_rejected: Counter = Counter()  # rejections by the node itself
+        self._window = _Window()
+        self._windows = 0  # windows processed since reset
+        self._flushes = 0
+        self._anchor_ns: int | None = None  # first stamp of the stream: window grid origin
+        self._window_end_ns: int | None = None
+        self._latest_ns: int | None = None  # latest stamp pushed into the preprocessor
+        self._floor_ns: int | None = None  # stamps at or before this are late (flush, reset)
+        self._sample_ns: int | None = None  # stamp of the latest estimator sample
+        self._pending = False  # data pushed since the last flush
+        self._last_message = time.monotonic()
+        self._last_diagnostics = -math.inf
+
+        depth = self.get_parameter('queue_depth').value
+        qos_in = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT
+        )
+        self._pose = _Inbox('pose', 7, PoseStamped, _pose_values)
+        self._wrench = _Inbox('wrench', 6, WrenchStamped, _wrench_values)
+        self._drain_limit = depth
+        self._pose.subscription = self.create_subscription(
+            PoseStamped, 'pose', self._on_pose, qos_in, raw=True
+        )
+        self._wrench.subscription = self.create_subscription(
+            WrenchStamped, 'wrench', self._on_wrench, qos_in, raw=True
+        )
+        latched = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self._inertia_pub = self.create_publisher(InertiaStamped, 'inertia', latched)
+        self._matrix_pub = self.create_publisher(Float64MultiArray, '~/pseudo_inertia', latched)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+        # idle checks run on the steady clock: a replayed bag that ends stops /clock too
+        self.create_timer(_IDLE_TICK, self._on_idle, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f'identifying from {self._pose.subscription.topic_name} and '
+            f'{self._wrench.subscription.topic_name}: window {self.settings.window:g} s, '
+            f'wrench in {self._pre_settings.wrench_frame} axes, estimates on '
+            f'{self._inertia_pub.topic_name}'
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _values(self, changes: list[Parameter] | None = None) -> dict[str, Any]:
+        values = {name: self.get_parameter(name).value for name in _PARAMETERS}
+        for p in changes or []:
+            if p.name in values:
+                values[p.name] = p.value
+        return values
+
+    def _on_set_parameters(self, changes: list[Parameter]) -> SetParametersResult:
+        try:
+            settings_from(self._values(changes))
+        except (ValueError, TypeError) as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, changes: list[Parameter]) -> None:
+        pre, est, node = settings_from(self._values())
+        self.settings = node
+        self._est_settings = est
+        self.estimator.settings = est
+        if pre != self._pre_settings:
+            names = ', '.join(sorted(p.name for p in changes if p.name in _RESTARTING))
+            self._pre_settings = pre
+            self._restart()
+            self.get_logger().info(f'{names} changed: sums and estimate restarted')
+
+    def _restart(self) -> None:
+        """New preprocessor and empty sums (kept: buffered messages and counters)."""
+        self._retired.update(self.preprocessor.rejected)
+        self.preprocessor = Preprocessor(self._pre_settings)
+        self.estimator.reset()
+        self._sample_ns = None
+        self._pending = False
+        self._floor_ns = self._latest_ns
+
+    # ------------------------------------------------------------------ input
+    def _on_pose(self, raw: bytes) -> None:
+        self._pose.take(raw, self._drain_limit)
+        self._after_input(self._pose)
+
+    def _on_wrench(self, raw: bytes) -> None:
+        self._wrench.take(raw, self._drain_limit)
+        self._after_input(self._wrench)
+
+    def _after_input(self, inbox: _Inbox) -> None:
+        self._last_message = time.monotonic()
+        stamp = _stamp_of(inbox.raws[-1])
+        if self._window_end_ns is None and stamp is not None:
+            self._anchor_ns = stamp
+            self._window_end_ns = stamp + self._window_ns()
+        due = (
+            stamp is not None and self._window_end_ns is not None and stamp >= self._window_end_ns
+        )
+        if due or len(inbox.raws) >= _MAX_BUFFERED:
+            self.process(flush=False)
+
+    def _window_ns(self) -> int:
+        return max(int(round(self.settings.window * _NS)), 1)
+
+    # ------------------------------------------------------------------ processing
+    def _arrays(self) -> tuple[tuple[NDArray, NDArray], tuple[NDArray, NDArray]]:
+        """Buffered messages as arrays, outliers and late messages counted and left out."""
+        pose_stamps, pose_values, bad = self._pose.decode()
+        self._node_rejected['pose_undecodable'] += bad
+        wrench_stamps, wrench_values, bad = self._wrench.decode()
+        self._node_rejected['wrench_undecodable'] += bad
+        both = np.concatenate([pose_stamps, wrench_stamps])
+        limit = int(
+            (max(_OUTLIER_MIN_SPAN, 3 * self.settings.window) + self._pre_settings.latency) * _NS
+        )
+        reference = int(np.median(both)) if both.size else 0
+        out = []
+        for kind, stamps, values in (
+            ('pose', pose_stamps, pose_values),
+            ('wrench', wrench_stamps, wrench_values),
+        ):
+            keep = np.abs(stamps - reference) <= limit
+            self._node_rejected[f'{kind}_stamp_outlier'] += int((~keep).sum())
+            if self._floor_ns is not None:
+                late = keep & (stamps <= self._floor_ns)
+                self._node_rejected[f'{kind}_out_of_order'] += int(late.sum())
+                keep &= ~late
+            out.append((stamps[keep], values[keep]))
+        return out[0], out[1]
+
+    def process(self, *, flush: bool) -> None:
+        """One window: buffered messages -> preprocessor -> sums -> CG -> publish.
+
+        ``flush``: the stream has ended; process to its last sample and start a new stream.
+        """
+        started = time.perf_counter()
+        (pose_stamps, pose_values), (wrench_stamps, wrench_values) = self._arrays()
+        pre = self.preprocessor
+        pre.push_poses(pose_stamps, pose_values[:, :3], pose_values[:, 3:])
+        pre.push_wrenches(wrench_stamps, wrench_values[:, :3], wrench_values[:, 3:])
+        stamps = [int(s.max()) for s in (pose_stamps, wrench_stamps) if s.size]
+        if stamps:
+            if self._latest_ns is not None:
+                stamps.append(self._latest_ns)
+            self._latest_ns = max(stamps)
+            self._pending = True
+        latest = self._latest_ns
+        samples = pre.finish() if flush else pre.step()
+        self.estimator.update(samples.Psi, samples.Gamma, samples.weights)
+        if len(samples):
+            self._sample_ns = int(samples.stamps[-1])
+        window = _Window(_rate(pose_stamps), _rate(wrench_stamps), len(samples))
+        self._windows += 1
+        sums = self.estimator.sums
+        if len(samples) and sums.count and sums.duration >= self.settings.min_duration:
+            solve_started = time.perf_counter()
+            self.estimator.solve()
+            window.solve_ms = (time.perf_counter() - solve_started) * 1e3
+            self._publish_estimate()
+        if flush:
+            self._flushes += 1
+            self._retired.update(pre.rejected)
+            self.preprocessor = Preprocessor(self._pre_settings)
+            self._floor_ns = self._latest_ns
+            self._pending = False
+            self._anchor_ns = self._window_end_ns = None
+        elif latest is not None and self._anchor_ns is not None:
+            # next point of the window grid after the latest stamp
+            w = self._window_ns()
+            self._window_end_ns = latest + w - (latest - self._anchor_ns) % w
+        window.processing_ms = (time.perf_counter() - started) * 1e3
+        self._window = window
+        self._publish_diagnostics()
+
+    # ------------------------------------------------------------------ output
+    def _publish_estimate(self) -> None:
+        H = self.estimator.H
+        assert H is not None  # solve() ran
+        stamp = _time_msg(self._sample_ns or 0)
+        params = self.estimator.parameters
+        if params is not None:
+            msg = InertiaStamped()
+            msg.header.stamp = stamp
+            msg.header.frame_id = self.settings.body_frame
+            I_G = params.inertia
+            msg.inertia = Inertia(
+                m=params.mass,
+                ixx=float(I_G[0, 0]),
+                ixy=float(I_G[0, 1]),
+                ixz=float(I_G[0, 2]),
+                iyy=float(I_G[1, 1]),
+                iyz=float(I_G[1, 2]),
+                izz=float(I_G[2, 2]),
+            )
+            msg.inertia.com.x, msg.inertia.com.y, msg.inertia.com.z = (
+                float(c) for c in params.com
+            )
+            self._inertia_pub.publish(msg)
+        matrix = Float64MultiArray()
+        matrix.layout.dim = [
+            MultiArrayDimension(label='row', size=4, stride=16),
+            MultiArrayDimension(label='column', size=4, stride=4),
+        ]
+        matrix.layout.data_offset = 0
+        matrix.data = [float(x) for x in H.reshape(-1)]
+        self._matrix_pub.publish(matrix)
+
+    def rejected(self) -> Counter:
+        """Rejected input messages by cause since the last reset (core and node causes)."""
+        total = Counter()
+        total.update(self._retired)
+        total.update(self.preprocessor.rejected)
+        total.update(self._node_rejected)
+        return total
+
+    def status(self) -> DiagnosticStatus:
+        """The diagnostic status of the identification (also published on /diagnostics)."""
+        est, sums, w = self.estimator, self.estimator.sums, self._window
+        level = DiagnosticStatus.OK
+        problems = []
+        values: list[tuple[str, str]] = [
+            ('samples used', str(sums.count)),
+            ('data duration (s)', f'{sums.duration:.3f}'),
+            ('windows', str(self._windows)),
+            ('flushes', str(self._flushes)),
+            ('new samples in window', str(w.new_samples)),
+            ('pose messages received', str(self._pose.received)),
+            ('wrench messages received', str(self._wrench.received)),
+            ('pose rate (Hz)', f'{w.pose_rate:.1f}'),
+            ('wrench rate (Hz)', f'{w.wrench_rate:.1f}'),
+        ]
+        rejected = self.rejected()
+        values.append(('rejected', str(sum(rejected.values()))))
+        values += [(f'rejected: {cause}', str(n)) for cause, n in sorted(rejected.items())]
+        values.append(('window processing time (ms)', f'{w.processing_ms:.3f}'))
+        if est.H is None:
+            remaining = max(self.settings.min_duration - sums.duration, 0.0)
+            message = (
+                f'collecting data: {sums.duration:.1f} s, first estimate in {remaining:.1f} s'
+            )
+        else:
+            result = est.result
+            assert result is not None
+            N, _ = sums.normal_equations()
+            condition = float(np.linalg.cond(N))
+            consistency = check_consistency(est.H)
+            values += [
+                ('CG iterations', str(result.iterations)),
+                ('CG converged', str(result.converged)),
+                ('CG gradient norm', f'{result.gradient_norm:.3e}'),
+                ('solve time (ms)', f'{w.solve_ms:.3f}'),
+                ('residual RMS', f'{est.residual_rms:.6g}'),
+                ('condition number', f'{condition:.4g}'),
+                ('physically consistent', str(consistency.consistent)),
+                ('H min eigenvalue (relative)', f'{consistency.min_eigenvalue:.3e}'),
+            ]
+            if not consistency.consistent:
+                problems.append('estimate not physically consistent')
+            if not condition <= self.settings.max_condition:
+                problems.append(f'poor excitation (condition number {condition:.3g})')
+            params = est.parameters
+            if params is not None:
+                c = params.com
+                message = (
+                    f'm {params.mass:.5g} kg, com [{c[0]:.4f}, {c[1]:.4f}, {c[2]:.4f}] m '
+                    f'from {sums.duration:.1f} s of data'
+                )
+                values.append(('mass (kg)', f'{params.mass:.6g}'))
+            else:
+                message = 'estimated mass not positive'
+            if problems:
+                level = DiagnosticStatus.WARN
+                message = '; '.join(problems) + ' - ' + message
+        idle = time.monotonic() - self._last_message
+        if idle > max(2 * self.settings.window, 1.0):
+            message += f' (no input for {idle:.1f} s)'
+        return DiagnosticStatus(
+            level=level,
+            name=STATUS_NAME,
+            message=message,
+            hardware_id=self.settings.body_frame,
+            values=[KeyValue(key=k, value=v) for k, v in values],
+        )
+
+    def _publish_diagnostics(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [self.status()]
+        self._diagnostics_pub.publish(msg)
+        self._last_diagnostics = time.monotonic()
+
+    # ------------------------------------------------------------------ timers, services
+    def _on_idle(self) -> None:
+        now = time.monotonic()
+        flush_after = self.settings.flush_after
+        buffered = self._pose.raws or self._wrench.raws
+        if (
+            flush_after > 0
+            and now - self._last_message >= flush_after
+            and (buffered or self._pending)
+        ):
+            self.process(flush=True)
+        elif now - self._last_diagnostics >= _DIAGNOSTICS_PERIOD:
+            self._publish_diagnostics()
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        sums = self.estimator.sums
+        count, duration = sums.count, sums.duration
+        # what is buffered belongs to the old payload: its stamps move the floor
+        (pose_stamps, _), (wrench_stamps, _) = self._arrays()
+        stamps = [int(s.max()) for s in (pose_stamps, wrench_stamps) if s.size]
+        if self._latest_ns is not None:
+            stamps.append(self._latest_ns)
+        self._latest_ns = max(stamps) if stamps else None
+        self._restart()
+        self._retired.clear()
+        self._node_rejected.clear()
+        self._windows = self._flushes = 0
+        self._window = _Window()
+        self._anchor_ns = self._window_end_ns = None
+        response.success = True
+        response.message = f'cleared {count} samples ({duration:.1f} s of data) and the estimate'
+        self.get_logger().info(f'reset: {response.message}')
+        self._publish_diagnostics()
+        return response
+
+
+_USAGE = """usage: fayet_node [--ros-args -r pose:=TOPIC -r wrench:=TOPIC -p NAME:=VALUE ...]
+
+Live identification of a payload's mass, centre of mass and inertia from PoseStamped
+(pose) and WrenchStamped (wrench) topics; publishes inertia, ~/pseudo_inertia and
+/diagnostics, and offers ~/reset. Parameters:
+"""
+
+
+def _usage() -> str:
+    lines = [_USAGE]
+    for name, (default, descriptor) in _PARAMETERS.items():
+        lines.append(f'  {name} (default {default!r}): {descriptor.description}')
+    return '\n'.join(lines)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console entry ``fayet_node``: spin the node until Ctrl-C or SIGTERM (exit status 0)."""
+    argv = sys.argv if args is None else args
+    extra = rclpy.utilities.remove_ros_args(argv)[1:]
+    if any(a in ('-h', '--help') for a in extra):
+        print(_usage())
+        return 0
+    if extra:
+        print(
+            f'error: unexpected arguments {extra} (ROS arguments go after --ros-args)',
+            file=sys.stderr,
+        )
+        return 2
+    rclpy.init(args=argv)
+    try:
+        try:
+            node = FayetNode()
+        except Exception as err:  # noqa: B902 - a bad parameter given on the command line
+            print(f'error: {err}', file=sys.stderr)
+            return 1
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            executor.shutdown(timeout_sec=0.0)
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

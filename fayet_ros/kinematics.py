@@ -182,6 +182,10 @@ class PreprocessSettings:
     - ``spike_gate``: a wrench sample further than this many robust standard deviations from
       the median of its 11 neighbours (in any component) is rejected as a spike; 0 = off.
       The gate never goes below 10 % of the component's spread, so clean data pass.
+    - ``edges``: ``'valid'`` keeps only filter outputs whose window lies in one unbroken run
+      of samples; ``'full'`` also keeps the partial windows at the start and end of each run
+      (both are exact; at a break the differenced pose noise no longer cancels, so partial
+      windows carry more noise)
     """
 
     wrench_frame: str = 'body'
@@ -193,6 +197,7 @@ class PreprocessSettings:
     latency: float = 0.5
     jump: float = 1.0
     spike_gate: float = 8.0
+    edges: str = 'valid'
 
     def __post_init__(self) -> None:
         if self.wrench_frame not in ('body', 'world'):
@@ -217,6 +222,8 @@ class PreprocessSettings:
             raise ValueError(
                 f'Expected jump > latency ({self.latency} s), got {self.jump} s.'
             )
+        if self.edges not in ('valid', 'full'):
+            raise ValueError(f"Expected edges 'valid' or 'full', got {self.edges!r}.")
         if not (self.spike_gate == 0 or self.spike_gate >= 3):
             raise ValueError(f'Expected spike_gate 0 (off) or >= 3, got {self.spike_gate}.')
 
@@ -435,6 +442,8 @@ class Preprocessor:
         self._wrench_done_until = -np.inf  # wrench released up to this time [s]
         if self._fir is not None:
             self._fir = _FIR(self._fir.taps, 18)
+        self._last_t = -np.inf  # time of the last sample into the filter [s]
+        self._run_length = 0  # samples since the last break in the filter's input
 
     # ------------------------------------------------------------------ input
     @property
@@ -792,7 +801,22 @@ class Preprocessor:
             t = ts
         x = np.concatenate([Psi[:, :3, :].reshape(-1, 12), _gamma_vec(Gamma)], 1)
         y = self._fir(x)
-        if flush:
+        if self.settings.edges == 'valid':
+            # keep the outputs whose whole filter window lies in one unbroken run of samples
+            dt_nominal = 1.0 / self._rate
+            prev = np.concatenate([[self._last_t], t[:-1]])
+            breaks = ~(t - prev <= 1.5 * dt_nominal)
+            idx = np.arange(t.size)
+            last_break = np.maximum.accumulate(np.where(breaks, idx, -1))
+            run = np.where(last_break >= 0, idx - last_break + 1, self._run_length + idx + 1)
+            if t.size:
+                self._last_t, self._run_length = float(t[-1]), int(run[-1])
+            valid = run >= self._fir.taps.size
+            if flush:
+                self._fir.flush()  # discard the tail: partial windows
+                self._last_t, self._run_length = -np.inf, 0
+            y, w, t = y[valid], w[valid], t[valid]
+        elif flush:
             tail = self._fir.flush()
             y = np.concatenate([y, tail])
             dt = 1.0 / self._rate

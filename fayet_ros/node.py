@@ -21,8 +21,10 @@ Words used at this edge (the core's symbols are defined in its modules):
 - data duration: seconds of data in the running sums (the estimator's time weights)
 - latency: how long in data time a message is held so that late ones fall into order
 - idle flush: when no message has arrived for ``flush_after`` seconds (wall time), the end
-  of the stream is processed to the last sample (the core's ``finish``) and the next data
-  start a new stream; messages stamped before the flushed end are then rejected as late
+  of the stream is processed to its last sample (the core's ``finish``, as offline) and the
+  next data start a new stream
+- stamp outlier: a message stamped more than ``max(10 s, 3 windows) + latency`` away from the
+  median stamp of its window (a clock glitch, garbage); dropped and counted
 
 QoS: both inputs are best-effort (which matches best-effort and reliable publishers), keep
 last ``queue_depth`` messages. rclpy's executor rebuilds its wait set for every message it
@@ -86,7 +88,17 @@ _DIAGNOSTICS_PERIOD = 1.0  # s of wall time between diagnostics when no window c
 _IDLE_TICK = 0.1  # s of wall time between idle checks
 
 # Parameters of the core's PreprocessSettings: a change restarts the sums
-_RESTARTING = ('wrench_frame', 'wrench_sign', 'gravity', 'cutoff', 'latency', 'stencil', 'max_gap')
+_RESTARTING = (
+    'wrench_frame',
+    'wrench_sign',
+    'gravity',
+    'cutoff',
+    'stencil',
+    'max_gap',
+    'latency',
+    'jump',
+    'spike_gate',
+)
 
 
 @dataclass(frozen=True)
@@ -200,11 +212,29 @@ _PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         ),
     ),
     'latency': (
-        0.5,
+        _CORE.latency,
         _describe(
             'How long [s of data] messages are held so that late ones fall into order. '
             'A change restarts the sums.',
             float_range=(0.0, 10.0),
+        ),
+    ),
+    'jump': (
+        _CORE.jump,
+        _describe(
+            'Stamps that step back by more than this [s] and stay back (a looped bag, a '
+            'restarted clock) start a new stream; the sums are kept. A change restarts them.',
+            float_range=(0.0, 1e6),
+            constraints='> latency',
+        ),
+    ),
+    'spike_gate': (
+        _CORE.spike_gate,
+        _describe(
+            'A wrench sample further than this many robust standard deviations from its '
+            'neighbours is dropped as a spike; 0 = off. A change restarts the sums.',
+            float_range=(0.0, 1e6),
+            constraints='0, or >= 3',
         ),
     ),
     'stencil': (
@@ -267,6 +297,8 @@ def settings_from(
         stencil=int(values['stencil']),
         max_gap=float(values['max_gap']),
         latency=float(values['latency']),
+        jump=float(values['jump']),
+        spike_gate=float(values['spike_gate']),
     )
     est = EstimatorSettings(half_life=float(values['half_life']))
     node = NodeSettings(
@@ -431,6 +463,7 @@ class FayetNode(Node):
         self.preprocessor = Preprocessor(self._pre_settings)
         self.estimator = Estimator(self._est_settings)
         self._retired: Counter = Counter()  # rejections of preprocessors replaced since reset
+        self._retired_events: Counter = Counter()
         self._node_rejected: Counter = Counter()  # rejections by the node itself
         self._window = _Window()
         self._windows = 0  # windows processed since reset
@@ -438,7 +471,6 @@ class FayetNode(Node):
         self._anchor_ns: int | None = None  # first stamp of the stream: window grid origin
         self._window_end_ns: int | None = None
         self._latest_ns: int | None = None  # latest stamp pushed into the preprocessor
-        self._floor_ns: int | None = None  # stamps at or before this are late (flush, reset)
         self._sample_ns: int | None = None  # stamp of the latest estimator sample
         self._pending = False  # data pushed since the last flush
         self._last_message = time.monotonic()
@@ -504,14 +536,20 @@ class FayetNode(Node):
             self._restart()
             self.get_logger().info(f'{names} changed: sums and estimate restarted')
 
+    def _new_preprocessor(self) -> None:
+        """A new stream: a new preprocessor (its predecessor's counts are kept)."""
+        self._retired.update(self.preprocessor.rejected)
+        self._retired_events.update(self.preprocessor.events)
+        self.preprocessor = Preprocessor(self._pre_settings)
+        self._pending = False
+        self._latest_ns = None
+        self._anchor_ns = self._window_end_ns = None
+
     def _restart(self) -> None:
         """New preprocessor and empty sums (kept: buffered messages and counters)."""
-        self._retired.update(self.preprocessor.rejected)
-        self.preprocessor = Preprocessor(self._pre_settings)
+        self._new_preprocessor()
         self.estimator.reset()
         self._sample_ns = None
-        self._pending = False
-        self._floor_ns = self._latest_ns
 
     # ------------------------------------------------------------------ input
     def _on_pose(self, raw: bytes) -> None:
@@ -539,7 +577,7 @@ class FayetNode(Node):
 
     # ------------------------------------------------------------------ processing
     def _arrays(self) -> tuple[tuple[NDArray, NDArray], tuple[NDArray, NDArray]]:
-        """Buffered messages as arrays, outliers and late messages counted and left out."""
+        """Buffered messages as arrays (emptied); stamp outliers counted and left out."""
         pose_stamps, pose_values, bad = self._pose.decode()
         self._node_rejected['pose_undecodable'] += bad
         wrench_stamps, wrench_values, bad = self._wrench.decode()
@@ -556,10 +594,6 @@ class FayetNode(Node):
         ):
             keep = np.abs(stamps - reference) <= limit
             self._node_rejected[f'{kind}_stamp_outlier'] += int((~keep).sum())
-            if self._floor_ns is not None:
-                late = keep & (stamps <= self._floor_ns)
-                self._node_rejected[f'{kind}_out_of_order'] += int(late.sum())
-                keep &= ~late
             out.append((stamps[keep], values[keep]))
         return out[0], out[1]
 
@@ -594,11 +628,7 @@ class FayetNode(Node):
             self._publish_estimate()
         if flush:
             self._flushes += 1
-            self._retired.update(pre.rejected)
-            self.preprocessor = Preprocessor(self._pre_settings)
-            self._floor_ns = self._latest_ns
-            self._pending = False
-            self._anchor_ns = self._window_end_ns = None
+            self._new_preprocessor()
         elif latest is not None and self._anchor_ns is not None:
             # next point of the window grid after the latest stamp
             w = self._window_ns()
@@ -648,6 +678,13 @@ class FayetNode(Node):
         total.update(self._node_rejected)
         return total
 
+    def events(self) -> Counter:
+        """Repairs of the input since the last reset (interpolated poses, jumps back...)."""
+        total = Counter()
+        total.update(self._retired_events)
+        total.update(self.preprocessor.events)
+        return total
+
     def status(self) -> DiagnosticStatus:
         """The diagnostic status of the identification (also published on /diagnostics)."""
         est, sums, w = self.estimator, self.estimator.sums, self._window
@@ -667,6 +704,7 @@ class FayetNode(Node):
         rejected = self.rejected()
         values.append(('rejected', str(sum(rejected.values()))))
         values += [(f'rejected: {cause}', str(n)) for cause, n in sorted(rejected.items())]
+        values += [(f'event: {name}', str(n)) for name, n in sorted(self.events().items())]
         values.append(('window processing time (ms)', f'{w.processing_ms:.3f}'))
         if est.H is None:
             remaining = max(self.settings.min_duration - sums.duration, 0.0)
@@ -741,18 +779,14 @@ class FayetNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         sums = self.estimator.sums
         count, duration = sums.count, sums.duration
-        # what is buffered belongs to the old payload: its stamps move the floor
-        (pose_stamps, _), (wrench_stamps, _) = self._arrays()
-        stamps = [int(s.max()) for s in (pose_stamps, wrench_stamps) if s.size]
-        if self._latest_ns is not None:
-            stamps.append(self._latest_ns)
-        self._latest_ns = max(stamps) if stamps else None
+        self._pose.raws.clear()
+        self._wrench.raws.clear()
         self._restart()
         self._retired.clear()
+        self._retired_events.clear()
         self._node_rejected.clear()
         self._windows = self._flushes = 0
         self._window = _Window()
-        self._anchor_ns = self._window_end_ns = None
         response.success = True
         response.message = f'cleared {count} samples ({duration:.1f} s of data) and the estimate'
         self.get_logger().info(f'reset: {response.message}')
@@ -776,8 +810,11 @@ def _usage() -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Console entry ``fayet_node``: spin the node until Ctrl-C or SIGTERM (exit status 0)."""
-    argv = sys.argv if args is None else args
+    """Console entry ``fayet_node``: spin the node until Ctrl-C or SIGTERM (exit status 0).
+
+    ``args``: the command-line arguments after the program name (default ``sys.argv[1:]``).
+    """
+    argv = [NODE_NAME, *(sys.argv[1:] if args is None else args)]
     extra = rclpy.utilities.remove_ros_args(argv)[1:]
     if any(a in ('-h', '--help') for a in extra):
         print(_usage())

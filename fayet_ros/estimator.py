@@ -10,7 +10,8 @@ product, which is ``tr(A B)`` on symmetric matrices):
 
     ``P = ∫ Psi^T Psi dt``                       (4, 4)
     ``Q[i, j, k, l] = ∫ Psi_ij Psi_kl dt``       (4, 4, 4, 4)   [stored as (16, 16)]
-    ``B = 1/2 ∫ (Psi^T Gamma - Gamma Psi) dt``   (4, 4)  symmetric
+    ``B = 1/2 ∫ (Psi^T Gamma - Gamma Psi) dt``   (4, 4)  symmetric, ``= sym(X)``,
+    ``X = ∫ Psi^T Gamma dt``
     ``c = 1/4 ∫ ||Gamma||^2 dt``                 scalar
 
 - ``L(H) = 1/2 ∫ (Psi^T Psi H + H Psi^T Psi - Psi H Psi - Psi^T H Psi^T) dt``
@@ -30,6 +31,7 @@ Numpy only: this module is part of the ROS-free core.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +45,7 @@ __all__ = [
     'CGResult',
     'SolverSettings',
     'conjugate_gradient',
+    'solve_symmetric',
     'direct_solve',
     'EstimatorSettings',
     'Estimator',
@@ -58,14 +61,30 @@ def _inner(A: NDArray[np.float64], B: NDArray[np.float64]) -> float:
 
 @dataclass
 class FayetSums:
-    """Running sums of the integrals in L, in the gradient and in J (see the module docstring)."""
+    """Running sums of the integrals in L, in the gradient and in J (see the module docstring).
+
+    ``X = ∫ Psi^T Gamma dt`` is kept whole (``B = sym(X)``), and ``c`` split into its torque
+    and force parts, so that the sums of the force-weighted problem follow from these
+    (:meth:`weighted`).
+    """
 
     P: NDArray[np.float64] = field(default_factory=lambda: np.zeros((4, 4)))
     Q: NDArray[np.float64] = field(default_factory=lambda: np.zeros((16, 16)))
-    B: NDArray[np.float64] = field(default_factory=lambda: np.zeros((4, 4)))
-    c: float = 0.0
+    X: NDArray[np.float64] = field(default_factory=lambda: np.zeros((4, 4)))
+    c_torque: float = 0.0
+    c_force: float = 0.0
     duration: float = 0.0
     count: int = 0
+
+    @property
+    def B(self) -> NDArray[np.float64]:
+        """``B = 1/2 ∫ (Psi^T Gamma - Gamma Psi) dt = sym(X)`` (Gamma is antisymmetric)."""
+        return 0.5 * (self.X + self.X.T)
+
+    @property
+    def c(self) -> float:
+        """``c = 1/4 ∫ ||Gamma||^2 dt = 1/2 ∫ (|M|^2 + |F|^2) dt``."""
+        return self.c_torque + self.c_force
 
     def add(self, Psi: ArrayLike, Gamma: ArrayLike, weights: ArrayLike) -> None:
         """Add samples: ``Psi, Gamma`` (n, 4, 4), ``weights`` (n,) integration weights [s]."""
@@ -88,38 +107,67 @@ class FayetSums:
         # Q += ∫ vec(Psi) vec(Psi)^T dt  (einsum, not BLAS: a threaded OpenBLAS gemm of this
         # shape costs 0.2 s on a 2-core machine, einsum 1 ms)
         self.Q += np.einsum('ni,nj->ij', wPsi.reshape(n, 16), Psi.reshape(n, 16))
-        # B += 1/2 ∫ (Psi^T Gamma - Gamma Psi) dt = sym(∫ Psi^T Gamma dt), Gamma antisymmetric
-        X = wPsi.T @ G
-        self.B += 0.5 * (X + X.T)
-        # c += 1/4 ∫ ||Gamma||^2 dt
-        self.c += 0.25 * float(w @ np.square(G).reshape(n, 16).sum(axis=1))
+        # X += ∫ Psi^T Gamma dt
+        self.X += wPsi.T @ G
+        # c += 1/4 ∫ ||Gamma||^2 dt, torque block (2 |M|^2) and force column (2 |F|^2) apart
+        self.c_torque += 0.25 * float(w @ np.square(Gamma[:, :3, :3]).sum(axis=(1, 2)))
+        self.c_force += 0.5 * float(w @ np.square(Gamma[:, :3, 3]).sum(axis=1))
         self.duration += float(w.sum())
         self.count += n
 
+    def _with(self, P, Q, X, c_torque, c_force, duration) -> FayetSums:
+        return FayetSums(P, Q, X, c_torque, c_force, duration, self.count)
+
     def merge(self, other: FayetSums) -> FayetSums:
         """Sums of the union of two disjoint sample sets."""
-        return FayetSums(
+        merged = self._with(
             self.P + other.P,
             self.Q + other.Q,
-            self.B + other.B,
-            self.c + other.c,
+            self.X + other.X,
+            self.c_torque + other.c_torque,
+            self.c_force + other.c_force,
             self.duration + other.duration,
-            self.count + other.count,
         )
+        merged.count = self.count + other.count
+        return merged
 
     def scaled(self, factor: float) -> FayetSums:
         """All integrals times ``factor`` (exponential forgetting); the count is kept."""
-        return FayetSums(
-            self.P * factor,
-            self.Q * factor,
-            self.B * factor,
-            self.c * factor,
-            self.duration * factor,
-            self.count,
+        f = float(factor)
+        return self._with(
+            self.P * f,
+            self.Q * f,
+            self.X * f,
+            self.c_torque * f,
+            self.c_force * f,
+            self.duration * f,
         )
 
     def copy(self) -> FayetSums:
         return self.scaled(1.0)
+
+    def weighted(self, force_weight: float) -> FayetSums:
+        """Sums of the problem with the force residual weighted by ``s = force_weight``.
+
+        ``J_s(H) = 1/4 ∫ ||S (A(H) - Gamma) S||^2`` with ``S = diag(1, 1, 1, s)`` weighs the
+        torque residual 1 and the force residual ``s^2``; it is the seed's J of
+        ``Psi' = S Psi S^-1``, ``Gamma' = S Gamma S`` for ``H' = S H S`` (a change of the
+        length unit: s in 1/m; the seed's J is s = 1). Its sums follow from these: the last
+        row of Psi is zero, so ``P' = S^-1 P S^-1``, ``Q'_ijkl = Q_ijkl s_i s_k / (s_j s_l)``,
+        ``X' = S^-1 X S``, ``c' = c_torque + s^2 c_force``.
+        """
+        s = float(force_weight)
+        d = np.array([1.0, 1.0, 1.0, s])
+        f = (d[:, None] / d[None, :]).reshape(16)
+        Si = np.diag(1.0 / d)
+        return self._with(
+            Si @ self.P @ Si,
+            self.Q * np.outer(f, f),
+            Si @ self.X @ np.diag(d),
+            self.c_torque,
+            s * s * self.c_force,
+            self.duration,
+        )
 
     def L(self, H: ArrayLike) -> NDArray[np.float64]:
         """The seed's linear map ``L(H) = 1/2 (P H + H P - S - S^T)``."""
@@ -137,6 +185,15 @@ class FayetSums:
         H = np.asarray(H, dtype=np.float64)
         return 0.5 * _inner(H, self.L(H)) - _inner(self.B, H) + self.c
 
+    def J_parts(self, H: ArrayLike) -> tuple[float, float]:
+        """``(J_torque, J_force)``: the torque and force parts of J(H) (J is their sum)."""
+        H = np.asarray(H, dtype=np.float64)
+        S2 = np.diag([1.0, 1.0, 1.0, 2.0])
+        J1 = self.J(H)
+        J2 = self.weighted(2.0).J(S2 @ H @ S2)  # = J_torque + 4 J_force
+        J_force = (J2 - J1) / 3.0
+        return J1 - J_force, J_force
+
     def normal_equations(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(N, b)``: ``J(H) = 1/2 x^T N x - b^T x + c`` for ``x = vech(H)``; (10, 10), (10,)."""
         LE = np.stack([self.L(E) for E in _BASIS])  # (10, 4, 4)
@@ -144,22 +201,24 @@ class FayetSums:
         b = np.einsum('aij,ij->a', _BASIS, self.B)
         return 0.5 * (N + N.T), b
 
+    _SHAPES = {
+        'P': (4, 4),
+        'Q': (16, 16),
+        'X': (4, 4),
+        'c_torque': (),
+        'c_force': (),
+        'duration': (),
+        'count': (),
+    }
+
     def to_arrays(self) -> dict[str, NDArray[np.float64]]:
         """Plain arrays for persistence (``numpy.savez``)."""
-        return {
-            'P': self.P,
-            'Q': self.Q,
-            'B': self.B,
-            'c': np.array(self.c),
-            'duration': np.array(self.duration),
-            'count': np.array(self.count),
-        }
+        return {key: np.array(getattr(self, key)) for key in self._SHAPES}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, NDArray]) -> FayetSums:
-        """Inverse of :meth:`to_arrays`; checks shapes and finiteness."""
-        shapes = {'P': (4, 4), 'Q': (16, 16), 'B': (4, 4), 'c': (), 'duration': (), 'count': ()}
-        for key, shape in shapes.items():
+        """Inverse of :meth:`to_arrays`; checks keys, shapes and finiteness."""
+        for key, shape in cls._SHAPES.items():
             if key not in arrays:
                 raise ValueError(f'Expected array `{key}` in the sums, got keys {sorted(arrays)}.')
             value = np.asarray(arrays[key])
@@ -168,8 +227,9 @@ class FayetSums:
         return cls(
             np.array(arrays['P'], dtype=np.float64),
             np.array(arrays['Q'], dtype=np.float64),
-            np.array(arrays['B'], dtype=np.float64),
-            float(arrays['c']),
+            np.array(arrays['X'], dtype=np.float64),
+            float(arrays['c_torque']),
+            float(arrays['c_force']),
             float(arrays['duration']),
             int(arrays['count']),
         )
@@ -221,26 +281,39 @@ def conjugate_gradient(
 
     ``H0 = None`` is a cold start from the zero matrix.
     """
+    return solve_symmetric(sums.L, sums.B, H0, settings=settings)
+
+
+def solve_symmetric(
+    L: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    B: NDArray[np.float64],
+    H0: ArrayLike | None = None,
+    *,
+    settings: SolverSettings = SolverSettings(),
+) -> CGResult:
+    """The seed's conjugate gradients for ``min 1/2 <H, L(H)> - <B, H>`` over symmetric 4x4
+    matrices, for any self-adjoint positive map ``L`` (the seed's, or the Newton system of
+    the constrained solve in :mod:`fayet_ros.consistency`)."""
     H = np.zeros((4, 4)) if H0 is None else np.array(H0, dtype=np.float64)
     if H.shape != (4, 4) or not np.all(np.isfinite(H)):
         raise ValueError(f'Expected a finite (4, 4) initial H0, got shape {H.shape}.')
     H = 0.5 * (H + H.T)
-    eps = settings.rtol * np.sqrt(_inner(sums.B, sums.B)) + settings.atol
-    # Step 0: G_0 = grad J(H_0), D_0 = -G_0
-    G = sums.gradient(H)
+    eps = settings.rtol * np.sqrt(_inner(B, B)) + settings.atol
+    # Step 0: G_0 = grad J(H_0) = L(H_0) - B, D_0 = -G_0
+    G = L(H) - B
     gg = _inner(G, G)
     D = -G
     p = 0
     while np.sqrt(gg) > eps and p < settings.max_iterations:
         # Step 1: mu_p = -<G_p, D_p> / <D_p, L(D_p)>  (exact line search, seed remark 1)
-        LD = sums.L(D)
+        LD = L(D)
         curvature = _inner(D, LD)
         if not curvature > 0.0:
             break  # direction of zero curvature: the data do not determine H along D
         mu = -_inner(G, D) / curvature
         # Step 2: H_{p+1} = H_p + mu_p D_p, G_{p+1} = grad J(H_{p+1})
         H = H + mu * D
-        G_next = sums.gradient(H)
+        G_next = L(H) - B
         gg_next = _inner(G_next, G_next)
         p += 1
         # Step 3: gamma_p = <G_{p+1}, G_{p+1} - G_p> / <G_p, G_p>, D_{p+1} = -G_{p+1} + gamma_p D_p

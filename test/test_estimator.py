@@ -58,7 +58,7 @@ def test_merged_halves_equal_whole(noisy_samples):
     n = len(noisy_samples)
     whole = _sums(noisy_samples)
     merged = _sums(noisy_samples, slice(0, n // 3)).merge(_sums(noisy_samples, slice(n // 3, n)))
-    for name in ('P', 'Q', 'B'):
+    for name in ('P', 'Q', 'X'):
         a, b = getattr(merged, name), getattr(whole, name)
         assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), name
     assert merged.c == pytest.approx(whole.c, rel=1e-12)

@@ -334,56 +334,145 @@ def direct_solve(sums: FayetSums) -> NDArray[np.float64]:
 
 @dataclass(frozen=True)
 class EstimatorSettings:
-    """``solver``: CG stopping rule; ``half_life`` [s of data]: exponential forgetting of old
-    data for slowly changing payloads (0 = off, every sample counts the same)."""
+    """How the estimate is made from the sums.
+
+    - ``solver``: CG stopping rule
+    - ``half_life`` [s of data]: exponential forgetting of old data for slowly changing
+      payloads (0 = off, every sample counts the same)
+    - ``force_weight`` [1/m]: weight of the force residual against the torque residual
+      (:meth:`FayetSums.weighted`); 1 is the seed's J; None (default) estimates it from the
+      residuals as ``σ_torque / σ_force``, the weighting of least variance
+    - ``consistent``: constrain the estimate to H ≻ 0 (:mod:`fayet_ros.consistency`)
+    - ``block`` [s of data]: block length of the uncertainty estimate
+      (:mod:`fayet_ros.uncertainty`); longer than the filter's window
+    """
 
     solver: SolverSettings = SolverSettings()
     half_life: float = 0.0
+    force_weight: float | None = None
+    consistent: bool = True
+    block: float = 1.0
 
     def __post_init__(self) -> None:
         if not (self.half_life >= 0 and np.isfinite(self.half_life)):
             raise ValueError(f'Expected half_life >= 0 s, got {self.half_life}.')
+        if self.force_weight is not None and not (
+            np.isfinite(self.force_weight) and self.force_weight > 0
+        ):
+            raise ValueError(f'Expected force_weight > 0 or None, got {self.force_weight}.')
+        if not (self.block > 0 and np.isfinite(self.block)):
+            raise ValueError(f'Expected block > 0 s, got {self.block}.')
 
 
 class Estimator:
     """Running sums plus the current estimate, re-solved by warm-started CG.
 
-    State in the open: ``sums`` (:class:`FayetSums`), ``H`` (the current estimate, None before
-    the first solve), ``result`` (the last :class:`CGResult`); changed only by
-    :meth:`update`, :meth:`solve` and :meth:`reset`.
+    State in the open: ``sums`` (:class:`FayetSums`), ``scores`` (for the uncertainty),
+    ``H`` (the current estimate, None before the first solve), ``result`` (the last
+    :class:`CGResult`, of the unconstrained problem), ``constrained`` (the last
+    :class:`fayet_ros.consistency.ConstrainedResult`), ``force_weight`` (in use); changed
+    only by :meth:`update`, :meth:`solve` and :meth:`reset`.
     """
 
     def __init__(self, settings: EstimatorSettings = EstimatorSettings()) -> None:
         self.settings = settings
-        self.sums = FayetSums()
-        self.H: NDArray[np.float64] | None = None
-        self.result: CGResult | None = None
+        self.reset()
 
     def reset(self) -> None:
         """Forget all data and the estimate (e.g. a new payload)."""
+        from fayet_ros.uncertainty import ScoreSums
+
         self.sums = FayetSums()
-        self.H = None
-        self.result = None
+        self.scores = ScoreSums()
+        self._block = FayetSums()
+        self.H: NDArray[np.float64] | None = None
+        self.result: CGResult | None = None
+        self.constrained = None
+        fw = self.settings.force_weight
+        self.force_weight = 1.0 if fw is None else float(fw)
 
     def update(self, Psi: ArrayLike, Gamma: ArrayLike, weights: ArrayLike) -> None:
         """Add samples (see :meth:`FayetSums.add`), forgetting old data first if configured."""
+        Psi = np.asarray(Psi, dtype=np.float64)
+        Gamma = np.asarray(Gamma, dtype=np.float64)
         w = np.asarray(weights, dtype=np.float64)
         if self.settings.half_life > 0 and w.size:
             # old integrals decay by 2^(-Δ/half_life) over the Δ seconds of new data
-            self.sums = self.sums.scaled(0.5 ** (float(w.sum()) / self.settings.half_life))
+            f = 0.5 ** (float(w.sum()) / self.settings.half_life)
+            self.sums = self.sums.scaled(f)
+            self.scores = self.scores.scaled(f)
+            self._block = self._block.scaled(f)
         self.sums.add(Psi, Gamma, w)
+        # the same samples, cut into blocks of `block` seconds, for the uncertainty
+        start = 0
+        while start < w.size:
+            room = self.settings.block - self._block.duration
+            cum = np.cumsum(w[start:])
+            n = int(np.searchsorted(cum, room - 1e-12, 'left')) + 1
+            stop = min(start + n, w.size)
+            self._block.add(Psi[start:stop], Gamma[start:stop], w[start:stop])
+            start = stop
+            if self._block.duration >= self.settings.block - 1e-12:
+                self._close_block()
+
+    def _close_block(self) -> None:
+        from fayet_ros.uncertainty import weighted_normal_equations
+
+        self.scores.close_block(*weighted_normal_equations(self._block, self.force_weight))
+        self._block = FayetSums()
 
     def solve(self) -> CGResult:
-        """Re-solve H by CG, warm-started from the current estimate."""
-        self.result = conjugate_gradient(self.sums, self.H, settings=self.settings.solver)
-        self.H = self.result.H
+        """Re-solve H by CG, warm-started from the current estimate; then, if configured,
+        re-estimate the force weight from the residuals (re-solving while it moves by more
+        than 10 %, at most 3 times) and enforce H ≻ 0."""
+        for _ in range(3):
+            s = self.force_weight
+            result = self._solve_weighted(s)
+            if self.settings.force_weight is not None:
+                break
+            self._update_force_weight()
+            if abs(np.log(self.force_weight / s)) < 0.1:
+                break
+        return result
+
+    def _solve_weighted(self, s: float) -> CGResult:
+        from fayet_ros.consistency import consistent_solve
+
+        S, Si = np.diag([1.0, 1.0, 1.0, s]), np.diag([1.0, 1.0, 1.0, 1.0 / s])
+        sw = self.sums if s == 1.0 else self.sums.weighted(s)
+        H0 = None if self.H is None else S @ self.H @ S
+        res = conjugate_gradient(sw, H0, settings=self.settings.solver)
+        H = Si @ res.H @ Si
+        self.result = CGResult(H, res.iterations, res.gradient_norm, res.converged)
+        if self.settings.consistent:
+            self.constrained = consistent_solve(
+                sw, H0, settings=self.settings.solver, unconstrained=res.H
+            )
+            H = Si @ self.constrained.H @ Si
+        self.H = 0.5 * (H + H.T)
         return self.result
+
+    def _update_force_weight(self) -> None:
+        # σ_torque / σ_force from the residual split of J at the estimate (3 components each)
+        J_t, J_f = self.sums.J_parts(self.H)
+        if J_t > 1e-15 * self.sums.c and J_f > 1e-15 * self.sums.c:
+            self.force_weight = float(np.clip(np.sqrt(J_t / J_f), 1e-4, 1e4))
+
+    def uncertainty(self):
+        """:class:`fayet_ros.uncertainty.Uncertainty` of the current estimate (None before
+        a solve)."""
+        from fayet_ros.uncertainty import uncertainty
+
+        if self.H is None or not self.H[3, 3] > 0:
+            return None
+        return uncertainty(self.sums, self.scores, self.H, force_weight=self.force_weight)
 
     def merge(self, other: Estimator) -> Estimator:
         """An estimator holding the data of both (its estimate is not solved yet)."""
         merged = Estimator(self.settings)
         merged.sums = self.sums.merge(other.sums)
         merged.H = self.H
+        merged.force_weight = self.force_weight
         return merged
 
     @property

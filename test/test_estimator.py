@@ -68,7 +68,8 @@ def test_merged_halves_equal_whole(noisy_samples):
 def test_warm_start_takes_fewer_iterations(noisy_samples):
     # window by window, as the node does: warm vs cold start on the same sums
     n = len(noisy_samples)
-    est = estimator.Estimator()
+    # the seed's J (fixed force weight 1), so that warm and cold solve the same problem
+    est = estimator.Estimator(estimator.EstimatorSettings(force_weight=1.0, consistent=False))
     warm, cold = [], []
     step = 200  # 1 s of 200 Hz samples
     for i in range(0, n, step):

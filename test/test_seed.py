@@ -45,7 +45,7 @@ def test_cg_cold_start_iterations_on_seed(tmp_path):
     res = cli.identify_bag(
         path,
         preprocess=PreprocessSettings(cutoff=0.0),
-        estimator=EstimatorSettings(solver=SolverSettings(rtol=1e-9)),
+        estimator=EstimatorSettings(solver=SolverSettings(rtol=1e-9), force_weight=1.0),
         window=1e9,  # one cold solve at the end
     )
     assert res.iterations <= 10

@@ -55,6 +55,18 @@ def _logdet(H: NDArray[np.float64]) -> float | None:
     return 2.0 * float(np.log(np.diag(C)).sum())
 
 
+# Smallest eigenvalue of a published H relative to its largest. A real body reaches 1e-7 (a
+# 1 mm plate on a 15 cm tool); below 1e-10 the barrier's Newton systems lose all precision.
+_FLOOR = 1e-10
+
+
+def _floored(H: NDArray[np.float64]) -> NDArray[np.float64]:
+    w, V = np.linalg.eigh(0.5 * (H + H.T))
+    if w[0] >= _FLOOR * w[-1]:
+        return 0.5 * (H + H.T)
+    return (V * np.maximum(w, _FLOOR * w[-1])) @ V.T
+
+
 def _interior_start(H: NDArray[np.float64]) -> NDArray[np.float64]:
     """A positive definite matrix near H: eigenvalues lifted to a small positive floor."""
     w, V = np.linalg.eigh(0.5 * (H + H.T))
@@ -68,7 +80,7 @@ def consistent_solve(
     H0: ArrayLike | None = None,
     *,
     settings: SolverSettings = SolverSettings(),
-    mu_final: float = 1e-10,
+    mu_final: float = 1e-9,
     unconstrained: NDArray[np.float64] | None = None,
 ) -> ConstrainedResult:
     """``argmin J(H) s.t. H ≻ 0``, warm-started from ``H0`` (and from ``unconstrained``, the
@@ -83,14 +95,19 @@ def consistent_solve(
     start = None if H0 is None else 0.5 * (np.asarray(H0) + np.asarray(H0).T)
     if start is None or _logdet(start) is None:
         start = _interior_start(H_u)
+        mu = 1e-2 * scale
+    else:
+        # warm start (the last window's consistent H): already near the central path's end
+        mu = 1e3 * mu_final * scale
     H = start
-    mu = 1e-2 * scale
     newton, cg_total = 0, 0
     inner = SolverSettings(rtol=1e-10, max_iterations=settings.max_iterations)
     while True:
         for _ in range(50):  # Newton on F_mu
-            Hinv = np.linalg.inv(H)
-            Hinv = 0.5 * (Hinv + Hinv.T)
+            w, V = np.linalg.eigh(H)
+            if w[0] <= _FLOOR * w[-1]:
+                break  # at the numerical boundary: no barrier step is meaningful
+            Hinv = (V / w) @ V.T
             grad = sums.gradient(H) - mu * Hinv
 
             def hessian(D: NDArray[np.float64], Hinv: NDArray = Hinv, mu: float = mu) -> NDArray:
@@ -99,23 +116,24 @@ def consistent_solve(
             step = solve_symmetric(hessian, -grad, settings=inner)
             cg_total += step.iterations
             newton += 1
-            D = step.H
+            D = 0.5 * (step.H + step.H.T)
             decrement = float(-np.tensordot(grad, D, axes=2))  # Newton decrement^2
             # backtracking: stay positive definite, decrease F_mu (Armijo)
             F0 = sums.J(H) - mu * _logdet(H)
             t = 1.0
             while t > 1e-12:
-                cand = H + t * D
+                cand = H + t * D  # symmetric: Cholesky reads one triangle only
                 ld = _logdet(cand)
                 if ld is not None and sums.J(cand) - mu * ld <= F0 - 0.25 * t * decrement:
                     break
                 t *= 0.5
-            H = 0.5 * (cand + cand.T) if t > 1e-12 else H
+            H = cand if t > 1e-12 else H
             if decrement <= 1e-12 * scale or t <= 1e-12:
                 break
         if mu <= mu_final * scale:
             break
         mu *= 0.1
+    H = _floored(H)
     J_c = sums.J(H)
     distance = float(np.linalg.norm(H - H_u) / max(np.linalg.norm(H), 1e-300))
     return ConstrainedResult(

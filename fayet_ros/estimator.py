@@ -416,9 +416,7 @@ class Estimator:
                 self._close_block()
 
     def _close_block(self) -> None:
-        from fayet_ros.uncertainty import weighted_normal_equations
-
-        self.scores.close_block(*weighted_normal_equations(self._block, self.force_weight))
+        self.scores.close_block(self._block)
         self._block = FayetSums()
 
     def solve(self) -> CGResult:

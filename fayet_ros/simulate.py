@@ -62,6 +62,8 @@ __all__ = [
     'payload_experiment',
     'DamagedStreams',
     'damage',
+    'light_tool_body',
+    'needle_file_body',
 ]
 
 # Recordings start at this stamp (2024-01-01T00:00:00Z) so that stamps look like real ones.
@@ -552,3 +554,17 @@ def damage(
     return DamagedStreams(
         ps[op], pos[op], quat[op], log_p[op], ws[ow], frc[ow], trq[ow], log_w[ow], injected
     )
+
+
+def light_tool_body() -> InertialParameters:
+    """A light, slender tool: 10 g, 0.15 x 0.02 x 0.001 m, gripped 2 cm from one end."""
+    from fayet_ros.inertia import box
+
+    return box(0.010, [0.15, 0.02, 0.001], center=[0.055, 0.0, 0.01])
+
+
+def needle_file_body() -> InertialParameters:
+    """A 20 g needle file, 0.16 x 0.006 x 0.0025 m of steel, held near its tang."""
+    from fayet_ros.inertia import box
+
+    return box(0.020, [0.16, 0.006, 0.0025], center=[0.06, 0.0, 0.012])

@@ -12,11 +12,12 @@ Symbols (``x = vech(H)``, the ten parameters; see :mod:`fayet_ros.estimator`):
       cov(x) = N^-1 M N^-1,   M = Σ_k g_k g_k^T + 1/2 Σ_k (g_k g_{k-1}^T + g_{k-1} g_k^T)
 
   It needs no noise model: filtering, unequal force and torque noise and pose noise all
-  show in the scores. ``M`` is quadratic in x; the running sums keep its coefficients
+  show in the scores. With k blocks, M is scaled by ``k / (k - 10)`` (as HC1 does for
+  residuals); below 12 blocks there is no covariance (infinite standard deviations). ``M`` is quadratic in x; the running sums keep its coefficients
   (``Σ N_k ⊗ N_k``, ``Σ N_k ⊗ b_k``, ``Σ b_k b_k^T`` and their lag-1 cousins), so memory is
   O(1) in recording length and x may be the final estimate.
 - excitation: the normal matrix scaled to unit diagonal, ``Ns = D N D``; its condition number,
-  and its eigenvectors of relative eigenvalue below ``1e-6`` are the parameter directions the
+  and its eigenvectors of relative eigenvalue below ``1e-4`` are the parameter directions the
   motion does not excite.
 
 Numpy only: part of the ROS-free core.
@@ -61,91 +62,60 @@ _GROUPS = {'mass': (9,), 'com': (3, 6, 8), 'inertia': (0, 1, 2, 4, 5, 7)}
 class ScoreSums:
     """Running coefficients of the sandwich's middle matrix M (see the module docstring).
 
-    Blocks are closed by :meth:`close_block` with that block's normal equations.
+    Each block is kept as ``y_k = [vec N_T, vec N_F, b_T, b_F]`` (220 numbers): its normal
+    equations split into the torque and force parts of J, so that the score of any force
+    weight s, ``g_k = (N_T + s^2 N_F) x - (b_T + s^2 b_F)``, is linear in y_k. The sums
+    ``Y0 = Σ y_k y_k^T`` and ``Y1 = Σ y_k y_{k-1}^T`` then give M for any x and s.
     """
 
-    NN: NDArray[np.float64] = field(default_factory=lambda: np.zeros((100, 100)))
-    Nb: NDArray[np.float64] = field(default_factory=lambda: np.zeros((100, 10)))
-    bb: NDArray[np.float64] = field(default_factory=lambda: np.zeros((10, 10)))
-    # lag-1: current block with the previous one
-    NN1: NDArray[np.float64] = field(default_factory=lambda: np.zeros((100, 100)))
-    Nb1: NDArray[np.float64] = field(default_factory=lambda: np.zeros((100, 10)))
-    bN1: NDArray[np.float64] = field(default_factory=lambda: np.zeros((10, 100)))
-    bb1: NDArray[np.float64] = field(default_factory=lambda: np.zeros((10, 10)))
+    Y0: NDArray[np.float64] = field(default_factory=lambda: np.zeros((220, 220)))
+    Y1: NDArray[np.float64] = field(default_factory=lambda: np.zeros((220, 220)))
     blocks: int = 0
-    last_N: NDArray[np.float64] | None = None
-    last_b: NDArray[np.float64] | None = None
+    last: NDArray[np.float64] | None = None
 
-    def close_block(self, N: NDArray[np.float64], b: NDArray[np.float64]) -> None:
-        n, bv = N.reshape(100), b.reshape(10)
-        self.NN += np.outer(n, n)
-        self.Nb += np.outer(n, bv)
-        self.bb += np.outer(bv, bv)
-        if self.last_N is not None:
-            n0, b0 = self.last_N.reshape(100), self.last_b.reshape(10)
-            self.NN1 += np.outer(n, n0)
-            self.Nb1 += np.outer(n, b0)
-            self.bN1 += np.outer(bv, n0)
-            self.bb1 += np.outer(bv, b0)
-        self.last_N, self.last_b = N.copy(), b.copy()
+    def close_block(self, block: FayetSums) -> None:
+        """Add a block of data (its own running sums)."""
+        N1, b1 = weighted_normal_equations(block, 1.0)  # N_T + N_F
+        N2, b2 = weighted_normal_equations(block, 2.0)  # N_T + 4 N_F
+        N_F, b_F = (N2 - N1) / 3.0, (b2 - b1) / 3.0
+        y = np.concatenate([(N1 - N_F).reshape(100), N_F.reshape(100), b1 - b_F, b_F])
+        self.Y0 += np.outer(y, y)
+        if self.last is not None:
+            self.Y1 += np.outer(y, self.last)
+        self.last = y
         self.blocks += 1
 
     def break_chain(self) -> None:
         """The next block does not follow the last one (a gap, a restart): no lag-1 term."""
-        self.last_N = self.last_b = None
+        self.last = None
 
     def scaled(self, factor: float) -> ScoreSums:
         """Forgetting: scores scale with the data weight, their products with its square."""
-        f2 = float(factor) ** 2
-        out = ScoreSums(
-            self.NN * f2,
-            self.Nb * f2,
-            self.bb * f2,
-            self.NN1 * f2,
-            self.Nb1 * f2,
-            self.bN1 * f2,
-            self.bb1 * f2,
-            self.blocks,
-        )
-        if self.last_N is not None:
-            out.last_N, out.last_b = self.last_N * factor, self.last_b * factor
-        return out
+        f = float(factor)
+        last = None if self.last is None else self.last * f
+        return ScoreSums(self.Y0 * f * f, self.Y1 * f * f, self.blocks, last)
 
-    def middle(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``M(x) = Σ g g^T + 1/2 Σ (g_k g_{k-1}^T + g_{k-1} g_k^T)``, ``g_k = N_k x - b_k``."""
-
-        def form(NN, Nb, bN, bb):
-            # Σ (N_k x - b_k)(N'_k x - b'_k)^T with NN = Σ vec(N_k) vec(N'_k)^T etc.
-            A = np.einsum('ijkl,j,l->ik', NN.reshape(10, 10, 10, 10), x, x)
-            B = np.einsum('ijk,j->ik', Nb.reshape(10, 10, 10), x)  # Σ (N_k x) b'_k^T
-            C = np.einsum('ikl,l->ik', bN.reshape(10, 10, 10), x)  # Σ b_k (N'_k x)^T
-            return A - B - C + bb
-
-        M0 = form(self.NN, self.Nb, self.Nb.T.reshape(10, 100), self.bb)
-        M1 = form(self.NN1, self.Nb1, self.bN1, self.bb1)
-        M = M0 + 0.5 * (M1 + M1.T)
+    def middle(self, x: NDArray[np.float64], force_weight: float) -> NDArray[np.float64]:
+        """``M = Σ g_k g_k^T + 1/2 Σ (g_k g_{k-1}^T + g_{k-1} g_k^T)`` at x and the weight."""
+        s2 = float(force_weight) ** 2
+        Kx = np.kron(np.eye(10), x[None, :])  # (10, 100): vec(N) -> N x
+        G = np.concatenate([Kx, s2 * Kx, -np.eye(10), -s2 * np.eye(10)], axis=1)  # g = G y
+        M1 = G @ self.Y1 @ G.T
+        M = G @ self.Y0 @ G.T + 0.5 * (M1 + M1.T)
         return 0.5 * (M + M.T)
 
-    _KEYS = ('NN', 'Nb', 'bb', 'NN1', 'Nb1', 'bN1', 'bb1')
-
     def to_arrays(self) -> dict[str, NDArray]:
-        out = {f'score_{k}': getattr(self, k) for k in self._KEYS}
-        out['score_blocks'] = np.array(self.blocks)
-        return out
+        return {'score_Y0': self.Y0, 'score_Y1': self.Y1, 'score_blocks': np.array(self.blocks)}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, NDArray]) -> ScoreSums:
-        template = cls()
-        values = {}
-        for k in cls._KEYS:
-            v = np.asarray(arrays[f'score_{k}'], dtype=np.float64)
-            if v.shape != getattr(template, k).shape or not np.all(np.isfinite(v)):
-                raise ValueError(
-                    f'Expected score_{k} finite of shape '
-                    f'{getattr(template, k).shape}, got {v.shape}.'
-                )
-            values[k] = v
-        return cls(**values, blocks=int(arrays['score_blocks']))
+        values = []
+        for k in ('score_Y0', 'score_Y1'):
+            v = np.asarray(arrays[k], dtype=np.float64)
+            if v.shape != (220, 220) or not np.all(np.isfinite(v)):
+                raise ValueError(f'Expected {k} finite of shape (220, 220), got {v.shape}.')
+            values.append(v)
+        return cls(values[0], values[1], int(arrays['score_blocks']))
 
 
 @dataclass(frozen=True)
@@ -192,13 +162,12 @@ def uncertainty(
     H: NDArray[np.float64],
     *,
     force_weight: float = 1.0,
-    excitation_rtol: float = 1e-6,
+    excitation_rtol: float = 1e-4,
 ) -> Uncertainty:
     """Standard deviations of (m, c, I_G) at the estimate H, and the excitation report.
 
     ``sums`` are the plain running sums; the normal equations are those of the problem with
     the force residual weighted by ``force_weight`` (as solved), in the coordinates vech(H);
-    ``scores`` must have been closed with :func:`weighted_normal_equations` of each block.
     """
     x = vech(H)
     N = weighted_normal_equations(sums, force_weight)[0]
@@ -214,12 +183,15 @@ def uncertainty(
         v = V[:, j] / diag  # back to parameter units
         v = v / np.abs(v).max()
         main = np.flatnonzero(np.abs(v) > 0.3)
-        unexcited.append(' + '.join(f'{v[i]:+.2f} {PARAMETER_NAMES[i]}' for i in main))
+        unexcited.append(' '.join(f'{v[i]:+.2f} {PARAMETER_NAMES[i]}' for i in main))
         for g, idx in _GROUPS.items():
             touched[g] |= bool(np.any(np.abs(v[list(idx)]) > 0.3))
     # sandwich covariance
     Ninv = np.linalg.pinv(N, rcond=1e-12)
-    cov = Ninv @ scores.middle(x) @ Ninv
+    # small-sample correction of the middle matrix (as HC1): k blocks, 10 parameters
+    k = scores.blocks
+    correction = k / (k - 10) if k > 11 else float('inf')
+    cov = correction * (Ninv @ scores.middle(x, force_weight) @ Ninv)
     # derived parameters by a numerical Jacobian (the map is smooth where m > 0)
     h = 1e-7 * np.maximum(np.abs(x), np.abs(x).max() * 1e-6)
     Jac = np.stack(
@@ -229,7 +201,9 @@ def uncertainty(
         ],
         axis=1,
     )
-    var = np.maximum(np.diag(Jac @ cov @ Jac.T), 0.0)
+    var = np.maximum(np.diag(Jac @ np.nan_to_num(cov, posinf=0.0) @ Jac.T), 0.0)
+    if not np.isfinite(correction):
+        var = np.full_like(var, np.inf)
     std = np.sqrt(var)
     std_I = np.zeros((3, 3))
     std_I[np.triu_indices(3)] = std[4:]
@@ -243,7 +217,7 @@ def uncertainty(
         'inertia': not touched['inertia']
         and float(np.linalg.norm(std_I)) < 0.1 * float(np.linalg.norm(p.inertia)),
     }
-    if scores.blocks < 5:  # too few blocks for a covariance: say nothing is known yet
+    if not np.isfinite(correction):  # too few blocks for a covariance: nothing is known yet
         identified = {g: False for g in identified}
     return Uncertainty(
         float(std[0]),

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-CORE = ['inertia', 'fayet', 'estimator', 'kinematics', 'simulate']
+CORE = ['inertia', 'fayet', 'estimator', 'kinematics', 'simulate', 'consistency', 'uncertainty']
 
 
 def _modules_after(code: str) -> set[str]:

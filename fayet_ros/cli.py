@@ -55,6 +55,10 @@ class Identification:
     history: list[tuple[float, InertialParameters]] = field(default_factory=list)
     messages: tuple[int, int] = (0, 0)
     truth: InertialParameters | None = None  # from /ground_truth/inertia, if the bag has it
+    events: dict[str, int] = field(default_factory=dict)
+    uncertainty: object | None = None  # fayet_ros.uncertainty.Uncertainty
+    H_unconstrained: np.ndarray | None = None
+    force_weight: float = 1.0
 
 
 def _pick_topic(topics: list[bag.TopicInfo], msgtype: str, given: str | None, what: str) -> str:
@@ -174,6 +178,10 @@ def _identify_open_bag(
         history=history,
         messages=pre.received,
         truth=_truth(opened),
+        events={k: v for k, v in sorted(pre.events.items()) if v},
+        uncertainty=est.uncertainty(),
+        H_unconstrained=est.result.H if est.result else None,
+        force_weight=est.force_weight,
     )
 
 
@@ -213,7 +221,30 @@ def _report_json(res: Identification, truth: InertialParameters | None) -> dict:
         'pose_topic': res.pose_topic,
         'wrench_topic': res.wrench_topic,
         'messages': {'pose': res.messages[0], 'wrench': res.messages[1]},
+        'events': res.events,
+        'force_weight': res.force_weight,
     }
+    if res.H_unconstrained is not None and res.H is not None:
+        H_u = res.H_unconstrained
+        out['unconstrained'] = {
+            'pseudo_inertia': H_u.tolist(),
+            'physically_consistent': bool(check_consistency(H_u).consistent),
+            'distance': float(np.linalg.norm(res.H - H_u) / np.linalg.norm(res.H)),
+        }
+    u = res.uncertainty
+    if u is not None:
+        finite = np.isfinite(u.std_mass)
+        out['std'] = {
+            'mass': float(u.std_mass) if finite else None,
+            'com': u.std_com.tolist() if finite else None,
+            'inertia': u.std_inertia.tolist() if finite else None,
+        }
+        out['excitation'] = {
+            'condition': u.condition,
+            'unexcited': list(u.unexcited),
+            'identified': {k: bool(v) for k, v in u.identified.items()},
+            'blocks': u.blocks,
+        }
     if truth is not None:
         out['truth'] = {
             'mass': truth.mass,
@@ -251,6 +282,7 @@ def _report_table(res: Identification, truth: InertialParameters | None) -> str:
         header += f'{"truth":>36s}{"error":>14s}'
     lines.append(header)
     err = _errors(p, truth) if truth is not None else None
+    u = res.uncertainty
     rows = [
         ('mass [kg]', f'{p.mass:.6f}', truth and f'{truth.mass:.6f}',
          err and f'{100 * err["mass_rel"]:.4f} %'),
@@ -265,6 +297,26 @@ def _report_table(res: Identification, truth: InertialParameters | None) -> str:
         if truth is not None:
             line += f'{tru:>36s}{e:>14s}'
         lines.append(line)
+    lines.append('')
+    if u is not None and np.isfinite(u.std_mass):
+        lines.append(
+            f'std           mass {u.std_mass:.2e} kg, com {_fmt_vec(u.std_com, 1e3, 4)} mm, '
+            f'inertia (max entry) {u.std_inertia.max():.2e} kg m2'
+        )
+    if u is not None:
+        lines.append(
+            'identified    ' + ', '.join(f'{k} {"yes" if v else "NO"}'
+                                          for k, v in u.identified.items())
+            + f' (condition {u.condition:.3g})'
+        )
+        for text in u.unexcited:
+            lines.append(f'not excited   {text}')
+    if res.H_unconstrained is not None and not check_consistency(res.H_unconstrained).consistent:
+        dist = np.linalg.norm(res.H - res.H_unconstrained) / np.linalg.norm(res.H)
+        lines.append(f'constrained   the least-squares H was not positive definite; the '
+                     f'consistent one differs by {100 * dist:.2f} %')
+    if res.events:
+        lines.append('events        ' + ', '.join(f'{k} {v}' for k, v in res.events.items()))
     lines.append('')
     lines.append('inertia about the COM, B axes [kg m2]:')
     lines.extend('  ' + _fmt_vec(row, 1.0, 7) for row in p.inertia)

@@ -13,9 +13,10 @@ Symbols (``x = vech(H)``, the ten parameters; see :mod:`fayet_ros.estimator`):
 
   It needs no noise model: filtering, unequal force and torque noise and pose noise all
   show in the scores. With k blocks, M is scaled by ``k / (k - 10)`` (as HC1 does for
-  residuals); below 12 blocks there is no covariance (infinite standard deviations). ``M`` is quadratic in x; the running sums keep its coefficients
-  (``Σ N_k ⊗ N_k``, ``Σ N_k ⊗ b_k``, ``Σ b_k b_k^T`` and their lag-1 cousins), so memory is
-  O(1) in recording length and x may be the final estimate.
+  residuals); below 12 blocks there is no covariance (infinite standard deviations).
+  ``M`` is quadratic in x (and in the force weight): the running sums keep its coefficients
+  (see :class:`ScoreSums`), so memory is O(1) in recording length and x may be the final
+  estimate.
 - excitation: the normal matrix scaled to unit diagonal, ``Ns = D N D``; its condition number,
   and its eigenvectors of relative eigenvalue below ``1e-4`` are the parameter directions the
   motion does not excite.
@@ -190,8 +191,11 @@ def uncertainty(
     Ninv = np.linalg.pinv(N, rcond=1e-12)
     # small-sample correction of the middle matrix (as HC1): k blocks, 10 parameters
     k = scores.blocks
-    correction = k / (k - 10) if k > 11 else float('inf')
-    cov = correction * (Ninv @ scores.middle(x, force_weight) @ Ninv)
+    enough = k > 11
+    if enough:
+        cov = k / (k - 10) * (Ninv @ scores.middle(x, force_weight) @ Ninv)
+    else:
+        cov = np.full((10, 10), np.inf)
     # derived parameters by a numerical Jacobian (the map is smooth where m > 0)
     h = 1e-7 * np.maximum(np.abs(x), np.abs(x).max() * 1e-6)
     Jac = np.stack(
@@ -201,9 +205,10 @@ def uncertainty(
         ],
         axis=1,
     )
-    var = np.maximum(np.diag(Jac @ np.nan_to_num(cov, posinf=0.0) @ Jac.T), 0.0)
-    if not np.isfinite(correction):
-        var = np.full_like(var, np.inf)
+    if enough:
+        var = np.maximum(np.diag(Jac @ cov @ Jac.T), 0.0)
+    else:
+        var = np.full(10, np.inf)
     std = np.sqrt(var)
     std_I = np.zeros((3, 3))
     std_I[np.triu_indices(3)] = std[4:]
@@ -217,7 +222,7 @@ def uncertainty(
         'inertia': not touched['inertia']
         and float(np.linalg.norm(std_I)) < 0.1 * float(np.linalg.norm(p.inertia)),
     }
-    if not np.isfinite(correction):  # too few blocks for a covariance: nothing is known yet
+    if not enough:  # too few blocks for a covariance: nothing is known yet
         identified = {g: False for g in identified}
     return Uncertainty(
         float(std[0]),

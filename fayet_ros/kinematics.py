@@ -177,8 +177,9 @@ class PreprocessSettings:
     - ``latency``: how long [s] a sample is held to let late messages fall into order
     - ``jump``: a stream whose stamps step back by more than this [s] (and stay back: a
       looped bag, a restarted simulation clock) starts over: what came before is processed
-      and flushed, and alignment restarts on the new stamps; the sums are kept. A lone old
-      stamp is rejected as out of order instead.
+      and flushed, and alignment restarts on the new stamps once both streams have jumped;
+      the sums are kept (counted as a ``time_jump_back`` event). A lone old stamp is
+      rejected as out of order instead.
     - ``spike_gate``: a wrench sample further than this many robust standard deviations from
       the median of its 11 neighbours (in any component) is rejected as a spike; 0 = off.
       The gate never goes below 10 % of the component's spread, so clean data pass.
@@ -426,6 +427,8 @@ class Preprocessor:
         self._epoch = 0
         self._stream_epoch = {'pose': 0, 'wrench': 0}
         self._newest: dict[str, int | None] = {'pose': None, 'wrench': None}
+        self._queued: dict[str, list[tuple[int, NDArray, NDArray]]] = {'pose': [], 'wrench': []}
+        self._jump_mark: dict[str, int | None] = {}  # the other stream's newest at a jump
         self._reset_stream()
 
     def _reset_stream(self) -> None:
@@ -510,46 +513,58 @@ class Preprocessor:
         self._admit('wrench', stamps[ok], np.concatenate([forces[ok], torques[ok]], 1))
 
     def _admit(self, name: str, stamps: NDArray[np.int64], values: NDArray) -> None:
-        """Into the reorder buffer, splitting at a jump back in time (see ``jump``)."""
-        buffer = self._pose_in if name == 'pose' else self._wrench_in
+        """Into the reorder buffer, splitting at jumps back in time (see ``jump``).
+
+        Each stream counts its own epochs (one per jump back); samples of an epoch later
+        than the one being processed wait in a queue until both streams have reached it
+        (or one stream has been in it for ``jump`` seconds: the other never jumps).
+        """
         i, n = 0, stamps.size
         while i < n:
             newest = self._newest[name]
-            if self._stream_epoch[name] < self._epoch:
-                # the other stream started over: drop this one's tail of the old stream
-                old = 0
-                if newest is not None:
-                    tail = stamps[i:] >= newest - self._jump_ns
-                    old = int(np.argmin(tail)) if not tail.all() else tail.size
-                self._counts.rejected[f'{name}_before_restart'] += old
-                i += old
-                if i < n:
-                    self._stream_epoch[name] = self._epoch
-                    self._newest[name] = None
-                continue
             seg = stamps[i:]
-            ahead = np.maximum.accumulate(seg) if newest is None else np.maximum.accumulate(
-                np.maximum(seg, newest)
-            )
+            ahead = np.maximum.accumulate(seg if newest is None else np.maximum(seg, newest))
             prev = np.concatenate([[ahead[0] if newest is None else newest], ahead[:-1]])
             back = seg < prev - self._jump_ns
             # a jump is a step back that the next samples confirm (not a lone old stamp)
             j = -1
-            for cand in np.flatnonzero(back[: seg.size]):
+            for cand in np.flatnonzero(back).tolist():
                 run = back[cand : cand + 10]
                 if run.all() and (run.size == 10 or cand + run.size == seg.size):
-                    j = int(cand)
+                    j = cand
                     break
+            k = seg.size if j < 0 else j
+            if k:
+                self._route(name, self._stream_epoch[name], seg[:k], values[i : i + k])
+                self._newest[name] = int(ahead[k - 1])
             if j < 0:
-                buffer.push(seg, values[i:])
-                self._newest[name] = int(ahead[-1])
-                return
-            if j:
-                buffer.push(seg[:j], values[i : i + j])
-            self._start_over()
-            self._stream_epoch[name] = self._epoch
-            self._newest[name] = None
+                break
             i += j
+            self._stream_epoch[name] += 1
+            self._newest[name] = None
+        self._maybe_advance(flush=False)
+
+    def _route(self, name: str, epoch: int, stamps: NDArray, values: NDArray) -> None:
+        if epoch == self._epoch:
+            (self._pose_in if name == 'pose' else self._wrench_in).push(stamps, values)
+        else:
+            self._queued[name].append((epoch, stamps, values))
+
+    def _maybe_advance(self, flush: bool) -> None:
+        """Start over (a new epoch) once the streams have moved on to it."""
+        while True:
+            waiting = {name: bool(q) for name, q in self._queued.items()}
+            if not any(waiting.values()):
+                return
+            if not (all(waiting.values()) or flush):
+                # one stream jumped: wait for the other, unless that one went on for `jump`
+                # seconds in the old time frame since (then it is not going to jump)
+                other = 'wrench' if waiting['pose'] else 'pose'
+                mark = self._jump_mark.setdefault(other, self._newest[other])
+                now = self._newest[other]
+                if mark is None or now is None or now - mark <= self._jump_ns:
+                    return
+            self._start_over()
 
     def _start_over(self) -> None:
         """A stream stepped back in time: flush what came before, restart the alignment."""
@@ -557,6 +572,15 @@ class Preprocessor:
         self.events['time_jump_back'] += 1
         self._epoch += 1
         self._reset_stream()
+        self._jump_mark = {}
+        for name, queue in self._queued.items():
+            if self._stream_epoch[name] < self._epoch:  # this stream never jumped
+                self._stream_epoch[name] = self._epoch
+                self._newest[name] = None
+            now = [b for b in queue if b[0] == self._epoch]
+            self._queued[name] = [b for b in queue if b[0] != self._epoch]
+            for _, stamps, values in now:
+                self._route(name, self._epoch, stamps, values)
 
     # ------------------------------------------------------------------ processing
     def _seconds(self, stamps: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -571,6 +595,7 @@ class Preprocessor:
 
     def finish(self) -> Samples:
         """End of the streams: process and flush everything, including the filter's tail."""
+        self._maybe_advance(flush=True)
         return self._with_flushed(self._run(flush=True))
 
     def _with_flushed(self, out: Samples) -> Samples:

@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from fayet_ros import simulate
+from fayet_ros import bag, simulate
 from fayet_ros.cli import recording_to_bag
 
 GRAVITY = (0.0, 0.0, -9.81)
@@ -19,7 +19,7 @@ GRAVITY = (0.0, 0.0, -9.81)
 NOISY = simulate.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
 
 
-def bags() -> dict[str, tuple[callable, str]]:
+def bags() -> dict[str, tuple[object, str]]:
     out = {}
     for force in simulate.SEED_FORCES:
         out[f'seed_{force:g}N'] = (
@@ -44,7 +44,23 @@ def bags() -> dict[str, tuple[callable, str]]:
         ),
         'sqlite3',
     )
+    out['payload_damaged'] = (None, 'mcap')
     return out
+
+
+def write_damaged(path: Path) -> None:
+    """payload_noisy with every defect of real streams (simulate.damage), log order kept."""
+    rec = simulate.payload_experiment(gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(1))
+    d = simulate.damage(rec, np.random.default_rng(5))
+    bag.write_bag(
+        path,
+        pose=bag.PoseArrays(d.pose_stamps, d.positions, d.quaternions, 'world'),
+        wrench=bag.WrenchArrays(d.wrench_stamps, d.forces, d.torques, 'body'),
+        inertia=bag.InertiaRecord(
+            int(rec.pose_stamps[0]), 'body', rec.truth.mass, rec.truth.com, rec.truth.inertia
+        ),
+        log_times=(d.pose_log, d.wrench_log),
+    )
 
 
 def main(argv: list[str]) -> int:
@@ -54,7 +70,10 @@ def main(argv: list[str]) -> int:
         path = out_dir / name
         if path.exists():
             shutil.rmtree(path)
-        recording_to_bag(make(), str(path), storage=storage)
+        if make is None:
+            write_damaged(path)
+        else:
+            recording_to_bag(make(), str(path), storage=storage)
         size = sum(f.stat().st_size for f in path.iterdir())
         print(f'{path}: {size / 1e6:.2f} MB ({storage})')
     return 0

@@ -1,0 +1,122 @@
+"""Real, messy data: the damaged payload bag, jumps in time, damaged storage files."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+from conftest import BAGS, errors, NOISY, run_cli
+import numpy as np
+import pytest
+
+from fayet_ros import bag, estimator, simulate
+from fayet_ros.kinematics import Preprocessor
+
+
+def test_damaged_bag_identifies_and_counts_by_cause():
+    proc = run_cli('fayet_identify', str(BAGS / 'payload_damaged'), '--json')
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    e = out['error']
+    print(f"damaged: mass {100 * e['mass_rel']:.4f} %, com {1e3 * e['com_m']:.4f} mm, "
+          f"inertia {100 * e['inertia_rel']:.3f} %; rejected {out['rejected_by_cause']}; "
+          f"events {out['events']}")
+    assert e['mass_rel'] <= 2e-3 and e['com_m'] <= 1e-3 and e['inertia_rel'] <= 2e-2
+    assert out['physically_consistent']
+    # what simulate.damage injected (scripts/make_bags.py, seed 5)
+    rej = out['rejected_by_cause']
+    for cause, n in [('pose_nonfinite', 20), ('pose_zero_quaternion', 10),
+                     ('pose_zero_stamp', 10), ('wrench_zero_stamp', 30),
+                     ('pose_duplicate', 30), ('wrench_duplicate', 100),
+                     ('wrench_nonfinite', 50)]:
+        assert rej.get(cause) == n, cause
+    assert 40 <= rej['wrench_spike'] <= 45  # 40 spikes, a few neighbours may go with them
+    assert 55 <= rej['pose_no_wrench'] <= 65  # poses inside the 0.3 s wrench dropout
+    assert 'pose_out_of_order' not in rej and 'wrench_out_of_order' not in rej  # reordered
+    assert out['events']['time_jump_back'] == 1
+    assert out['events']['pose_quaternion_normalised'] >= 95
+    assert out['events']['pose_interpolated'] == 40
+    assert out['rejected'] == sum(rej.values())
+    # the good data around the bad samples is kept: the poses outside the dropouts are used
+    assert out['samples'] > 0.9 * 6000
+
+
+def test_jump_of_one_stream_only_and_a_lone_old_stamp():
+    rec = simulate.payload_experiment(duration=12.0, gravity=[0, 0, -9.81], noise=NOISY,
+                                      rng=np.random.default_rng(3))
+    pre = Preprocessor()
+    sums = estimator.FayetSums()
+    half_p, half_w = rec.pose_stamps.size // 2, rec.wrench_stamps.size // 2
+    shift = 3_600_000_000_000  # the pose clock restarts 1 h earlier half way through
+    ps = rec.pose_stamps.copy()
+    ps[half_p:] -= shift
+    ps[1000] = ps[100]  # and a lone message with a stamp 4.5 s old
+    for k in range(12):
+        i = slice(k * ps.size // 12, (k + 1) * ps.size // 12)
+        j = slice(k * rec.wrench_stamps.size // 12, (k + 1) * rec.wrench_stamps.size // 12)
+        pre.push_poses(ps[i], rec.positions[i], rec.quaternions[i])
+        pre.push_wrenches(rec.wrench_stamps[j], rec.forces[j], rec.torques[j])
+        out = pre.step()
+        sums.add(out.Psi, out.Gamma, out.weights)
+    out = pre.finish()
+    sums.add(out.Psi, out.Gamma, out.weights)
+    assert pre.events['time_jump_back'] == 1
+    assert pre.rejected['pose_out_of_order'] == 1
+    # after the jump the pose stamps no longer match the wrench's: those poses find no wrench
+    assert pre.rejected['pose_no_wrench'] > 0.8 * (ps.size - half_p)
+    est = estimator.Estimator()
+    est.sums = sums
+    est.solve()
+    err = errors(est.parameters, rec.truth)
+    assert err['mass'] < 1e-3  # the first half alone
+    _ = half_w
+
+
+@pytest.fixture()
+def truncated_bag(tmp_path):
+    src = BAGS / 'payload_noisy'
+    dst = tmp_path / 'truncated'
+    shutil.copytree(src, dst)
+    mcap = next(dst.glob('*.mcap'))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: len(data) // 2])
+    return dst
+
+
+def test_damaged_storage_fails_cleanly_or_identifies_with_a_warning(truncated_bag, tmp_path):
+    proc = run_cli('fayet_identify', str(truncated_bag), '--json')
+    assert 'Traceback' not in proc.stderr
+    if proc.returncode == 0:
+        assert 'warning' in proc.stderr
+        assert json.loads(proc.stdout)['samples'] > 0
+    else:
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith('error: ')
+    # a corrupt metadata.yaml
+    broken = tmp_path / 'broken'
+    shutil.copytree(BAGS / 'seed_1N', broken)
+    (broken / 'metadata.yaml').write_text('rosbag2_bagfile_information: [unclosed\n')
+    proc = run_cli('fayet_identify', str(broken))
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode != 0 and len(lines) == 1 and lines[0].startswith('error: ')
+    # a file that is not a bag at all, given as a bare .mcap
+    fake = tmp_path / 'fake.mcap'
+    fake.write_bytes(b'not an mcap file' * 100)
+    proc = run_cli('fayet_identify', str(fake))
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode != 0 and len(lines) == 1 and lines[0].startswith('error: ')
+
+
+def test_bundled_bags_are_regenerated_byte_for_byte(tmp_path):
+    from importlib import util
+
+    spec = util.spec_from_file_location('make_bags', BAGS.parent / 'scripts' / 'make_bags.py')
+    make_bags = util.module_from_spec(spec)
+    spec.loader.exec_module(make_bags)
+    make, storage = make_bags.bags()['seed_1N']
+    from fayet_ros.cli import recording_to_bag
+
+    recording_to_bag(make(), str(tmp_path / 'seed_1N'), storage=storage)
+    for f in (BAGS / 'seed_1N').iterdir():
+        assert (tmp_path / 'seed_1N' / f.name).read_bytes() == f.read_bytes(), f.name
+    assert bag.read_inertia(tmp_path / 'seed_1N') is not None

@@ -8,7 +8,7 @@ import pytest
 
 from fayet_ros import estimator, simulate
 from fayet_ros.consistency import consistent_solve
-from fayet_ros.inertia import check_consistency, InertialParameters
+from fayet_ros.inertia import InertialParameters, check_consistency
 from fayet_ros.kinematics import Preprocessor
 
 FT_NOISE = simulate.Noise(position=1e-4, orientation=1e-3, force=0.05, torque=0.002)

@@ -105,11 +105,12 @@ def identify_bag(
     wrench_topic: str | None = None,
     preprocess: PreprocessSettings = PreprocessSettings(),
     estimator: EstimatorSettings = EstimatorSettings(),
-    window: float = 1.0,
+    window: float | None = None,
     progress: bool = False,
 ) -> Identification:
-    """Stream a bag through the preprocessor and the estimator, re-solving every ``window``
-    seconds of data (as the node does) and once at the end."""
+    """Stream a bag through the preprocessor and the estimator and solve at the end; with
+    ``window`` [s], also every ``window`` seconds of data, as the node does (the estimate
+    over time, in ``history``)."""
     with bag.Bag(path) as opened:
         return _identify_open_bag(
             opened, pose_topic, wrench_topic, preprocess, estimator, window, progress
@@ -122,7 +123,7 @@ def _identify_open_bag(
     wrench_topic: str | None,
     preprocess: PreprocessSettings,
     estimator: EstimatorSettings,
-    window: float,
+    window: float | None,
     progress: bool,
 ) -> Identification:
     topics = opened.topics
@@ -132,7 +133,7 @@ def _identify_open_bag(
     pre = Preprocessor(preprocess)
     est = Estimator(estimator)
     history: list[tuple[float, InertialParameters]] = []
-    next_solve = window
+    next_solve = np.inf if window is None else window
     done = 0
     t_start = time.monotonic()
 
@@ -386,7 +387,7 @@ def identify_parser() -> argparse.ArgumentParser:
                    help='low-pass cutoff in Hz applied to both sides of the equation '
                    f'(default {PreprocessSettings.cutoff:g}; 0 = off, for noise-free data)')
     p.add_argument('--window', type=float, default=1.0,
-                   help='re-solve every WINDOW seconds of data (estimate over time)')
+                   help='with --plot: re-solve every WINDOW seconds of data (default 1)')
     p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
     p.add_argument('--plot', metavar='FILE.png', help='plot the estimate over time')
     p.add_argument('--progress', choices=('auto', 'always', 'never'), default='auto',
@@ -414,7 +415,7 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
             pose_topic=args.pose_topic,
             wrench_topic=args.wrench_topic,
             preprocess=settings,
-            window=args.window,
+            window=args.window if args.plot else None,
             progress=progress,
         )
         if res.samples == 0:

@@ -196,7 +196,10 @@ class FayetSums:
 
     def normal_equations(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(N, b)``: ``J(H) = 1/2 x^T N x - b^T x + c`` for ``x = vech(H)``; (10, 10), (10,)."""
-        LE = np.stack([self.L(E) for E in _BASIS])  # (10, 4, 4)
+        # L of the ten basis matrices at once
+        S = np.einsum('ijkl,bjk->bil', self.Q.reshape(4, 4, 4, 4), _BASIS)
+        PE = self.P @ _BASIS
+        LE = 0.5 * (PE + np.swapaxes(PE, 1, 2) - S - np.swapaxes(S, 1, 2))  # (10, 4, 4)
         N = np.einsum('aij,bij->ab', _BASIS, LE)
         b = np.einsum('aij,ij->a', _BASIS, self.B)
         return 0.5 * (N + N.T), b

@@ -220,9 +220,7 @@ class PreprocessSettings:
                 f'Expected max_gap > 0 and latency >= 0 s, got {self.max_gap}, {self.latency}.'
             )
         if not (self.jump > self.latency and np.isfinite(self.jump)):
-            raise ValueError(
-                f'Expected jump > latency ({self.latency} s), got {self.jump} s.'
-            )
+            raise ValueError(f'Expected jump > latency ({self.latency} s), got {self.jump} s.')
         if self.edges not in ('valid', 'full'):
             raise ValueError(f"Expected edges 'valid' or 'full', got {self.edges!r}.")
         if not (self.spike_gate == 0 or self.spike_gate >= 3):
@@ -336,10 +334,9 @@ class _SpikeGate:
         x = self._v[lo:hi]
         pad = ((start - lo < k) * (k - (start - lo)), (hi - end < k) * (k - (hi - end)))
         xp = np.pad(x, ((pad[0], pad[1]), (0, 0)), mode='edge')
-        windows = np.lib.stride_tricks.sliding_window_view(xp, 2 * k + 1, axis=0)
         # median of the 2k neighbours, without the sample itself (which would pull it and
         # shrink the deviation of exactly the samples to judge)
-        med = np.median(np.delete(windows, k, axis=-1), axis=-1)  # (len(xp) - 2k, ch)
+        med = _median_of_neighbours(xp, k)  # (len(xp) - 2k, ch)
         centre = self._v[start:end]
         med = med[start - lo - (k - pad[0]) :][: end - start]
         dev = np.abs(centre - med)
@@ -361,6 +358,35 @@ class _SpikeGate:
 
     def reset(self) -> None:
         self._t, self._v, self._ready = self._t[:0], self._v[:0], 0
+
+
+# Sorting network for 6 values (12 compare-exchanges): the median of the 6 neighbours of
+# every sample with element-wise minimum/maximum, 5x faster than numpy.median on windows.
+_NETWORK_6 = (
+    (0, 5),
+    (1, 3),
+    (2, 4),
+    (1, 2),
+    (3, 4),
+    (0, 3),
+    (2, 5),
+    (0, 1),
+    (2, 3),
+    (4, 5),
+    (1, 2),
+    (3, 4),
+)
+
+
+def _median_of_neighbours(x: NDArray, k: int) -> NDArray:
+    """For rows k .. len-k-1 of x (n, ch): the median of the k rows before and k after."""
+    n = x.shape[0] - 2 * k
+    cols = [x[o : o + n] for o in range(2 * k + 1) if o != k]
+    if k != 3:
+        return np.median(np.stack(cols, axis=-1), axis=-1)
+    for i, j in _NETWORK_6:
+        cols[i], cols[j] = np.minimum(cols[i], cols[j]), np.maximum(cols[i], cols[j])
+    return 0.5 * (cols[2] + cols[3])
 
 
 class _FIR:

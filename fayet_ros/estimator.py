@@ -32,7 +32,10 @@ Numpy only: this module is part of the ROS-free core.
 from __future__ import annotations
 
 from collections.abc import Callable
+import contextlib
 from dataclasses import dataclass, field
+import os
+import tempfile
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -467,6 +470,68 @@ class Estimator:
         if self.H is None or not self.H[3, 3] > 0:
             return None
         return uncertainty(self.sums, self.scores, self.H, force_weight=self.force_weight)
+
+    # ------------------------------------------------------------------ persistence
+    STATE_FORMAT = 1
+
+    def save(self, path: str | os.PathLike[str], **meta: str) -> None:
+        """Write the running sums and the estimate to ``path`` atomically: a temporary file
+        in the same folder, flushed to disk, then renamed over ``path`` (a reader sees the
+        old file or the new one, never half of one). ``meta``: strings stored beside (e.g.
+        the settings the sums were made with)."""
+        path = os.fspath(path)
+        arrays = {
+            **self.sums.to_arrays(),
+            **self.scores.to_arrays(),
+            'format': np.array(self.STATE_FORMAT),
+            'force_weight': np.array(self.force_weight),
+            'H': np.full((4, 4), np.nan) if self.H is None else self.H,
+        }
+        arrays.update({f'meta_{k}': np.array(str(v)) for k, v in meta.items()})
+        folder = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(prefix='.fayet_state_', suffix='.npz', dir=folder)
+        try:
+            with os.fdopen(fd, 'wb') as f:
+                np.savez(f, **arrays)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+
+    def load(self, path: str | os.PathLike[str], **meta: str) -> None:
+        """Restore what :meth:`save` wrote. Raises ``ValueError`` (with the reason) for a
+        missing, corrupt or incompatible file, or one saved with other ``meta``; the
+        estimator is then left as it was."""
+        from fayet_ros.uncertainty import ScoreSums
+
+        try:
+            with np.load(os.fspath(path), allow_pickle=False) as f:
+                arrays = {k: f[k] for k in f.files}
+        except FileNotFoundError:
+            raise ValueError(f'no state file {os.fspath(path)!r}') from None
+        except Exception as err:  # zipfile.BadZipFile, EOFError, OSError, ValueError ...
+            raise ValueError(f'state file {os.fspath(path)!r} is not readable: {err}') from err
+        if int(arrays.get('format', -1)) != self.STATE_FORMAT:
+            raise ValueError(
+                f'state file format {arrays.get("format")!r}, expected {self.STATE_FORMAT}'
+            )
+        for k, v in meta.items():
+            got = str(arrays.get(f'meta_{k}', ''))
+            if got != str(v):
+                raise ValueError(f'state file was made with {k}={got!r}, not {v!r}')
+        sums = FayetSums.from_arrays(arrays)
+        scores = ScoreSums.from_arrays(arrays)
+        H = np.asarray(arrays['H'], dtype=np.float64)
+        fw = float(arrays['force_weight'])
+        if H.shape != (4, 4) or not (np.isfinite(fw) and fw > 0):
+            raise ValueError('state file holds an invalid estimate or force weight')
+        self.sums, self.scores, self._block = sums, scores, FayetSums()
+        self.H = None if not np.all(np.isfinite(H)) else H
+        self.force_weight = fw if self.settings.force_weight is None else self.force_weight
+        self.result = self.constrained = None
 
     def merge(self, other: Estimator) -> Estimator:
         """An estimator holding the data of both (its estimate is not solved yet)."""

@@ -103,3 +103,30 @@ def test_sums_round_trip_and_validation(noisy_samples):
         estimator.FayetSums.from_arrays(arrays)
     with pytest.raises(ValueError, match='rtol'):
         estimator.SolverSettings(rtol=0.0, atol=0.0)
+
+
+def test_state_save_and_load(tmp_path, noisy_samples):
+    est = estimator.Estimator()
+    est.update(noisy_samples.Psi, noisy_samples.Gamma, noisy_samples.weights)
+    est.solve()
+    path = tmp_path / 'state.npz'
+    est.save(path, wrench_frame='body')
+    other = estimator.Estimator()
+    other.load(path, wrench_frame='body')
+    np.testing.assert_array_equal(other.sums.Q, est.sums.Q)
+    np.testing.assert_array_equal(other.scores.Y0, est.scores.Y0)
+    np.testing.assert_array_equal(other.H, est.H)
+    assert other.force_weight == est.force_weight
+    other.solve()
+    np.testing.assert_allclose(other.H, est.H, rtol=1e-9, atol=1e-12)
+    # incompatible, corrupt, missing: refused with a reason, the estimator unchanged
+    with pytest.raises(ValueError, match='wrench_frame'):
+        estimator.Estimator().load(path, wrench_frame='world')
+    path.write_bytes(path.read_bytes()[:1000])
+    fresh = estimator.Estimator()
+    with pytest.raises(ValueError, match='not readable'):
+        fresh.load(path)
+    assert fresh.sums.count == 0
+    with pytest.raises(ValueError, match='no state file'):
+        fresh.load(tmp_path / 'missing.npz')
+    assert not list(tmp_path.glob('.fayet_state_*'))  # no temporary left behind

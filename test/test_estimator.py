@@ -117,8 +117,10 @@ def test_state_save_and_load(tmp_path, noisy_samples):
     np.testing.assert_array_equal(other.scores.Y0, est.scores.Y0)
     np.testing.assert_array_equal(other.H, est.H)
     assert other.force_weight == est.force_weight
+    # the restored estimator goes on exactly as the original would
     other.solve()
-    np.testing.assert_allclose(other.H, est.H, rtol=1e-9, atol=1e-12)
+    est.solve()
+    np.testing.assert_allclose(other.H, est.H, rtol=1e-12, atol=1e-15)
     # incompatible, corrupt, missing: refused with a reason, the estimator unchanged
     with pytest.raises(ValueError, match='wrench_frame'):
         estimator.Estimator().load(path, wrench_frame='world')

@@ -26,11 +26,13 @@ Words used at this edge (the core's symbols are defined in its modules):
 - stamp outlier: a message stamped more than ``max(10 s, 3 windows) + latency`` away from the
   median stamp of its window (a clock glitch, garbage); dropped and counted
 
-QoS: both inputs are best-effort (which matches best-effort and reliable publishers), keep
-last ``queue_depth`` messages. rclpy's executor rebuilds its wait set for every message it
-dispatches (about 0.2-0.3 ms, so about 4000 messages/s at most); each callback therefore takes
-every message already queued on its subscription (``take_message``), which keeps 1 kHz and
-faster streams lossless at a fraction of a core.
+Input: both subscriptions are best-effort (which matches best-effort and reliable
+publishers) and keep the last ``queue_depth`` messages, serialized (``raw``): they are
+decoded with numpy once per window. rclpy's executor rebuilds its wait set for every message
+it dispatches (about 0.3 ms: with a callback per message, at most 3-4 thousand messages per
+second and half a core at 1.5 kHz); so a callback takes every message already queued on both
+subscriptions (``take_message``), waits 10 ms for more and takes again. Measured with 1 kHz
+wrench + 500 Hz pose: no message lost at 1x and 5x real time, 10 % and 24 % of a core.
 """
 
 from __future__ import annotations
@@ -84,6 +86,9 @@ _NS = 1_000_000_000
 _MAX_BUFFERED = 200_000
 # A stamp farther than this from the median stamp of its window is an outlier [s]
 _OUTLIER_MIN_SPAN = 10.0
+# Samples the core needs after a step back in time to call it a jump (not a lone old stamp)
+_JUMP_CONFIRMATION = 10
+_COALESCE = 0.01  # s to let input queue up after a wake-up, before taking it
 _DIAGNOSTICS_PERIOD = 1.0  # s of wall time between diagnostics when no window completes
 _IDLE_TICK = 0.1  # s of wall time between idle checks
 
@@ -395,6 +400,26 @@ def _stamp_of(raw: bytes) -> int | None:
     return sec * _NS + nsec
 
 
+def unconfirmed_tail(stamps: NDArray[np.int64], newest: int | None, jump_ns: int) -> int:
+    """Length of a run of fewer than 10 stamps at the end of a batch that step back in time
+    by more than ``jump_ns`` from the newest stamp before them (0 if there is none).
+
+    The core's Preprocessor tells a jump back in time (a looped bag: start over) from a lone
+    old stamp (reject it) by the 10 samples that follow, but it also takes the end of a push
+    as confirmation: an old stamp that happens to come last in a push starts the stream
+    over, and the other stream is then rejected until it too steps back. So the node holds
+    such a tail back until the next window shows what it is.
+    """
+    n = stamps.size
+    if n == 0:
+        return 0
+    ahead = np.maximum.accumulate(stamps if newest is None else np.maximum(stamps, newest))
+    prev = np.concatenate([[ahead[0] if newest is None else newest], ahead[:-1]])
+    forward = np.flatnonzero(stamps >= prev - jump_ns)
+    run = n - (int(forward[-1]) + 1 if forward.size else 0)
+    return run if run < _JUMP_CONFIRMATION else 0
+
+
 def _time_msg(stamp_ns: int) -> Time:
     sec, nsec = divmod(int(stamp_ns), _NS)
     return Time(sec=int(sec), nanosec=int(nsec))
@@ -411,12 +436,22 @@ class _Inbox:
         self.raws: list[bytes] = []
         self.received = 0  # messages taken since the node started
         self.subscription: Any = None
+        # decoded samples held back for the next push (see unconfirmed_tail)
+        self.held: tuple[NDArray[np.int64], NDArray[np.float64]] = (
+            np.zeros(0, np.int64),
+            np.zeros((0, nfloat)),
+        )
+        self.newest: int | None = None  # newest stamp of the last push to the core
 
-    def take(self, first: bytes, limit: int) -> None:
-        """Store first and every message already queued on the subscription (up to limit)."""
+    def add(self, raw: bytes) -> None:
+        """Store one message (the one the executor took)."""
+        self.raws.append(raw)
+        self.received += 1
+
+    def drain(self, limit: int) -> None:
+        """Store every message already queued on the subscription (at most limit)."""
         raws = self.raws
-        raws.append(first)
-        count = 1
+        count = 0
         handle = self.subscription.handle
         with handle:
             while count < limit:
@@ -431,6 +466,25 @@ class _Inbox:
         """Arrays of the stored messages (emptied)."""
         raws, self.raws = self.raws, []
         return decode_stamped(raws, self.nfloat, self.msg_type, self.values_of)
+
+    def release(
+        self, stamps: NDArray[np.int64], values: NDArray[np.float64], jump_ns: int, flush: bool
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """The held samples and these, less an unconfirmed tail (held) unless flushing."""
+        stamps = np.concatenate([self.held[0], stamps])
+        values = np.concatenate([self.held[1], values])
+        hold = 0 if flush else unconfirmed_tail(stamps, self.newest, jump_ns)
+        n = stamps.size - hold
+        self.held = (stamps[n:], values[n:])
+        if n:
+            self.newest = int(stamps[:n].max())
+        return stamps[:n], values[:n]
+
+    def clear(self) -> None:
+        """Forget stored and held messages."""
+        self.raws.clear()
+        self.held = (self.held[0][:0], self.held[1][:0])
+        self.newest = None
 
 
 @dataclass
@@ -468,9 +522,10 @@ class FayetNode(Node):
         self._window = _Window()
         self._windows = 0  # windows processed since reset
         self._flushes = 0
+        self._published = 0  # estimates published since reset
         self._anchor_ns: int | None = None  # first stamp of the stream: window grid origin
         self._window_end_ns: int | None = None
-        self._latest_ns: int | None = None  # latest stamp pushed into the preprocessor
+        self._latest_ns: int | None = None  # latest stamp of the last window pushed
         self._sample_ns: int | None = None  # stamp of the latest estimator sample
         self._pending = False  # data pushed since the last flush
         self._last_message = time.monotonic()
@@ -489,9 +544,10 @@ class FayetNode(Node):
         self._wrench.subscription = self.create_subscription(
             WrenchStamped, 'wrench', self._on_wrench, qos_in, raw=True
         )
+        # a subscriber that joins late still gets the recent estimates (newest last)
         latched = QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
-            depth=1,
+            depth=10,
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
@@ -544,6 +600,7 @@ class FayetNode(Node):
         self._pending = False
         self._latest_ns = None
         self._anchor_ns = self._window_end_ns = None
+        self._pose.newest = self._wrench.newest = None
 
     def _restart(self) -> None:
         """New preprocessor and empty sums (kept: buffered messages and counters)."""
@@ -553,48 +610,64 @@ class FayetNode(Node):
 
     # ------------------------------------------------------------------ input
     def _on_pose(self, raw: bytes) -> None:
-        self._pose.take(raw, self._drain_limit)
-        self._after_input(self._pose)
+        self._on_input(self._pose, raw)
 
     def _on_wrench(self, raw: bytes) -> None:
-        self._wrench.take(raw, self._drain_limit)
-        self._after_input(self._wrench)
+        self._on_input(self._wrench, raw)
 
-    def _after_input(self, inbox: _Inbox) -> None:
+    def _on_input(self, inbox: _Inbox, raw: bytes) -> None:
+        inbox.add(raw)
+        # An executor wake-up costs about 0.3 ms, one per message a third of a core at
+        # 1.5 kHz: take what is queued on both inputs, let a few ms more queue, take again.
+        inboxes = (self._pose, self._wrench)
+        for i in inboxes:
+            i.drain(self._drain_limit)
+        time.sleep(_COALESCE)
+        for i in inboxes:
+            i.drain(self._drain_limit)
         self._last_message = time.monotonic()
-        stamp = _stamp_of(inbox.raws[-1])
-        if self._window_end_ns is None and stamp is not None:
-            self._anchor_ns = stamp
-            self._window_end_ns = stamp + self._window_ns()
-        due = (
-            stamp is not None and self._window_end_ns is not None and stamp >= self._window_end_ns
-        )
-        if due or len(inbox.raws) >= _MAX_BUFFERED:
+        # a window is due when a stamp reaches its end (data time)
+        due = False
+        window_ns = self._window_ns()
+        back_ns = window_ns + int(round(self._pre_settings.jump * _NS))
+        for i in inboxes:
+            stamp = _stamp_of(i.raws[-1]) if i.raws else None
+            if stamp is None:
+                continue
+            if self._window_end_ns is None or stamp < self._window_end_ns - back_ns:
+                # the first stamp, or the stream stepped back in time (a looped bag): a new
+                # window grid from here; what came before goes to the core now
+                due = self._window_end_ns is not None
+                self._anchor_ns = stamp
+                self._window_end_ns = stamp + window_ns
+            due = due or stamp >= self._window_end_ns or len(i.raws) >= _MAX_BUFFERED
+        if due:
             self.process(flush=False)
 
     def _window_ns(self) -> int:
         return max(int(round(self.settings.window * _NS)), 1)
 
     # ------------------------------------------------------------------ processing
-    def _arrays(self) -> tuple[tuple[NDArray, NDArray], tuple[NDArray, NDArray]]:
-        """Buffered messages as arrays (emptied); stamp outliers counted and left out."""
-        pose_stamps, pose_values, bad = self._pose.decode()
-        self._node_rejected['pose_undecodable'] += bad
-        wrench_stamps, wrench_values, bad = self._wrench.decode()
-        self._node_rejected['wrench_undecodable'] += bad
-        both = np.concatenate([pose_stamps, wrench_stamps])
+    def _arrays(self, flush: bool) -> tuple[tuple[NDArray, NDArray], tuple[NDArray, NDArray]]:
+        """Buffered messages as arrays to push now (emptied); stamp outliers counted and
+        left out; an unconfirmed tail held back (unless flushing)."""
+        inboxes = (self._pose, self._wrench)
+        decoded = []
+        for inbox in inboxes:
+            stamps, values, bad = inbox.decode()
+            self._node_rejected[f'{inbox.kind}_undecodable'] += bad
+            decoded.append((stamps, values))
+        both = np.concatenate([decoded[0][0], decoded[1][0]])
         limit = int(
             (max(_OUTLIER_MIN_SPAN, 3 * self.settings.window) + self._pre_settings.latency) * _NS
         )
         reference = int(np.median(both)) if both.size else 0
+        jump_ns = int(round(self._pre_settings.jump * _NS))
         out = []
-        for kind, stamps, values in (
-            ('pose', pose_stamps, pose_values),
-            ('wrench', wrench_stamps, wrench_values),
-        ):
+        for inbox, (stamps, values) in zip(inboxes, decoded, strict=True):
             keep = np.abs(stamps - reference) <= limit
-            self._node_rejected[f'{kind}_stamp_outlier'] += int((~keep).sum())
-            out.append((stamps[keep], values[keep]))
+            self._node_rejected[f'{inbox.kind}_stamp_outlier'] += int((~keep).sum())
+            out.append(inbox.release(stamps[keep], values[keep], jump_ns, flush))
         return out[0], out[1]
 
     def process(self, *, flush: bool) -> None:
@@ -603,14 +676,13 @@ class FayetNode(Node):
         ``flush``: the stream has ended; process to its last sample and start a new stream.
         """
         started = time.perf_counter()
-        (pose_stamps, pose_values), (wrench_stamps, wrench_values) = self._arrays()
+        (pose_stamps, pose_values), (wrench_stamps, wrench_values) = self._arrays(flush)
         pre = self.preprocessor
         pre.push_poses(pose_stamps, pose_values[:, :3], pose_values[:, 3:])
         pre.push_wrenches(wrench_stamps, wrench_values[:, :3], wrench_values[:, 3:])
         stamps = [int(s.max()) for s in (pose_stamps, wrench_stamps) if s.size]
         if stamps:
-            if self._latest_ns is not None:
-                stamps.append(self._latest_ns)
+            # of this window, not of all time: after a jump back the grid follows the data
             self._latest_ns = max(stamps)
             self._pending = True
         latest = self._latest_ns
@@ -661,6 +733,7 @@ class FayetNode(Node):
                 float(c) for c in params.com
             )
             self._inertia_pub.publish(msg)
+            self._published += 1
         matrix = Float64MultiArray()
         matrix.layout.dim = [
             MultiArrayDimension(label='row', size=4, stride=16),
@@ -670,6 +743,12 @@ class FayetNode(Node):
         matrix.data = [float(x) for x in H.reshape(-1)]
         self._matrix_pub.publish(matrix)
 
+    @property
+    def received(self) -> tuple[int, int]:
+        """Pose and wrench messages taken from the subscriptions since the node started."""
+        return self._pose.received, self._wrench.received
+
+    @property
     def rejected(self) -> Counter:
         """Rejected input messages by cause since the last reset (core and node causes)."""
         total = Counter()
@@ -678,6 +757,7 @@ class FayetNode(Node):
         total.update(self._node_rejected)
         return total
 
+    @property
     def events(self) -> Counter:
         """Repairs of the input since the last reset (interpolated poses, jumps back...)."""
         total = Counter()
@@ -695,16 +775,17 @@ class FayetNode(Node):
             ('data duration (s)', f'{sums.duration:.3f}'),
             ('windows', str(self._windows)),
             ('flushes', str(self._flushes)),
+            ('estimates published', str(self._published)),
             ('new samples in window', str(w.new_samples)),
             ('pose messages received', str(self._pose.received)),
             ('wrench messages received', str(self._wrench.received)),
             ('pose rate (Hz)', f'{w.pose_rate:.1f}'),
             ('wrench rate (Hz)', f'{w.wrench_rate:.1f}'),
         ]
-        rejected = self.rejected()
+        rejected = self.rejected
         values.append(('rejected', str(sum(rejected.values()))))
         values += [(f'rejected: {cause}', str(n)) for cause, n in sorted(rejected.items())]
-        values += [(f'event: {name}', str(n)) for name, n in sorted(self.events().items())]
+        values += [(f'event: {name}', str(n)) for name, n in sorted(self.events.items())]
         values.append(('window processing time (ms)', f'{w.processing_ms:.3f}'))
         if est.H is None:
             remaining = max(self.settings.min_duration - sums.duration, 0.0)
@@ -766,7 +847,7 @@ class FayetNode(Node):
     def _on_idle(self) -> None:
         now = time.monotonic()
         flush_after = self.settings.flush_after
-        buffered = self._pose.raws or self._wrench.raws
+        buffered = any(len(i.raws) or i.held[0].size for i in (self._pose, self._wrench))
         if (
             flush_after > 0
             and now - self._last_message >= flush_after
@@ -779,13 +860,13 @@ class FayetNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         sums = self.estimator.sums
         count, duration = sums.count, sums.duration
-        self._pose.raws.clear()
-        self._wrench.raws.clear()
+        self._pose.clear()
+        self._wrench.clear()
         self._restart()
         self._retired.clear()
         self._retired_events.clear()
         self._node_rejected.clear()
-        self._windows = self._flushes = 0
+        self._windows = self._flushes = self._published = 0
         self._window = _Window()
         response.success = True
         response.message = f'cleared {count} samples ({duration:.1f} s of data) and the estimate'
@@ -825,23 +906,32 @@ def main(args: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    rclpy.init(args=argv)
+    node: FayetNode | None = None
+    executor: SingleThreadedExecutor | None = None
     try:
+        rclpy.init(args=argv)
+        executor = SingleThreadedExecutor()
         try:
             node = FayetNode()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            raise
         except Exception as err:  # noqa: B902 - a bad parameter given on the command line
             print(f'error: {err}', file=sys.stderr)
             return 1
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        try:
-            executor.spin()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            executor.shutdown(timeout_sec=0.0)
-            node.destroy_node()
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # Ctrl-C or SIGTERM: a normal end
+    except Exception:  # noqa: B902
+        if rclpy.ok():
+            raise
+        # SIGTERM shut the context down while the executor was building its wait set
+        # (rclpy raises RCLError 'context is not valid' then): a normal end too
     finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=0.0)
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0
 

@@ -1,0 +1,235 @@
+"""Live node figures: fayet_node fed by fayet_play, 1 kHz wrench + 500 Hz pose.
+
+Two runs on a simulated noisy payload recording (written once to a temporary bag):
+
+- 1x real time, 60 s of data
+- 5x real time, 600 s of data (120 s of wall time)
+
+For each: messages received by the node (its diagnostics) against messages sent (the
+player's summary), CPU share of the node process (utime + stime from /proc/<pid>/stat over
+the playback's wall time; 100 % = one core), per-window latency from the diagnostics (the
+conjugate-gradient solve alone, and the whole window: decode, preprocess, sums, solve,
+publish), resident memory (VmRSS from /proc/<pid>/status) after 60 s and after 600 s of data.
+
+Prints figures; asserts nothing. Every process runs with DDS on localhost only, in a
+namespace of its own.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', '57')
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+from fayet_ros import bag, simulate  # noqa: E402
+
+POSE_RATE, WRENCH_RATE = 500.0, 1000.0
+NOISE = simulate.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+
+
+def write_recording(path: Path, seconds: float) -> None:
+    rec = simulate.payload_experiment(
+        duration=seconds,
+        pose_rate=POSE_RATE,
+        wrench_rate=WRENCH_RATE,
+        gravity=[0.0, 0.0, -9.81],
+        noise=NOISE,
+        rng=np.random.default_rng(11),
+    )
+    t = rec.truth
+    bag.write_bag(
+        path,
+        pose=bag.PoseArrays(rec.pose_stamps, rec.positions, rec.quaternions, 'world'),
+        wrench=bag.WrenchArrays(rec.wrench_stamps, rec.forces, rec.torques, 'body'),
+        inertia=bag.InertiaRecord(int(rec.pose_stamps[0]), 'body', t.mass, t.com, t.inertia),
+    )
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a process [s]."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1]) / 1024
+    return float('nan')
+
+
+def env() -> dict[str, str]:
+    e = dict(os.environ)
+    e['PYTHONPATH'] = os.pathsep.join([str(REPO), *filter(None, [e.get('PYTHONPATH')])])
+    return e
+
+
+def run(bag_path: Path, *, rate: float, seconds: float, ns: str) -> dict[str, Any]:
+    """One playback into a fresh node; the figures of it."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
+    from rclpy.qos import QoSProfile
+
+    windows: dict[int, dict[str, str]] = {}
+    rss_at: dict[float, float] = {}
+    node = subprocess.Popen(
+        [
+            sys.executable, '-m', 'fayet_ros.node', '--ros-args', '-r', f'__ns:={ns}',
+            '-r', '/diagnostics:=diagnostics', '--log-level', 'warn',
+        ],
+        env=env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    rclpy.init(args=['bench_node'])
+    listener = rclpy.create_node('bench_listener', namespace=ns)
+
+    def on_diagnostics(msg: Any) -> None:
+        for status in msg.status:
+            if status.name == 'fayet_node: identification':
+                values = {kv.key: kv.value for kv in status.values}
+                windows[int(values['windows'])] = values
+                duration = float(values['data duration (s)'])
+                for mark in (60.0, 600.0):
+                    if mark not in rss_at and duration >= mark - 1.5:
+                        rss_at[mark] = rss_mb(node.pid)
+
+    sub = listener.create_subscription(
+        DiagnosticArray, 'diagnostics', on_diagnostics, QoSProfile(depth=1000)
+    )
+    try:
+        deadline = time.monotonic() + 20
+        while sub.get_publisher_count() < 1 and time.monotonic() < deadline:
+            rclpy.spin_once(listener, timeout_sec=0.05)
+        player = subprocess.Popen(
+            [
+                sys.executable, '-m', 'fayet_ros.play', str(bag_path), '--rate', str(rate),
+                '--duration', str(seconds), '--topics', '/pose', '/wrench', '--wait-timeout',
+                '10', '--ros-args', '-r', f'/pose:={ns}/pose', '-r', f'/wrench:={ns}/wrench',
+            ],
+            env=env(),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        cpu0, wall0 = cpu_seconds(node.pid), time.monotonic()
+        play_cpu0 = cpu_seconds(player.pid)
+        play_cpu = 0.0
+        while player.poll() is None:
+            rclpy.spin_once(listener, timeout_sec=0.05)
+            try:
+                play_cpu = cpu_seconds(player.pid) - play_cpu0
+            except (FileNotFoundError, ProcessLookupError):
+                pass
+        cpu, wall = cpu_seconds(node.pid) - cpu0, time.monotonic() - wall0
+        play_err = player.stderr.read() if player.stderr else ''
+        # the end of the stream: the node flushes it after 1 s of silence
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            rclpy.spin_once(listener, timeout_sec=0.05)
+            if windows and int(windows[max(windows)]['flushes']) >= 1:
+                break
+        rss_end = rss_mb(node.pid)
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            node.wait(10)
+        except subprocess.TimeoutExpired:
+            node.kill()
+        listener.destroy_node()
+        rclpy.try_shutdown()
+    line = next((x for x in play_err.splitlines() if 'published' in x), '')
+    sent = {}
+    if '(' in line:
+        for item in line[line.index('(') + 1 : line.rindex(')')].split(', '):
+            name, n = item.rsplit(' ', 1)
+            sent[name] = int(n)
+    last = windows[max(windows)] if windows else {}
+    solves = [float(v['solve time (ms)']) for v in windows.values() if 'solve time (ms)' in v]
+    totals = [
+        float(v['window processing time (ms)'])
+        for v in windows.values()
+        if v['window processing time (ms)'] != 'nan'
+    ]
+    return {
+        'rate': rate,
+        'seconds': seconds,
+        'sent': (sent.get('/pose', 0), sent.get('/wrench', 0)),
+        'received': (
+            int(last.get('pose messages received', 0)),
+            int(last.get('wrench messages received', 0)),
+        ),
+        'rejected': int(last.get('rejected', -1)),
+        'cpu': 100.0 * cpu / wall,
+        'play_cpu': 100.0 * play_cpu / wall,
+        'wall': wall,
+        'windows': len(windows),
+        'solve': solves,
+        'window': totals,
+        'rss': {**rss_at, 'end': rss_end},
+        'mass': last.get('mass (kg)', '?'),
+    }
+
+
+def main() -> int:
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / 'payload_600s'
+        t0 = time.monotonic()
+        write_recording(path, 600.0)
+        print(
+            f'recording: 600 s, pose {POSE_RATE:g} Hz + wrench {WRENCH_RATE:g} Hz '
+            f'(written in {time.monotonic() - t0:.1f} s)',
+            flush=True,
+        )
+        for rate, seconds in ((1.0, 60.0), (5.0, 600.0)):
+            print(f'playing {seconds:g} s at {rate:g}x ...', flush=True)
+            runs.append(run(path, rate=rate, seconds=seconds, ns=f'/bench_{os.getpid()}_{rate:g}'))
+    print()
+    print(
+        f'{"playback":>14} | {"pose recv/sent":>15} | {"wrench recv/sent":>17} | '
+        f'{"node CPU":>8} | {"play CPU":>8} | {"solve ms med/max":>16} | '
+        f'{"window ms med/max":>17} | {"RSS 60 s":>8} | {"RSS end":>8}'
+    )
+    for r in runs:
+        s, w = r['solve'], r['window']
+        solve = f'{statistics.median(s):7.2f}/{max(s):<8.2f}'
+        window = f'{statistics.median(w):7.2f}/{max(w):<9.2f}'
+        print(
+            f'{r["seconds"]:5g} s at {r["rate"]:g}x | '
+            f'{r["received"][0]:>7}/{r["sent"][0]:<7} | {r["received"][1]:>8}/{r["sent"][1]:<8} | '
+            f'{r["cpu"]:7.1f}% | {r["play_cpu"]:7.1f}% | '
+            f'{solve} | {window} | '
+            f'{r["rss"].get(60.0, float("nan")):6.1f}MB | {r["rss"]["end"]:6.1f}MB'
+        )
+    for r in runs:
+        lost = (r['sent'][0] - r['received'][0]) + (r['sent'][1] - r['received'][1])
+        print(
+            f'{r["seconds"]:g} s at {r["rate"]:g}x: {lost} messages lost, {r["rejected"]} '
+            f'rejected, {r["windows"]} windows in {r["wall"]:.1f} s, final mass {r["mass"]} kg'
+        )
+    big = runs[-1]['rss']
+    if 60.0 in big:
+        print(
+            f'resident memory 600 s / 60 s of data: {big["end"] / big[60.0]:.2f} (1.0 = bounded)'
+        )
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,275 @@
+"""Live demo: ``fayet_node`` identifies a payload while ``fayet_play`` replays a bag.
+
+``python -m fayet_ros.demo BAG [--rate R] [--window W]`` (``make demo`` runs it on
+``bags/payload_noisy``) starts the node and the player as subprocesses (DDS on localhost
+only), prints one line per estimate as it converges, with its error against the bag's
+ground truth (``/ground_truth/inertia``) when there is one, then a final table.
+
+Words: window = seconds of data between estimates; t = data time of an estimate since the
+first message of the bag [s]; errors: mass relative [%], centre of mass distance [mm],
+inertia about the centre of mass, Frobenius norm relative [%].
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import IO, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fayet_ros import bag
+
+_NS = 1_000_000_000
+_FLUSH_AFTER = 1.0  # s of silence after which the node processes the data to their end
+
+
+def _inertia_matrix(m: Any) -> NDArray[np.float64]:
+    """Symmetric tensor of a geometry_msgs/Inertia (URDF convention, as the node publishes)."""
+    return np.array(
+        [[m.ixx, m.ixy, m.ixz], [m.ixy, m.iyy, m.iyz], [m.ixz, m.iyz, m.izz]], dtype=np.float64
+    )
+
+
+def _errors(
+    mass: float, com: NDArray, inertia: NDArray, truth: bag.InertiaRecord
+) -> tuple[float, float, float]:
+    """Mass [%], COM [mm], inertia Frobenius [%] errors against the truth."""
+    return (
+        100.0 * abs(mass - truth.mass) / truth.mass,
+        1e3 * float(np.linalg.norm(com - truth.com)),
+        100.0 * float(np.linalg.norm(inertia - truth.inertia) / np.linalg.norm(truth.inertia)),
+    )
+
+
+def _vec(v: NDArray, scale: float, digits: int) -> str:
+    return '[' + ' '.join(f'{scale * x:.{digits}f}' for x in v) + ']'
+
+
+def _topics(path: str) -> tuple[str, str, float, float]:
+    """The one PoseStamped and one WrenchStamped topic of the bag, first and last stamp [s]."""
+    infos = bag.list_topics(path)
+    poses = [t.name for t in infos if t.msgtype == bag.POSE_TYPE]
+    wrenches = [t.name for t in infos if t.msgtype == bag.WRENCH_TYPE]
+    if len(poses) != 1 or len(wrenches) != 1:
+        raise bag.BagError(
+            f'expected one PoseStamped and one WrenchStamped topic, got {poses} and {wrenches}'
+        )
+    first, last = None, None
+    for chunk in bag.iter_chunks(path, pose_topic=poses[0], wrench_topic=wrenches[0]):
+        for s in (chunk.pose.stamps, chunk.wrench.stamps):
+            if s.size:
+                first = int(s.min()) if first is None else min(first, int(s.min()))
+                last = int(s.max()) if last is None else max(last, int(s.max()))
+    if first is None or last is None:
+        raise bag.BagError(f'no pose or wrench message in {path!r}')
+    return poses[0], wrenches[0], first / _NS, last / _NS
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
+    """SIGINT, then SIGKILL if it does not end in time; the exit status."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def _tail(log: IO[str], lines: int = 10) -> str:
+    log.flush()
+    log.seek(0)
+    return ''.join(log.readlines()[-lines:])
+
+
+def run(path: str, *, rate: float, window: float, out: IO[str] = sys.stdout) -> int:
+    """The demo; returns the exit status."""
+    try:
+        truth = bag.read_inertia(path)
+        pose_topic, wrench_topic, t_first, t_last = _topics(path)
+    except bag.BagError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 1
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', '42')
+    env = dict(os.environ)
+    # imported here: the environment above must be in place before DDS starts
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import InertiaStamped
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    seconds = t_last - t_first
+    print(
+        f'fayet_ros live demo: {path} ({seconds:.1f} s of data) played at {rate:g}x real '
+        f'time, one estimate per {window:g} s of data',
+        file=out,
+    )
+    if truth is not None:
+        moments = np.linalg.eigvalsh(truth.inertia)
+        print(
+            f'truth: m {truth.mass:.5f} kg, com {_vec(truth.com, 1e3, 2)} mm, '
+            f'principal moments {_vec(moments, 1e3, 4)} g m^2',
+            file=out,
+        )
+    header = f'{"t [s]":>7}  {"mass [kg]":>10}  {"com [mm]":<24}  {"moments [g m^2]":<26}'
+    if truth is not None:
+        header += f'  {"mass %":>7}  {"com mm":>7}  {"I %":>6}'
+    print(header, file=out)
+
+    estimates: list[Any] = []
+    flushes = [0]
+
+    def on_estimate(msg: Any) -> None:
+        estimates.append(msg)
+        m = msg.inertia
+        com = np.array([m.com.x, m.com.y, m.com.z])
+        inertia = _inertia_matrix(m)
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec / _NS - t_first
+        line = (
+            f'{t:7.2f}  {m.m:10.5f}  {_vec(com, 1e3, 2):<24}  '
+            f'{_vec(np.linalg.eigvalsh(inertia), 1e3, 4):<26}'
+        )
+        if truth is not None:
+            e = _errors(m.m, com, inertia, truth)
+            line += f'  {e[0]:7.4f}  {e[1]:7.3f}  {e[2]:6.3f}'
+        print(line, file=out, flush=True)
+
+    def on_diagnostics(msg: Any) -> None:
+        for status in msg.status:
+            if status.name == 'fayet_node: identification':
+                values = {kv.key: kv.value for kv in status.values}
+                flushes[0] = max(flushes[0], int(values.get('flushes', '0')))
+
+    node_log = tempfile.TemporaryFile('w+')
+    play_log = tempfile.TemporaryFile('w+')
+    procs: list[subprocess.Popen] = []
+    rclpy.init(args=['fayet_demo'])
+    try:
+        # everything in a namespace of its own: another demo or test on this machine and
+        # domain cannot cross-talk
+        ns = f'/fayet_demo_{os.getpid()}'
+        listener = rclpy.create_node('fayet_demo', namespace=ns)
+        latched = QoSProfile(
+            depth=100,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        estimate_sub = listener.create_subscription(
+            InertiaStamped, 'inertia', on_estimate, latched
+        )
+        listener.create_subscription(DiagnosticArray, 'diagnostics', on_diagnostics, 10)
+        node_cmd = [
+            sys.executable, '-m', 'fayet_ros.node', '--ros-args', '-r', f'__ns:={ns}',
+            '-r', '/diagnostics:=diagnostics',
+            '-p', f'window:={window}', '-p', f'flush_after:={_FLUSH_AFTER}',
+        ]  # fmt: skip
+        procs.append(subprocess.Popen(node_cmd, env=env, stdout=node_log, stderr=node_log))
+        # play only once the node's estimates reach us, so that none is missed
+        ready = time.monotonic() + 15.0
+        while estimate_sub.get_publisher_count() < 1 and time.monotonic() < ready:
+            rclpy.spin_once(listener, timeout_sec=0.05)
+            if procs[0].poll() is not None:
+                break
+        play_cmd = [
+            sys.executable, '-m', 'fayet_ros.play', path, '--rate', str(rate),
+            '--topics', pose_topic, wrench_topic, '--wait-timeout', '10', '--quiet',
+            '--ros-args', '-r', f'{pose_topic}:={ns}/pose', '-r', f'{wrench_topic}:={ns}/wrench',
+        ]  # fmt: skip
+        procs.append(subprocess.Popen(play_cmd, env=env, stdout=play_log, stderr=play_log))
+        node_proc, play_proc = procs
+        deadline = time.monotonic() + 20.0 + 1.5 * seconds / rate
+        while play_proc.poll() is None and time.monotonic() < deadline:
+            rclpy.spin_once(listener, timeout_sec=0.05)
+            if node_proc.poll() is not None:
+                break
+        # the node processes the data to their end once the stream has been quiet a while
+        settle = time.monotonic() + _FLUSH_AFTER + 5.0
+        while flushes[0] < 1 and time.monotonic() < min(settle, deadline + 5.0):
+            rclpy.spin_once(listener, timeout_sec=0.05)
+            if node_proc.poll() is not None:
+                break
+        for _ in range(5):
+            rclpy.spin_once(listener, timeout_sec=0.02)
+        listener.destroy_node()
+    except KeyboardInterrupt:
+        print('interrupted', file=sys.stderr)
+        return 130
+    finally:
+        codes = [_stop(p) for p in reversed(procs)]
+        rclpy.try_shutdown()
+    node_code, play_code = (codes[1], codes[0]) if len(codes) == 2 else (None, None)
+    if play_code not in (0, None):
+        print(f'error: fayet_play failed ({play_code}):\n{_tail(play_log)}', file=sys.stderr)
+        return 1
+    if not estimates:
+        print(
+            f'error: no estimate arrived from fayet_node (exit status {node_code}; it '
+            f'publishes after min_duration, 3 s by default, of data):\n'
+            f'{_tail(node_log)}',
+            file=sys.stderr,
+        )
+        return 1
+    _final_table(estimates[-1], truth, out)
+    return 0
+
+
+def _final_table(msg: Any, truth: bag.InertiaRecord | None, out: IO[str]) -> None:
+    m = msg.inertia
+    com = np.array([m.com.x, m.com.y, m.com.z])
+    inertia = _inertia_matrix(m)
+    rows: list[tuple[str, float, float | None]] = [('mass [kg]', m.m, truth and truth.mass)]
+    for i, axis in enumerate('xyz'):
+        rows.append((f'com {axis} [mm]', 1e3 * com[i], truth and 1e3 * truth.com[i]))
+    for name, (i, j) in (
+        ('ixx', (0, 0)), ('iyy', (1, 1)), ('izz', (2, 2)),
+        ('ixy', (0, 1)), ('ixz', (0, 2)), ('iyz', (1, 2)),
+    ):  # fmt: skip
+        rows.append((f'{name} [g m^2]', 1e3 * inertia[i, j], truth and 1e3 * truth.inertia[i, j]))
+    print('\nfinal estimate', file=out)
+    print(f'{"":14}  {"estimate":>12}  {"truth":>12}', file=out)
+    for name, value, true in rows:
+        true_text = f'{true:12.5f}' if true is not None else f'{"-":>12}'
+        print(f'{name:14}  {value:12.5f}  {true_text}', file=out)
+    if truth is not None:
+        e = _errors(m.m, com, inertia, truth)
+        print(
+            f'errors: mass {e[0]:.4f} %, centre of mass {e[1]:.3f} mm, '
+            f'inertia {e[2]:.3f} % (Frobenius)',
+            file=out,
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    """``python -m fayet_ros.demo BAG``; exit status 0, or 1 with ``error: ...``."""
+    p = argparse.ArgumentParser(
+        prog='python -m fayet_ros.demo',
+        description='Live identification demo: fayet_node fed by fayet_play.',
+    )
+    p.add_argument('bag', nargs='?', default=str(Path('bags') / 'payload_noisy'))
+    p.add_argument('--rate', type=float, default=4.0, help='playback speed (default 4)')
+    p.add_argument('--window', type=float, default=1.0, help='seconds of data per estimate')
+    ns = p.parse_args(args)
+    if not (ns.rate > 0 and ns.window > 0):
+        print(
+            f'error: expected --rate > 0 and --window > 0, got {ns.rate}, {ns.window}',
+            file=sys.stderr,
+        )
+        return 1
+    try:
+        return run(ns.bag, rate=ns.rate, window=ns.window)
+    except BrokenPipeError:  # the output was piped into e.g. head, which has quit
+        return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

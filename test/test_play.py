@@ -1,0 +1,371 @@
+"""fayet_play as a subprocess, and fayet_node + fayet_play as two processes over DDS.
+
+Each test runs its processes in a namespace of its own (the bag's absolute topics remapped
+into it), so nothing else on the machine and domain can cross-talk.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Any
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', '57')
+
+from conftest import NOISY, payload_recording  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import InertiaStamped, PoseStamped, WrenchStamped  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import rclpy  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from test_node import (  # noqa: E402
+    NOISY_BAG,
+    NS,
+    REPO,
+    assert_meets_bar,
+    load_bag,
+    new_namespace,
+    offline_H,
+    parameters_of,
+    relative,
+    ros_env,
+    stamp_ns,
+    status_values,
+)
+
+from fayet_ros import bag  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+BIG = QoSProfile(depth=100_000, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(
+    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+BAG_TOPICS = ('/pose', '/wrench', '/ground_truth/inertia', '/clock')
+
+
+class Listener:
+    """A node of its own context in namespace ns; ``got[topic]`` = [(arrival s, msg)]."""
+
+    def __init__(self, ns: str, topics: dict[str, tuple[type, QoSProfile]]) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('fayet_test_listener', namespace=ns, context=self.context)
+        self.got: dict[str, list[tuple[float, Any]]] = {name: [] for name in topics}
+        self.subscriptions = {
+            name: self.node.create_subscription(cls, name, self._append(name), qos)
+            for name, (cls, qos) in topics.items()
+        }
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _append(self, name: str) -> Callable[[Any], None]:
+        box = self.got[name]
+        return lambda msg: box.append((time.monotonic(), msg))
+
+    def messages(self, name: str) -> list[Any]:
+        return [m for _, m in self.got[name]]
+
+    def spin_until(self, done: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not done():
+            if time.monotonic() > deadline:
+                pytest.fail(f'timed out after {timeout:g} s waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def remaps(ns: str) -> list[str]:
+    """ROS arguments that move the bag's absolute topics into namespace ns."""
+    out = ['--ros-args']
+    for topic in BAG_TOPICS:
+        out += ['-r', f'{topic}:={ns}{topic}']
+    return out
+
+
+def play(bag_path: Path, ns: str, *args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, '-m', 'fayet_ros.play', str(bag_path), *args, *remaps(ns)],
+        env=ros_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+    )
+
+
+def finish(proc: subprocess.Popen, timeout: float, what: str) -> tuple[str, str]:
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        pytest.fail(f'{what} did not end within {timeout:g} s; stderr:\n{err}')
+
+
+@pytest.fixture
+def listeners() -> Iterable[list[Listener]]:
+    made: list[Listener] = []
+    yield made
+    for listener in made:
+        listener.close()
+
+
+@pytest.fixture(scope='module')
+def short_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any]:
+    """3 s of the noisy payload; every 50th wrench message logged 200 ms late."""
+    rec = payload_recording(duration=3.0, noise=NOISY, seed=4)
+    wrench_log = rec.wrench_stamps.copy()
+    wrench_log[::50] += 200_000_000
+    path = tmp_path_factory.mktemp('play') / 'short'
+    truth = rec.truth
+    bag.write_bag(
+        path,
+        pose=bag.PoseArrays(rec.pose_stamps, rec.positions, rec.quaternions, 'world'),
+        wrench=bag.WrenchArrays(rec.wrench_stamps, rec.forces, rec.torques, 'body'),
+        inertia=bag.InertiaRecord(
+            int(rec.pose_stamps[0]), 'body', truth.mass, truth.com, truth.inertia
+        ),
+        log_times=(rec.pose_stamps, wrench_log),
+    )
+    return path, (rec, wrench_log)
+
+
+def _stream_topics() -> dict[str, tuple[type, QoSProfile]]:
+    return {
+        'pose': (PoseStamped, BIG),
+        'wrench': (WrenchStamped, BIG),
+        'ground_truth/inertia': (InertiaStamped, LATCHED),
+    }
+
+
+# ---------------------------------------------------------------------------- fayet_play
+
+
+def test_play_publishes_the_recorded_messages(short_bag: Any, listeners: list) -> None:
+    path, (rec, wrench_log) = short_bag
+    ns = new_namespace()
+    listener = Listener(ns, _stream_topics())
+    listeners.append(listener)
+    proc = play(path, ns, '--rate', '4')
+    listener.spin_until(lambda: proc.poll() is not None, 20.0, 'fayet_play to end')
+    out, err = finish(proc, 5.0, 'fayet_play')
+    assert proc.returncode == 0, err
+    listener.spin_until(
+        lambda: (
+            len(listener.got['wrench']) >= rec.wrench_stamps.size
+            and len(listener.got['pose']) >= rec.pose_stamps.size
+        ),
+        5.0,
+        'every message',
+    )
+    poses, wrenches = listener.messages('pose'), listener.messages('wrench')
+    assert len(poses) == rec.pose_stamps.size and len(wrenches) == rec.wrench_stamps.size
+    # header stamps and values as recorded; each topic in log-time order
+    np.testing.assert_array_equal([stamp_ns(m) for m in poses], rec.pose_stamps)
+    in_log_order = rec.wrench_stamps[np.argsort(wrench_log, kind='stable')]
+    np.testing.assert_array_equal([stamp_ns(m) for m in wrenches], in_log_order)
+    p = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in poses])
+    np.testing.assert_array_equal(p, rec.positions)
+    assert {m.header.frame_id for m in poses} == {'world'}
+    assert {m.header.frame_id for m in wrenches} == {'body'}
+    # the ground truth, latched
+    (truth,) = listener.messages('ground_truth/inertia')
+    assert truth.inertia.m == rec.truth.mass and truth.header.frame_id == 'body'
+    assert f'/pose {rec.pose_stamps.size}' in err and f'/wrench {rec.wrench_stamps.size}' in err
+
+
+def test_play_paces_by_log_time(short_bag: Any, listeners: list) -> None:
+    path, (rec, _) = short_bag
+    ns = new_namespace()
+    listener = Listener(ns, _stream_topics())
+    listeners.append(listener)
+    proc = play(path, ns, '--rate', '2', '--quiet')
+    listener.spin_until(lambda: proc.poll() is not None, 20.0, 'fayet_play to end')
+    _, err = finish(proc, 5.0, 'fayet_play')
+    assert proc.returncode == 0 and err == '', err
+    arrivals = np.array([t for t, _ in listener.got['pose']])
+    stamps = np.array([stamp_ns(m) for m in listener.messages('pose')]) / NS
+    span = arrivals[-1] - arrivals[0]
+    expected = (stamps[-1] - stamps[0]) / 2.0
+    print(f'3 s of poses at x2 arrived over {span:.3f} s (expected {expected:.3f} s)')
+    assert abs(span - expected) <= 0.3 * expected
+    # no burst: each message arrives near its deadline
+    lag = arrivals - arrivals[0] - (stamps - stamps[0]) / 2.0
+    assert np.abs(lag - np.median(lag)).max() < 0.3, 'messages far from their deadline'
+
+
+def test_play_clock_and_start(short_bag: Any, listeners: list) -> None:
+    path, (rec, _) = short_bag
+    ns = new_namespace()
+    topics = {'pose': (PoseStamped, BIG), 'clock': (Clock, BIG)}
+    listener = Listener(ns, topics)
+    listeners.append(listener)
+    proc = play(path, ns, '--rate', '2', '--start', '1.0', '--clock', '50', '--topics', '/pose')
+    listener.spin_until(lambda: proc.poll() is not None, 20.0, 'fayet_play to end')
+    _, err = finish(proc, 5.0, 'fayet_play')
+    assert proc.returncode == 0, err
+    listener.spin_until(lambda: len(listener.got['pose']) >= 401, 5.0, 'the poses from 1 s on')
+    t0 = int(rec.pose_stamps[0])
+    stamps = np.array([stamp_ns(m) for m in listener.messages('pose')])
+    np.testing.assert_array_equal(stamps, rec.pose_stamps[rec.pose_stamps >= t0 + NS])
+    clock = np.array([m.clock.sec * NS + m.clock.nanosec for m in listener.messages('clock')])
+    print(f'{clock.size} /clock messages over 2 s of data at x2')
+    assert clock.size >= 0.5 * 50 * 1.0
+    assert np.all(np.diff(clock) >= 0), '/clock went back'
+    assert clock[0] >= t0 + NS - 1 and clock[-1] <= int(rec.pose_stamps[-1])
+
+
+@pytest.mark.parametrize(
+    'make, word',
+    [
+        (lambda tmp: tmp / 'missing', 'no such bag'),
+        (lambda tmp: tmp, 'not a rosbag2'),
+    ],
+    ids=['missing', 'not-a-bag'],
+)
+def test_play_refuses_a_bad_bag(tmp_path: Path, make: Callable, word: str) -> None:
+    proc = subprocess.run(
+        [sys.executable, '-m', 'fayet_ros.play', str(make(tmp_path))],
+        env=ros_env(),
+        capture_output=True,
+        text=True,
+        timeout=30,
+        cwd=REPO,
+    )
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('error: ') and word in lines[0], proc.stderr
+
+
+def test_play_refuses_an_unknown_topic(short_bag: Any) -> None:
+    path, _ = short_bag
+    proc = subprocess.run(
+        [sys.executable, '-m', 'fayet_ros.play', str(path), '--topics', '/nope'],
+        env=ros_env(),
+        capture_output=True,
+        text=True,
+        timeout=30,
+        cwd=REPO,
+    )
+    assert proc.returncode == 1
+    assert proc.stderr.startswith('error: ') and '/nope' in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_play_stops_cleanly(short_bag: Any, listeners: list, sig: signal.Signals) -> None:
+    path, _ = short_bag
+    ns = new_namespace()
+    listener = Listener(ns, {'pose': (PoseStamped, BIG)})
+    listeners.append(listener)
+    proc = play(path, ns, '--loop', '--topics', '/pose')
+    listener.spin_until(lambda: len(listener.got['pose']) > 10, 20.0, 'poses from fayet_play')
+    proc.send_signal(sig)
+    _, err = finish(proc, 10.0, f'fayet_play after {sig.name}')
+    assert proc.returncode == 0, err
+    assert 'Traceback' not in err, err
+
+
+# ---------------------------------------------------------------------------- two processes
+
+
+def test_node_and_play_over_dds(listeners: list) -> None:
+    """The issue's outside client: the 30 s noisy bag (wrench 1 kHz, pose 200 Hz) at 2x
+    real time into fayet_node over DDS; estimates subscribed by this test."""
+    rec = load_bag(NOISY_BAG)
+    ns = new_namespace()
+    node = subprocess.Popen(
+        [
+            sys.executable, '-m', 'fayet_ros.node', '--ros-args',
+            '-r', f'__ns:={ns}', '-r', '/diagnostics:=diagnostics', '-p', 'flush_after:=1.0',
+        ],
+        env=ros_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=REPO,
+    )  # fmt: skip
+    try:
+        listener = Listener(
+            ns,
+            {
+                'inertia': (InertiaStamped, LATCHED),
+                'diagnostics': (DiagnosticArray, QoSProfile(depth=100)),
+            },
+        )
+        listeners.append(listener)
+        listener.spin_until(
+            lambda: (
+                listener.subscriptions['inertia'].get_publisher_count() >= 1
+                or node.poll() is not None
+            ),
+            20.0,
+            'fayet_node to come up',
+        )
+        assert node.poll() is None, 'fayet_node ended early'
+        started = time.monotonic()
+        player = play(NOISY_BAG, ns, '--rate', '2', '--wait-timeout', '10')
+        listener.spin_until(lambda: player.poll() is not None, 40.0, 'fayet_play to end')
+        wall = time.monotonic() - started
+        _, play_err = finish(player, 5.0, 'fayet_play')
+        assert player.returncode == 0, play_err
+
+        def flushed() -> dict[str, str] | None:
+            for _, msg in reversed(listener.got['diagnostics']):
+                values = status_values(msg)
+                if values is not None and int(values['flushes']) >= 1:
+                    return values
+            return None
+
+        listener.spin_until(lambda: flushed() is not None, 10.0, 'the flushed end of the bag')
+        values = flushed()
+        assert values is not None
+        published = int(values['estimates published'])
+        listener.spin_until(
+            lambda: len(listener.got['inertia']) >= published, 5.0, 'every estimate'
+        )
+    finally:
+        node.send_signal(signal.SIGINT)
+        node_out, _ = finish(node, 10.0, 'fayet_node after SIGINT')
+    assert node.returncode == 0 and 'Traceback' not in node_out, node_out
+    # none lost: the node took every message fayet_play sent
+    sent = {name: int(n) for name, n in (w.rsplit(' ', 1) for w in _per_topic(play_err))}
+    assert int(values['pose messages received']) == sent['/pose'] == 6001
+    assert int(values['wrench messages received']) == sent['/wrench'] == 30000
+    assert int(values['rejected']) == 0
+    estimates = listener.messages('inertia')
+    stamps = np.array([stamp_ns(m) for m in estimates]) / NS
+    per_second = len(estimates) / (stamps[-1] - stamps[0])
+    print(
+        f'{len(estimates)} estimates over {stamps[-1] - stamps[0]:.2f} s of data '
+        f'({per_second:.2f} per second of data), played in {wall:.1f} s'
+    )
+    assert per_second >= 1.0
+    assert_meets_bar(parameters_of(estimates[-1]), rec.truth, 'two processes, last estimate')
+    # the same data offline: the last estimate agrees (see test_node: summation order and
+    # where CG stops; with no message lost nothing else differs)
+    H = parameters_of(estimates[-1]).pseudo_inertia
+    difference = relative(H, offline_H(rec))
+    print(f'node (over DDS) vs offline: |dH|/|H| = {difference:.2e}')
+    assert difference <= 1e-6
+
+
+def _per_topic(stderr: str) -> list[str]:
+    """'topic count' items of fayet_play's summary line."""
+    line = next(x for x in stderr.splitlines() if 'published' in x)
+    return line[line.index('(') + 1 : line.rindex(')')].split(', ')

@@ -455,6 +455,11 @@ class Preprocessor:
         self._newest: dict[str, int | None] = {'pose': None, 'wrench': None}
         self._queued: dict[str, list[tuple[int, NDArray, NDArray]]] = {'pose': [], 'wrench': []}
         self._jump_mark: dict[str, int | None] = {}  # the other stream's newest at a jump
+        # samples far from a stream's time frame, until 10 agree (a jump) or not (outliers)
+        self._candidates: dict[str, tuple[NDArray, NDArray]] = {
+            'pose': (np.zeros(0, np.int64), np.zeros((0, 7))),
+            'wrench': (np.zeros(0, np.int64), np.zeros((0, _WRENCH_W))),
+        }
         self._reset_stream()
 
     def _reset_stream(self) -> None:
@@ -539,35 +544,60 @@ class Preprocessor:
         self._admit('wrench', stamps[ok], np.concatenate([forces[ok], torques[ok]], 1))
 
     def _admit(self, name: str, stamps: NDArray[np.int64], values: NDArray) -> None:
-        """Into the reorder buffer, splitting at jumps back in time (see ``jump``).
+        """Into the reorder buffer, following the stream's time frame (see ``jump``).
 
-        Each stream counts its own epochs (one per jump back); samples of an epoch later
-        than the one being processed wait in a queue until both streams have reached it
-        (or one stream has been in it for ``jump`` seconds: the other never jumps).
+        A sample within ``jump`` of the stream's newest stamp belongs to its current frame
+        (the reorder buffer sorts it, or rejects it as out of order). Samples further away
+        are held as candidates of a new frame until 10 of them agree: then they are a jump
+        (back: a new epoch; forward: a gap). Candidates that never reach 10 are outliers
+        (``*_stamp_outlier``): a lone old or far-future stamp neither stops nor restarts
+        the stream. Each stream counts its own epochs; samples of a later epoch than the one
+        being processed wait until both streams have reached it (or the other went on for
+        ``jump`` seconds of its own time without jumping).
         """
-        i, n = 0, stamps.size
-        while i < n:
-            newest = self._newest[name]
-            seg = stamps[i:]
-            ahead = np.maximum.accumulate(seg if newest is None else np.maximum(seg, newest))
-            prev = np.concatenate([[ahead[0] if newest is None else newest], ahead[:-1]])
-            back = seg < prev - self._jump_ns
-            # a jump is a step back that the next samples confirm (not a lone old stamp)
-            j = -1
-            for cand in np.flatnonzero(back).tolist():
-                run = back[cand : cand + 10]
-                if run.all() and (run.size == 10 or cand + run.size == seg.size):
-                    j = cand
-                    break
-            k = seg.size if j < 0 else j
-            if k:
-                self._route(name, self._stream_epoch[name], seg[:k], values[i : i + k])
-                self._newest[name] = int(ahead[k - 1])
-            if j < 0:
-                break
-            i += j
-            self._stream_epoch[name] += 1
-            self._newest[name] = None
+        newest = self._newest[name]
+        held_s, held_v = self._candidates[name]
+        jump = self._jump_ns
+        # the common case, vectorised: nothing held, no step of more than `jump` either way
+        if held_s.size == 0 and stamps.size:
+            ref = int(stamps[0]) if newest is None else newest
+            steps = np.diff(np.concatenate([[ref], stamps]))
+            ahead = np.maximum.accumulate(np.concatenate([[ref], stamps]))[:-1]
+            if np.all(np.abs(steps) <= jump) and np.all(stamps >= ahead - jump):
+                self._route(name, self._stream_epoch[name], stamps, values)
+                self._newest[name] = max(ref, int(stamps.max()))
+                self._maybe_advance(flush=False)
+                return
+        accepted: list[int] = []
+        for i, t in enumerate(stamps.tolist()):
+            if newest is None or newest - jump <= t <= newest + jump:
+                accepted.append(i)
+                newest = t if newest is None else max(newest, t)
+                if held_s.size:  # the candidates were outliers
+                    self._counts.rejected[f'{name}_stamp_outlier'] += int(held_s.size)
+                    held_s, held_v = held_s[:0], held_v[:0]
+                continue
+            if held_s.size and abs(t - int(held_s[-1])) > jump:
+                # not with the other candidates either: those were outliers
+                self._counts.rejected[f'{name}_stamp_outlier'] += int(held_s.size)
+                held_s, held_v = held_s[:0], held_v[:0]
+            held_s = np.append(held_s, t)
+            held_v = np.concatenate([held_v, values[i : i + 1]])
+            if held_s.size >= 10:  # confirmed: a new time frame
+                if accepted:
+                    idx = np.array(accepted)
+                    self._route(name, self._stream_epoch[name], stamps[idx], values[idx])
+                    accepted = []
+                if int(held_s[0]) < newest:
+                    self._stream_epoch[name] += 1  # back in time: a new epoch
+                self._route(name, self._stream_epoch[name], held_s, held_v)
+                newest = int(held_s.max())
+                held_s, held_v = held_s[:0], held_v[:0]
+        if accepted:
+            idx = np.array(accepted)
+            self._route(name, self._stream_epoch[name], stamps[idx], values[idx])
+        self._newest[name] = newest
+        self._candidates[name] = (held_s, held_v)
         self._maybe_advance(flush=False)
 
     def _route(self, name: str, epoch: int, stamps: NDArray, values: NDArray) -> None:
@@ -621,6 +651,9 @@ class Preprocessor:
 
     def finish(self) -> Samples:
         """End of the streams: process and flush everything, including the filter's tail."""
+        for name, (held, _) in self._candidates.items():  # never confirmed: outliers
+            self._counts.rejected[f'{name}_stamp_outlier'] += int(held.size)
+            self._candidates[name] = (held[:0], self._candidates[name][1][:0])
         self._maybe_advance(flush=True)
         return self._with_flushed(self._run(flush=True))
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 
-from conftest import BAGS, errors, NOISY, run_cli
+from conftest import BAGS, NOISY, errors, run_cli
 import numpy as np
 import pytest
 
@@ -61,7 +61,7 @@ def test_jump_of_one_stream_only_and_a_lone_old_stamp():
     out = pre.finish()
     sums.add(out.Psi, out.Gamma, out.weights)
     assert pre.events['time_jump_back'] == 1
-    assert pre.rejected['pose_out_of_order'] == 1
+    assert pre.rejected['pose_stamp_outlier'] == 1  # the lone old stamp: neither jump nor stop
     # after the jump the pose stamps no longer match the wrench's: those poses find no wrench
     assert pre.rejected['pose_no_wrench'] > 0.8 * (ps.size - half_p)
     est = estimator.Estimator()
@@ -120,3 +120,27 @@ def test_bundled_bags_are_regenerated_byte_for_byte(tmp_path):
     for f in (BAGS / 'seed_1N').iterdir():
         assert (tmp_path / 'seed_1N' / f.name).read_bytes() == f.read_bytes(), f.name
     assert bag.read_inertia(tmp_path / 'seed_1N') is not None
+
+
+def test_lone_stamps_far_off_at_the_end_of_a_batch_do_not_disturb():
+    # a stamp 1 h in the past, then one 1 h in the future, each the last of its batch
+    rec = simulate.payload_experiment(duration=10.0, gravity=[0, 0, -9.81],
+                                      rng=np.random.default_rng(2))
+    ps = rec.pose_stamps.copy()
+    hour = 3_600_000_000_000
+    ps[399] -= hour
+    ps[799] += hour
+    pre = Preprocessor()
+    sums = estimator.FayetSums()
+    for k in range(0, ps.size, 400):  # batches of 2 s
+        i, j = slice(k, k + 400), slice(5 * k, 5 * (k + 400))
+        pre.push_poses(ps[i], rec.positions[i], rec.quaternions[i])
+        pre.push_wrenches(rec.wrench_stamps[j], rec.forces[j], rec.torques[j])
+        out = pre.step()
+        sums.add(out.Psi, out.Gamma, out.weights)
+    out = pre.finish()
+    sums.add(out.Psi, out.Gamma, out.weights)
+    assert pre.rejected['pose_stamp_outlier'] == 2
+    assert pre.events['time_jump_back'] == 0
+    assert pre.rejected['pose_no_wrench'] == 0 and pre.rejected['wrench_out_of_order'] == 0
+    assert sums.count > 0.9 * ps.size

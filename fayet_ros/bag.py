@@ -919,3 +919,35 @@ def write_bag(
         if isinstance(err, Exception):
             raise BagError(f'cannot write bag {str(bag)!r}: {_one_line(err)}') from err
         raise
+
+
+def time_range(path: str | os.PathLike[str]) -> tuple[int, int]:
+    """(first, last) log time of the bag's messages [ns]."""
+    bag = _bag_path(path)
+    with _open_reader(bag) as reader:
+        return int(reader.start_time), int(reader.end_time)
+
+
+def iter_raw(
+    path: str | os.PathLike[str],
+    *,
+    topics: list[str],
+    start: int | None = None,
+    stop: int | None = None,
+) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log time [ns], serialized CDR message) of ``topics`` in log-time order, for
+    log times in [start, stop). For replaying a bag as it was recorded (``fayet_play``)."""
+    bag = _bag_path(path)
+    reader = _open(bag)
+    try:
+        wanted = set(topics)
+        conns = [c for c in reader.connections if c.topic in wanted]
+        try:
+            messages = reader.messages(connections=conns, start=start, stop=stop)
+        except Exception as err:
+            raise _read_failed(bag, err) from err
+        for conn, log_ns, raw in _guarded(messages, bag):
+            yield conn.topic, int(log_ns), raw
+    finally:
+        with suppress(Exception):
+            reader.close()

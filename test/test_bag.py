@@ -589,3 +589,19 @@ def test_arrays_check_their_shapes() -> None:
         PoseArrays(np.zeros(2), np.zeros((2, 3)), np.zeros((2, 4)))
     with pytest.raises(BagError, match='symmetric inertia tensor'):
         InertiaRecord(0, 'b', 1.0, np.zeros(3), np.triu(np.ones((3, 3))))
+
+
+def test_raw_messages_and_time_range(tmp_path: Path) -> None:
+    from fayet_ros.bag import iter_raw, time_range
+
+    rng = np.random.default_rng(3)
+    pose, wrench = make_streams(rng, 30, 50)
+    write_bag(tmp_path / 'b', pose=pose, wrench=wrench)
+    first, last = time_range(tmp_path / 'b')
+    assert first == min(pose.stamps.min(), wrench.stamps.min())
+    assert last == max(pose.stamps.max(), wrench.stamps.max())
+    got = list(iter_raw(tmp_path / 'b', topics=['/pose']))
+    assert [t for t, _, _ in got] == ['/pose'] * 30
+    assert [ns for _, ns, _ in got] == sorted(pose.stamps.tolist())
+    mid = int(np.sort(pose.stamps)[10])
+    assert len(list(iter_raw(tmp_path / 'b', topics=['/pose'], start=mid))) == 20

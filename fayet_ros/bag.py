@@ -922,7 +922,8 @@ def write_bag(
 
 
 def time_range(path: str | os.PathLike[str]) -> tuple[int, int]:
-    """(first, last) log time of the bag's messages [ns]."""
+    """(start, end) log time of the bag's messages [ns]: start is the first message's,
+    end is one past the last's (as rosbags counts it, so that [start, end) holds all)."""
     bag = _bag_path(path)
     with _open_reader(bag) as reader:
         return int(reader.start_time), int(reader.end_time)

@@ -599,7 +599,7 @@ def test_raw_messages_and_time_range(tmp_path: Path) -> None:
     write_bag(tmp_path / 'b', pose=pose, wrench=wrench)
     first, last = time_range(tmp_path / 'b')
     assert first == min(pose.stamps.min(), wrench.stamps.min())
-    assert last == max(pose.stamps.max(), wrench.stamps.max())
+    assert last == max(pose.stamps.max(), wrench.stamps.max()) + 1  # one past the last
     got = list(iter_raw(tmp_path / 'b', topics=['/pose']))
     assert [t for t, _, _ in got] == ['/pose'] * 30
     assert [ns for _, ns, _ in got] == sorted(pose.stamps.tolist())

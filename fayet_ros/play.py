@@ -44,10 +44,9 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 
-from fayet_ros.bag import INERTIA_TYPE, BagError, list_topics
+from fayet_ros.bag import INERTIA_TYPE, BagError, iter_raw, list_topics, time_range
 
 __all__ = ['BagSource', 'PlaySettings', 'Player', 'main']
 
@@ -129,12 +128,8 @@ class BagSource:
             raise BagError(f'expected --start >= 0 s, got {start}')
         if not duration > 0:
             raise BagError(f'expected --duration > 0 s, got {duration}')
-        reader = self._reader()
-        try:
-            self.start_ns = int(reader.start_time)
-            self.end_ns = int(reader.end_time)
-        finally:
-            reader.close()
+        self.start_ns, end = time_range(self.path)
+        self.end_ns = end - 1  # the last message's log time
         self.first_ns = self.start_ns + int(round(start * _NS))
         # stop: first log time not played
         self.stop_ns = (
@@ -143,14 +138,6 @@ class BagSource:
             else min(self.first_ns + int(round(duration * _NS)), self.end_ns + 1)
         )
 
-    def _reader(self) -> Reader:
-        try:
-            reader = Reader(self.path)
-            reader.open()
-        except Exception as err:  # noqa: B902 - rosbags raises many types
-            raise BagError(f'cannot read bag {str(self.path)!r}: {err}') from err
-        return reader
-
     @property
     def message_count(self) -> int:
         """Messages of the played topics in the whole bag (ignoring ``start``)."""
@@ -158,20 +145,12 @@ class BagSource:
 
     def messages(self) -> Iterator[tuple[str, int, bytes]]:
         """(topic, log time [ns], serialized message) from ``start`` on."""
-        names = {t.name for t in self.topics}
-        reader = self._reader()
-        try:
-            conns = [c for c in reader.connections if c.topic in names]
-            try:
-                messages = reader.messages(
-                    connections=conns, start=self.first_ns, stop=self.stop_ns
-                )
-                for conn, log_ns, raw in messages:
-                    yield conn.topic, log_ns, raw
-            except Exception as err:  # noqa: B902 - damaged storage
-                raise BagError(f'cannot read bag {str(self.path)!r}: {err}') from err
-        finally:
-            reader.close()
+        return iter_raw(
+            self.path,
+            topics=[t.name for t in self.topics],
+            start=self.first_ns,
+            stop=self.stop_ns,
+        )
 
 
 @dataclass(frozen=True)

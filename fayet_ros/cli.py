@@ -89,8 +89,11 @@ def _check_frames(pose_frame: str, wrench_frame_id: str, wrench_frame: str) -> N
             f"warning: the wrench is stamped in {wrench_frame_id!r}, the pose's parent frame; "
             'if it is expressed in world axes, use --wrench-frame world\n'
         )
-    elif wrench_frame == 'world' and wrench_frame_id and pose_frame and (
-        wrench_frame_id != pose_frame
+    elif (
+        wrench_frame == 'world'
+        and wrench_frame_id
+        and pose_frame
+        and (wrench_frame_id != pose_frame)
     ):
         sys.stderr.write(
             f'warning: --wrench-frame world, but the wrench is stamped in {wrench_frame_id!r} '
@@ -139,12 +142,19 @@ def _identify_open_bag(
 
     def feed(samples) -> None:
         nonlocal next_solve
-        est.update(samples.Psi, samples.Gamma, samples.weights)
-        if est.sums.duration >= next_solve and est.sums.count >= 20:
-            est.solve()
-            next_solve = est.sums.duration + window
-            if est.parameters is not None:
-                history.append((est.sums.duration, est.parameters))
+        start, n = 0, len(samples)
+        while start < n:
+            # up to the sample where the data time reaches the next window's end
+            cum = est.sums.duration + np.cumsum(samples.weights[start:])
+            stop = min(start + int(np.searchsorted(cum, next_solve)) + 1, n)
+            sl = slice(start, stop)
+            est.update(samples.Psi[sl], samples.Gamma[sl], samples.weights[sl])
+            start = stop
+            if est.sums.duration >= next_solve and est.sums.count >= 20:
+                est.solve()
+                next_solve = est.sums.duration + window
+                if est.parameters is not None:
+                    history.append((est.sums.duration, est.parameters))
 
     frames_checked = False
     for chunk in opened.iter_chunks(pose_topic=pose_topic, wrench_topic=wrench_topic):
@@ -158,8 +168,9 @@ def _identify_open_bag(
         done += len(p) + len(w)
         if progress and total:
             rate = done / max(time.monotonic() - t_start, 1e-9)
-            sys.stderr.write(f'\r{100 * done / total:5.1f} % of {total} messages '
-                             f'({rate:,.0f} msg/s)')
+            sys.stderr.write(
+                f'\r{100 * done / total:5.1f} % of {total} messages ({rate:,.0f} msg/s)'
+            )
     feed(pre.finish())
     if progress and total:
         sys.stderr.write('\n')
@@ -267,16 +278,20 @@ def _report_table(res: Identification, truth: InertialParameters | None) -> str:
         f'topics        pose {res.pose_topic}, wrench {res.wrench_topic}',
         f'samples       {res.samples} used over {res.duration:.2f} s, '
         f'{sum(res.rejected.values())} rejected'
-        + (' (' + ', '.join(f'{k} {v}' for k, v in res.rejected.items()) + ')'
-           if res.rejected else ''),
+        + (
+            ' (' + ', '.join(f'{k} {v}' for k, v in res.rejected.items()) + ')'
+            if res.rejected
+            else ''
+        ),
         f'solver        {res.iterations} CG iterations, residual RMS {res.residual_rms:.4g}',
     ]
     if p is None:
         lines.append('estimate      none (no mass could be identified from these data)')
         return '\n'.join(lines)
     consistent = check_consistency(res.H).consistent
-    lines.append(f'consistent    {"yes" if consistent else "NO"} (H positive definite, '
-                 'triangle inequality)')
+    lines.append(
+        f'consistent    {"yes" if consistent else "NO"} (H positive definite, triangle inequality)'
+    )
     lines.append('')
     header = f'{"":14s}{"estimate":>36s}'
     if truth is not None:
@@ -285,13 +300,24 @@ def _report_table(res: Identification, truth: InertialParameters | None) -> str:
     err = _errors(p, truth) if truth is not None else None
     u = res.uncertainty
     rows = [
-        ('mass [kg]', f'{p.mass:.6f}', truth and f'{truth.mass:.6f}',
-         err and f'{100 * err["mass_rel"]:.4f} %'),
-        ('com [mm]', _fmt_vec(p.com, 1e3, 3), truth and _fmt_vec(truth.com, 1e3, 3),
-         err and f'{1e3 * err["com_m"]:.4f} mm'),
-        ('moments [kg m2]', _fmt_vec(p.principal_moments, 1.0, 6),
-         truth and _fmt_vec(truth.principal_moments, 1.0, 6),
-         err and f'{100 * err["inertia_rel"]:.4f} %'),
+        (
+            'mass [kg]',
+            f'{p.mass:.6f}',
+            truth and f'{truth.mass:.6f}',
+            err and f'{100 * err["mass_rel"]:.4f} %',
+        ),
+        (
+            'com [mm]',
+            _fmt_vec(p.com, 1e3, 3),
+            truth and _fmt_vec(truth.com, 1e3, 3),
+            err and f'{1e3 * err["com_m"]:.4f} mm',
+        ),
+        (
+            'moments [kg m2]',
+            _fmt_vec(p.principal_moments, 1.0, 6),
+            truth and _fmt_vec(truth.principal_moments, 1.0, 6),
+            err and f'{100 * err["inertia_rel"]:.4f} %',
+        ),
     ]
     for name, est, tru, e in rows:
         line = f'{name:14s}{est:>36s}'
@@ -306,16 +332,18 @@ def _report_table(res: Identification, truth: InertialParameters | None) -> str:
         )
     if u is not None:
         lines.append(
-            'identified    ' + ', '.join(f'{k} {"yes" if v else "NO"}'
-                                          for k, v in u.identified.items())
+            'identified    '
+            + ', '.join(f'{k} {"yes" if v else "NO"}' for k, v in u.identified.items())
             + f' (condition {u.condition:.3g})'
         )
         for text in u.unexcited:
             lines.append(f'not excited   {text}')
     if res.H_unconstrained is not None and not check_consistency(res.H_unconstrained).consistent:
         dist = np.linalg.norm(res.H - res.H_unconstrained) / np.linalg.norm(res.H)
-        lines.append(f'constrained   the least-squares H was not positive definite; the '
-                     f'consistent one differs by {100 * dist:.2f} %')
+        lines.append(
+            f'constrained   the least-squares H was not positive definite; the '
+            f'consistent one differs by {100 * dist:.2f} %'
+        )
     if res.events:
         lines.append('events        ' + ', '.join(f'{k} {v}' for k, v in res.events.items()))
     lines.append('')
@@ -377,21 +405,45 @@ def identify_parser() -> argparse.ArgumentParser:
     p.add_argument('bag', help='rosbag2 directory (mcap or sqlite3 storage)')
     p.add_argument('--pose-topic', help='PoseStamped topic (default: the only one in the bag)')
     p.add_argument('--wrench-topic', help='WrenchStamped topic (default: the only one)')
-    p.add_argument('--wrench-frame', choices=('body', 'world'), default='body',
-                   help='axes of the wrench: body (F/T sensor, default) or world (force plate)')
-    p.add_argument('--reaction', action='store_true',
-                   help='the sensor reports the wrench the body applies to it (sign flipped)')
-    p.add_argument('--gravity', nargs=3, type=float, metavar=('GX', 'GY', 'GZ'),
-                   help='gravitational acceleration in the world frame (default 0 0 -9.81)')
-    p.add_argument('--cutoff', type=float, default=PreprocessSettings.cutoff,
-                   help='low-pass cutoff in Hz applied to both sides of the equation '
-                   f'(default {PreprocessSettings.cutoff:g}; 0 = off, for noise-free data)')
-    p.add_argument('--window', type=float, default=1.0,
-                   help='with --plot: re-solve every WINDOW seconds of data (default 1)')
+    p.add_argument(
+        '--wrench-frame',
+        choices=('body', 'world'),
+        default='body',
+        help='axes of the wrench: body (F/T sensor, default) or world (force plate)',
+    )
+    p.add_argument(
+        '--reaction',
+        action='store_true',
+        help='the sensor reports the wrench the body applies to it (sign flipped)',
+    )
+    p.add_argument(
+        '--gravity',
+        nargs=3,
+        type=float,
+        metavar=('GX', 'GY', 'GZ'),
+        help='gravitational acceleration in the world frame (default 0 0 -9.81)',
+    )
+    p.add_argument(
+        '--cutoff',
+        type=float,
+        default=PreprocessSettings.cutoff,
+        help='low-pass cutoff in Hz applied to both sides of the equation '
+        f'(default {PreprocessSettings.cutoff:g}; 0 = off, for noise-free data)',
+    )
+    p.add_argument(
+        '--window',
+        type=float,
+        default=1.0,
+        help='with --plot: re-solve every WINDOW seconds of data (default 1)',
+    )
     p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
     p.add_argument('--plot', metavar='FILE.png', help='plot the estimate over time')
-    p.add_argument('--progress', choices=('auto', 'always', 'never'), default='auto',
-                   help='progress on stderr (auto: when stderr is a terminal)')
+    p.add_argument(
+        '--progress',
+        choices=('auto', 'always', 'never'),
+        default='auto',
+        help='progress on stderr (auto: when stderr is a terminal)',
+    )
     return p
 
 
@@ -422,7 +474,8 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
             raise CliError(
                 f'no usable samples: {res.messages[0]} pose and {res.messages[1]} wrench '
                 'messages, none aligned (rejected: '
-                + (', '.join(f'{k} {v}' for k, v in res.rejected.items()) or 'none') + ')'
+                + (', '.join(f'{k} {v}' for k, v in res.rejected.items()) or 'none')
+                + ')'
             )
         truth = res.truth
         if args.plot:
@@ -449,25 +502,36 @@ def simulate_parser() -> argparse.ArgumentParser:
         'parameters on /ground_truth/inertia.',
     )
     p.add_argument('out', help='output bag directory (must not exist)')
-    p.add_argument('--scenario', choices=('payload', 'seed'), default='payload',
-                   help='payload: a 2 kg tool under sum-of-sines excitation (default); seed: '
-                   "the seed's parallelepiped driven by a constant force at a corner")
-    p.add_argument('--force', type=float, default=1.0,
-                   help='seed scenario: force magnitude in N (default 1)')
+    p.add_argument(
+        '--scenario',
+        choices=('payload', 'seed'),
+        default='payload',
+        help='payload: a 2 kg tool under sum-of-sines excitation (default); seed: '
+        "the seed's parallelepiped driven by a constant force at a corner",
+    )
+    p.add_argument(
+        '--force', type=float, default=1.0, help='seed scenario: force magnitude in N (default 1)'
+    )
     p.add_argument('--duration', type=float, help='seconds (payload 30, seed 1)')
     p.add_argument('--pose-rate', type=float, help='Hz (payload 200, seed 1000)')
     p.add_argument('--wrench-rate', type=float, help='Hz (payload 1000, seed 1000)')
-    p.add_argument('--wrench-offset', type=float, default=0.00037,
-                   help='offset of the wrench sampling grid from the pose grid, s')
+    p.add_argument(
+        '--wrench-offset',
+        type=float,
+        default=0.00037,
+        help='offset of the wrench sampling grid from the pose grid, s',
+    )
     p.add_argument('--wrench-frame', choices=('body', 'world'), default='body')
-    p.add_argument('--gravity', nargs=3, type=float, metavar=('GX', 'GY', 'GZ'),
-                   help='default 0 0 -9.81')
+    p.add_argument(
+        '--gravity', nargs=3, type=float, metavar=('GX', 'GY', 'GZ'), help='default 0 0 -9.81'
+    )
     p.add_argument('--noise-position', type=float, default=0.0, help='σ in m')
     p.add_argument('--noise-orientation', type=float, default=0.0, help='σ in rad per axis')
     p.add_argument('--noise-force', type=float, default=0.0, help='σ in N per axis')
     p.add_argument('--noise-torque', type=float, default=0.0, help='σ in N m per axis')
-    p.add_argument('--noisy', action='store_true',
-                   help='noise preset: 0.1 mm, 1 mrad, 0.2 N, 0.01 N m')
+    p.add_argument(
+        '--noisy', action='store_true', help='noise preset: 0.1 mm, 1 mrad, 0.2 N, 0.01 N m'
+    )
     p.add_argument('--seed', type=int, default=1, help='random seed (motion phases, noise)')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     return p
@@ -510,8 +574,13 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
         if args.scenario == 'seed':
             rate = args.pose_rate or 1000.0
             rec = simulate.seed_experiment(
-                args.force, duration=args.duration or 1.0, rate=rate, gravity=gravity,
-                wrench_frame=args.wrench_frame, noise=noise, rng=rng,
+                args.force,
+                duration=args.duration or 1.0,
+                rate=rate,
+                gravity=gravity,
+                wrench_frame=args.wrench_frame,
+                noise=noise,
+                rng=rng,
             )
         else:
             rec = simulate.payload_experiment(
@@ -528,6 +597,8 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
     except (CliError, bag.BagError, ValueError, OSError) as err:
         sys.stderr.write(f'error: {err}\n')
         return 1
-    print(f'wrote {args.out}: {rec.pose_stamps.size} poses, {rec.wrench_stamps.size} wrenches '
-          f'({args.storage})')
+    print(
+        f'wrote {args.out}: {rec.pose_stamps.size} poses, {rec.wrench_stamps.size} wrenches '
+        f'({args.storage})'
+    )
     return 0

@@ -4,7 +4,7 @@ The node is a thin rclpy adapter around the ROS-free core: its subscription call
 store the serialized messages; every ``window`` seconds of data (header-stamp time) it turns
 them into arrays, pushes them into one :class:`fayet_ros.kinematics.Preprocessor`, adds the
 filtered samples to one :class:`fayet_ros.estimator.Estimator`, re-solves H by warm-started
-conjugate gradients and publishes the estimate.
+conjugate gradients (under H > 0) and publishes the estimate.
 
 Words used at this edge (the core's symbols are defined in its modules):
 
@@ -12,10 +12,13 @@ Words used at this edge (the core's symbols are defined in its modules):
 - ``wrench`` (topic, geometry_msgs/WrenchStamped): wrench applied to the body, about the
   origin of B, in B or W axes (parameter ``wrench_frame``); see DESIGN.md section 1
 - ``inertia`` (topic, geometry_msgs/InertiaStamped): the estimate, mass [kg], centre of mass
-  [m] in B and inertia tensor about the centre of mass in B axes [kg m^2]
-- ``~/pseudo_inertia`` (std_msgs/Float64MultiArray): the Fayet matrix H, 4x4 row-major
+  [m] in B and inertia tensor about the centre of mass in B axes [kg m^2]; published only
+  while all three are identified (see withholding below)
+- ``~/pseudo_inertia`` (std_msgs/Float64MultiArray): the Fayet matrix H, 4x4 row-major, of
+  every estimate (the raw, physically consistent least-squares solution, identified or not)
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): one status ``fayet_node: identification``
-- ``~/reset`` (std_srvs/Trigger): forget all data and the estimate (a new payload)
+- ``~/reset`` (std_srvs/Trigger): forget all data, the estimate and the state file (a new
+  payload)
 - window: seconds of data between two estimates, measured on the header stamps, so that a
   bag replayed at any rate gives the same windows
 - data duration: seconds of data in the running sums (the estimator's time weights)
@@ -23,8 +26,33 @@ Words used at this edge (the core's symbols are defined in its modules):
 - idle flush: when no message has arrived for ``flush_after`` seconds (wall time), the end
   of the stream is processed to its last sample (the core's ``finish``, as offline) and the
   next data start a new stream
-- stamp outlier: a message stamped more than ``max(10 s, 3 windows) + latency`` away from the
-  median stamp of its window (a clock glitch, garbage); dropped and counted
+- data clock: the median stamp of the newest 9 messages of a topic; the window grid follows
+  it, so that a lone far-off stamp (garbage, a clock glitch) neither ends a window early nor
+  moves the grid (the core itself rejects such a stamp as ``*_stamp_outlier``, and tells a
+  real jump back in time, a looped bag, from it)
+
+Identified, withheld: from 12 blocks of data on (``Estimator.uncertainty``, 1 s blocks) each
+of mass, centre of mass and inertia is *identified* when its standard deviation is small
+and no unexcited direction of the motion touches it. ``inertia`` carries all three in one
+message that consumers (controllers, planners) take as the payload model, so it is
+published only when all three are identified; a field is never filled with NaN, zeros or
+noise. Slow, gravity-dominated motion identifies mass and centre of mass but not the
+inertia: then ``inertia`` is withheld (a consumer keeps the last one it got: the topic is
+latched), the status is WARN and says which parts are not identified and why (their
+standard deviations, the unexcited directions), and the diagnostics carry the mass and
+centre of mass with their standard deviations. ``~/pseudo_inertia`` is published for every
+estimate, for tools that weigh it by the diagnostics themselves. The level is never ERROR
+for problems of the data (they are counted by cause in the diagnostics).
+
+Restart without loss: with ``state_file`` set, the running sums are saved atomically
+(:meth:`fayet_ros.estimator.Estimator.save`) every ``state_period`` seconds of data, at
+each idle flush and on a clean shutdown, together with the settings the sums depend on
+(wrench_frame, wrench_sign, gravity, cutoff, stencil). At start a state file made with the
+same settings is resumed (and its estimate published at once); a missing file starts
+empty; a corrupt or incompatible one is never trusted: it is moved aside to
+``<state_file>.rejected``, reported in the log and the diagnostics, and the node starts
+empty. A kill -9 loses at most ``state_period`` plus ``latency`` seconds of data. ``~/reset``
+and a change of a setting that restarts the sums delete the state file.
 
 Input: both subscriptions are best-effort (which matches best-effort and reliable
 publishers) and keep the last ``queue_depth`` messages, serialized (``raw``): they are
@@ -40,6 +68,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass
 import math
+import os
 import struct
 import sys
 import time
@@ -73,7 +102,8 @@ from std_srvs.srv import Trigger
 
 from fayet_ros.estimator import Estimator, EstimatorSettings
 from fayet_ros.inertia import check_consistency
-from fayet_ros.kinematics import Preprocessor, PreprocessSettings
+from fayet_ros.kinematics import Preprocessor, PreprocessSettings, Samples
+from fayet_ros.uncertainty import Uncertainty
 
 __all__ = ['FayetNode', 'NodeSettings', 'decode_stamped', 'main']
 
@@ -84,13 +114,18 @@ _NS = 1_000_000_000
 # Every raw message beyond this many in one input buffer forces a window (memory bound even
 # when the stamps never reach the window's end, e.g. a bag looped with its old stamps).
 _MAX_BUFFERED = 200_000
-# A stamp farther than this from the median stamp of its window is an outlier [s]
-_OUTLIER_MIN_SPAN = 10.0
-# Samples the core needs after a step back in time to call it a jump (not a lone old stamp)
-_JUMP_CONFIRMATION = 10
+# The data clock of a topic is the median stamp of its newest this many messages: a lone
+# far-off stamp (fewer than half of them) never becomes the clock
+_CLOCK_SAMPLES = 9
 _COALESCE = 0.01  # s to let input queue up after a wake-up, before taking it
 _DIAGNOSTICS_PERIOD = 1.0  # s of wall time between diagnostics when no window completes
 _IDLE_TICK = 0.1  # s of wall time between idle checks
+
+# The parts of an estimate that are identified (or not) each on their own
+_PARTS = ('mass', 'com', 'inertia')
+
+# Repairs the core counts (Preprocessor.events), listed in the diagnostics even when 0
+_EVENTS = ('time_jump_back', 'pose_interpolated', 'pose_quaternion_normalised')
 
 # Parameters of the core's PreprocessSettings: a change restarts the sums
 _RESTARTING = (
@@ -116,6 +151,8 @@ class NodeSettings:
     - ``flush_after``: idle time [s, wall clock] after which the stream end is flushed;
       0 = never
     - ``max_condition``: condition number of the normal matrix above which diagnostics warn
+    - ``state_file``: path of the saved running sums; '' = none
+    - ``state_period``: seconds of data between two saves of the state file; 0 = one window
     """
 
     window: float = 1.0
@@ -123,6 +160,8 @@ class NodeSettings:
     body_frame: str = 'body'
     flush_after: float = 1.0
     max_condition: float = 1e3
+    state_file: str = ''
+    state_period: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.window > 0 and math.isfinite(self.window)):
@@ -135,6 +174,13 @@ class NodeSettings:
             raise ValueError(f'Expected flush_after >= 0 s, got {self.flush_after}.')
         if not self.max_condition >= 1:
             raise ValueError(f'Expected max_condition >= 1, got {self.max_condition}.')
+        if not (self.state_period >= 0 and math.isfinite(self.state_period)):
+            raise ValueError(f'Expected state_period >= 0 s, got {self.state_period}.')
+
+    @property
+    def save_every(self) -> float:
+        """Seconds of data between two saves of the state file."""
+        return self.state_period if self.state_period > 0 else self.window
 
 
 def _describe(
@@ -278,6 +324,22 @@ _PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
             float_range=(1.0, 1e300),
         ),
     ),
+    'state_file': (
+        NodeSettings.state_file,
+        _describe(
+            "Path of the file the running sums are saved to and resumed from; '' = none. "
+            'The folder must exist.',
+            read_only=True,
+        ),
+    ),
+    'state_period': (
+        NodeSettings.state_period,
+        _describe(
+            'Seconds of data between two saves of the state file, to the nearest window (a '
+            'kill -9 loses at most this plus the latency); 0 = every window. Applies live.',
+            float_range=(0.0, 1e6),
+        ),
+    ),
     'queue_depth': (
         5000,
         _describe(
@@ -312,6 +374,8 @@ def settings_from(
         body_frame=str(values['body_frame']),
         flush_after=float(values['flush_after']),
         max_condition=float(values['max_condition']),
+        state_file=str(values['state_file']),
+        state_period=float(values['state_period']),
     )
     # with forgetting the sums hold at most half_life / ln 2 seconds of data
     if est.half_life > 0 and node.min_duration >= est.half_life / math.log(2):
@@ -321,6 +385,18 @@ def settings_from(
             f'and half_life {est.half_life:g} s.'
         )
     return pre, est, node
+
+
+def state_meta(pre: PreprocessSettings) -> dict[str, str]:
+    """The settings the running sums depend on, as strings pinned in the state file (a file
+    made with other values is refused)."""
+    return {
+        'wrench_frame': pre.wrench_frame,
+        'wrench_sign': f'{pre.wrench_sign:+g}',
+        'gravity': ' '.join(repr(float(g)) for g in pre.gravity),
+        'cutoff': repr(float(pre.cutoff)),
+        'stencil': str(int(pre.stencil)),
+    }
 
 
 # ---------------------------------------------------------------------------- messages
@@ -400,26 +476,6 @@ def _stamp_of(raw: bytes) -> int | None:
     return sec * _NS + nsec
 
 
-def unconfirmed_tail(stamps: NDArray[np.int64], newest: int | None, jump_ns: int) -> int:
-    """Length of a run of fewer than 10 stamps at the end of a batch that step back in time
-    by more than ``jump_ns`` from the newest stamp before them (0 if there is none).
-
-    The core's Preprocessor tells a jump back in time (a looped bag: start over) from a lone
-    old stamp (reject it) by the 10 samples that follow, but it also takes the end of a push
-    as confirmation: an old stamp that happens to come last in a push starts the stream
-    over, and the other stream is then rejected until it too steps back. So the node holds
-    such a tail back until the next window shows what it is.
-    """
-    n = stamps.size
-    if n == 0:
-        return 0
-    ahead = np.maximum.accumulate(stamps if newest is None else np.maximum(stamps, newest))
-    prev = np.concatenate([[ahead[0] if newest is None else newest], ahead[:-1]])
-    forward = np.flatnonzero(stamps >= prev - jump_ns)
-    run = n - (int(forward[-1]) + 1 if forward.size else 0)
-    return run if run < _JUMP_CONFIRMATION else 0
-
-
 def _time_msg(stamp_ns: int) -> Time:
     sec, nsec = divmod(int(stamp_ns), _NS)
     return Time(sec=int(sec), nanosec=int(nsec))
@@ -436,12 +492,8 @@ class _Inbox:
         self.raws: list[bytes] = []
         self.received = 0  # messages taken since the node started
         self.subscription: Any = None
-        # decoded samples held back for the next push (see unconfirmed_tail)
-        self.held: tuple[NDArray[np.int64], NDArray[np.float64]] = (
-            np.zeros(0, np.int64),
-            np.zeros((0, nfloat)),
-        )
-        self.newest: int | None = None  # newest stamp of the last push to the core
+        self._recent: list[int] = []  # stamps of the newest messages (the data clock)
+        self._clocked = 0  # raws[:_clocked] are in _recent
 
     def add(self, raw: bytes) -> None:
         """Store one message (the one the executor took)."""
@@ -462,29 +514,41 @@ class _Inbox:
                 count += 1
         self.received += count
 
+    def clock(self) -> int | None:
+        """The data clock [ns]: median header stamp of the newest messages stored (arrival
+        order; None before any). Fewer than half of them far off do not move it."""
+        raws = self.raws
+        new = raws[max(self._clocked, len(raws) - _CLOCK_SAMPLES) :]
+        if new:
+            stamps = [s for s in map(_stamp_of, new) if s is not None]
+            self._recent = (self._recent + stamps)[-_CLOCK_SAMPLES:]
+            self._clocked = len(raws)
+        if not self._recent:
+            return None
+        return sorted(self._recent)[len(self._recent) // 2]
+
+    def first(self) -> int | None:
+        """Median header stamp of the oldest messages stored (None before any): where a
+        stream starts, even when the first wake-up found a backlog."""
+        stamps = [s for s in map(_stamp_of, self.raws[:_CLOCK_SAMPLES]) if s is not None]
+        return sorted(stamps)[len(stamps) // 2] if stamps else None
+
+    def reset_clock(self) -> None:
+        """A new stream: the clock starts again from the next messages."""
+        self._recent = []
+        self._clocked = len(self.raws)
+
     def decode(self) -> tuple[NDArray[np.int64], NDArray[np.float64], int]:
         """Arrays of the stored messages (emptied)."""
+        self.clock()  # the clock has seen every message before they go
         raws, self.raws = self.raws, []
+        self._clocked = 0
         return decode_stamped(raws, self.nfloat, self.msg_type, self.values_of)
 
-    def release(
-        self, stamps: NDArray[np.int64], values: NDArray[np.float64], jump_ns: int, flush: bool
-    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        """The held samples and these, less an unconfirmed tail (held) unless flushing."""
-        stamps = np.concatenate([self.held[0], stamps])
-        values = np.concatenate([self.held[1], values])
-        hold = 0 if flush else unconfirmed_tail(stamps, self.newest, jump_ns)
-        n = stamps.size - hold
-        self.held = (stamps[n:], values[n:])
-        if n:
-            self.newest = int(stamps[:n].max())
-        return stamps[:n], values[:n]
-
     def clear(self) -> None:
-        """Forget stored and held messages."""
+        """Forget stored messages and the clock."""
         self.raws.clear()
-        self.held = (self.held[0][:0], self.held[1][:0])
-        self.newest = None
+        self.reset_clock()
 
 
 @dataclass
@@ -506,6 +570,20 @@ def _rate(stamps: NDArray[np.int64]) -> float:
     return (stamps.size - 1) / span if span > 0 else float('nan')
 
 
+def _saved_stamp(path: str) -> int | None:
+    """Stamp [ns] of the last sample in a state file: saved beside the sums as the meta
+    ``last_sample`` (``Estimator.save`` stores meta ``k`` as the array ``meta_k``)."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return int(str(f['meta_last_sample']))
+    except Exception:  # noqa: B902 - a file without it: the stamp is unknown
+        return None
+
+
+def _vector(v: Any) -> str:
+    return '[' + ', '.join(f'{float(x):.6g}' for x in v) + ']'
+
+
 class FayetNode(Node):
     """The live identification node (see the module docstring for topics and words)."""
 
@@ -514,22 +592,39 @@ class FayetNode(Node):
         for name, (default, descriptor) in _PARAMETERS.items():
             self.declare_parameter(name, default, descriptor)
         self._pre_settings, self._est_settings, self.settings = settings_from(self._values())
+        self._state_path = self.settings.state_file
+        if self._state_path:
+            folder = os.path.dirname(os.path.abspath(self._state_path))
+            if os.path.isdir(self._state_path) or not os.path.isdir(folder):
+                what = 'a folder' if os.path.isdir(self._state_path) else f'no folder {folder}'
+                raise ValueError(
+                    'Expected state_file to be a file path in an existing folder, got '
+                    f'{self._state_path!r} ({what}).'
+                )
         self.preprocessor = Preprocessor(self._pre_settings)
         self.estimator = Estimator(self._est_settings)
+        # uncertainty and excitation of the current estimate (None before the first solve)
+        self.uncertainty: Uncertainty | None = None
         self._retired: Counter = Counter()  # rejections of preprocessors replaced since reset
         self._retired_events: Counter = Counter()
         self._node_rejected: Counter = Counter()  # rejections by the node itself
         self._window = _Window()
         self._windows = 0  # windows processed since reset
         self._flushes = 0
-        self._published = 0  # estimates published since reset
-        self._anchor_ns: int | None = None  # first stamp of the stream: window grid origin
+        self._published = 0  # estimates published on `inertia` since reset
+        self._matrices = 0  # estimates published on ~/pseudo_inertia since reset
+        self._anchor_ns: int | None = None  # window grid origin (data clock)
         self._window_end_ns: int | None = None
-        self._latest_ns: int | None = None  # latest stamp of the last window pushed
         self._sample_ns: int | None = None  # stamp of the latest estimator sample
         self._pending = False  # data pushed since the last flush
         self._last_message = time.monotonic()
         self._last_diagnostics = -math.inf
+        # the state file: data [s] not saved yet, saves, what to say about it
+        self._unsaved = 0.0
+        self._saves = 0
+        self._resumed = 'no'
+        self._state_note = 'not saved yet' if self._state_path else 'off'
+        self._state_problem = ''  # why the state file is not to be relied on ('' = none)
 
         depth = self.get_parameter('queue_depth').value
         qos_in = QoSProfile(
@@ -565,6 +660,8 @@ class FayetNode(Node):
             f'wrench in {self._pre_settings.wrench_frame} axes, estimates on '
             f'{self._inertia_pub.topic_name}'
         )
+        if self._state_path:
+            self._restore_state()
 
     # ------------------------------------------------------------------ parameters
     def _values(self, changes: list[Parameter] | None = None) -> dict[str, Any]:
@@ -590,7 +687,7 @@ class FayetNode(Node):
             names = ', '.join(sorted(p.name for p in changes if p.name in _RESTARTING))
             self._pre_settings = pre
             self._restart()
-            self.get_logger().info(f'{names} changed: sums and estimate restarted')
+            self.get_logger().info(f'{names} changed: sums, estimate and state file restarted')
 
     def _new_preprocessor(self) -> None:
         """A new stream: a new preprocessor (its predecessor's counts are kept)."""
@@ -598,15 +695,17 @@ class FayetNode(Node):
         self._retired_events.update(self.preprocessor.events)
         self.preprocessor = Preprocessor(self._pre_settings)
         self._pending = False
-        self._latest_ns = None
         self._anchor_ns = self._window_end_ns = None
-        self._pose.newest = self._wrench.newest = None
+        self._pose.reset_clock()
+        self._wrench.reset_clock()
 
     def _restart(self) -> None:
-        """New preprocessor and empty sums (kept: buffered messages and counters)."""
+        """New preprocessor, empty sums, no state file (kept: buffered messages, counters)."""
         self._new_preprocessor()
         self.estimator.reset()
+        self.uncertainty = None
         self._sample_ns = None
+        self._forget_state()
 
     # ------------------------------------------------------------------ input
     def _on_pose(self, raw: bytes) -> None:
@@ -626,98 +725,201 @@ class FayetNode(Node):
         for i in inboxes:
             i.drain(self._drain_limit)
         self._last_message = time.monotonic()
-        # a window is due when a stamp reaches its end (data time)
-        due = False
+        # a window is due when the data clock reaches its end
+        clocks = [c for c in (i.clock() for i in inboxes) if c is not None]
+        if not clocks:
+            return
+        due = any(len(i.raws) >= _MAX_BUFFERED for i in inboxes)
         window_ns = self._window_ns()
         back_ns = window_ns + int(round(self._pre_settings.jump * _NS))
-        for i in inboxes:
-            stamp = _stamp_of(i.raws[-1]) if i.raws else None
-            if stamp is None:
-                continue
-            if self._window_end_ns is None or stamp < self._window_end_ns - back_ns:
-                # the first stamp, or the stream stepped back in time (a looped bag): a new
-                # window grid from here; what came before goes to the core now
-                due = self._window_end_ns is not None
-                self._anchor_ns = stamp
-                self._window_end_ns = stamp + window_ns
-            due = due or stamp >= self._window_end_ns or len(i.raws) >= _MAX_BUFFERED
-        if due:
+        end = self._window_end_ns
+        if end is None:
+            # the first data: the window grid starts with the stream
+            starts = [s for s in (i.first() for i in inboxes) if s is not None]
+            self._anchor_ns = min(starts or clocks)
+            self._window_end_ns = self._anchor_ns + window_ns
+        elif all(c < end - back_ns for c in clocks):
+            # the streams stepped back in time (a looped bag): a new window grid from here;
+            # what came before goes to the core now
+            due = True
+            self._anchor_ns = min(clocks)
+            self._window_end_ns = self._anchor_ns + window_ns
+        if due or max(clocks) >= self._window_end_ns:
             self.process(flush=False)
 
     def _window_ns(self) -> int:
         return max(int(round(self.settings.window * _NS)), 1)
 
     # ------------------------------------------------------------------ processing
-    def _arrays(self, flush: bool) -> tuple[tuple[NDArray, NDArray], tuple[NDArray, NDArray]]:
-        """Buffered messages as arrays to push now (emptied); stamp outliers counted and
-        left out; an unconfirmed tail held back (unless flushing)."""
-        inboxes = (self._pose, self._wrench)
-        decoded = []
-        for inbox in inboxes:
+    def _arrays(self) -> tuple[tuple[NDArray, NDArray], tuple[NDArray, NDArray]]:
+        """Buffered messages as arrays (emptied); undecodable ones counted and left out."""
+        out = []
+        for inbox in (self._pose, self._wrench):
             stamps, values, bad = inbox.decode()
             self._node_rejected[f'{inbox.kind}_undecodable'] += bad
-            decoded.append((stamps, values))
-        both = np.concatenate([decoded[0][0], decoded[1][0]])
-        limit = int(
-            (max(_OUTLIER_MIN_SPAN, 3 * self.settings.window) + self._pre_settings.latency) * _NS
-        )
-        reference = int(np.median(both)) if both.size else 0
-        jump_ns = int(round(self._pre_settings.jump * _NS))
-        out = []
-        for inbox, (stamps, values) in zip(inboxes, decoded, strict=True):
-            keep = np.abs(stamps - reference) <= limit
-            self._node_rejected[f'{inbox.kind}_stamp_outlier'] += int((~keep).sum())
-            out.append(inbox.release(stamps[keep], values[keep], jump_ns, flush))
+            out.append((stamps, values))
         return out[0], out[1]
 
-    def process(self, *, flush: bool) -> None:
-        """One window: buffered messages -> preprocessor -> sums -> CG -> publish.
+    def _ingest(self, flush: bool) -> tuple[Samples, _Window]:
+        """Buffered messages -> preprocessor -> sums; the new samples and the window.
 
         ``flush``: the stream has ended; process to its last sample and start a new stream.
         """
-        started = time.perf_counter()
-        (pose_stamps, pose_values), (wrench_stamps, wrench_values) = self._arrays(flush)
+        clocks = [c for c in (i.clock() for i in (self._pose, self._wrench)) if c is not None]
+        (pose_stamps, pose_values), (wrench_stamps, wrench_values) = self._arrays()
         pre = self.preprocessor
         pre.push_poses(pose_stamps, pose_values[:, :3], pose_values[:, 3:])
         pre.push_wrenches(wrench_stamps, wrench_values[:, :3], wrench_values[:, 3:])
-        stamps = [int(s.max()) for s in (pose_stamps, wrench_stamps) if s.size]
-        if stamps:
-            # of this window, not of all time: after a jump back the grid follows the data
-            self._latest_ns = max(stamps)
+        if pose_stamps.size or wrench_stamps.size:
             self._pending = True
-        latest = self._latest_ns
         samples = pre.finish() if flush else pre.step()
         self.estimator.update(samples.Psi, samples.Gamma, samples.weights)
         if len(samples):
             self._sample_ns = int(samples.stamps[-1])
-        window = _Window(_rate(pose_stamps), _rate(wrench_stamps), len(samples))
+            self._unsaved += float(samples.weights.sum())
         self._windows += 1
-        sums = self.estimator.sums
-        if len(samples) and sums.count and sums.duration >= self.settings.min_duration:
-            solve_started = time.perf_counter()
-            self.estimator.solve()
-            window.solve_ms = (time.perf_counter() - solve_started) * 1e3
-            self._publish_estimate()
         if flush:
             self._flushes += 1
             self._new_preprocessor()
-        elif latest is not None and self._anchor_ns is not None:
-            # next point of the window grid after the latest stamp
-            w = self._window_ns()
+        elif clocks and self._anchor_ns is not None:
+            # next point of the window grid after the data clock
+            latest, w = max(clocks), self._window_ns()
             self._window_end_ns = latest + w - (latest - self._anchor_ns) % w
+        return samples, _Window(_rate(pose_stamps), _rate(wrench_stamps), len(samples))
+
+    def process(self, *, flush: bool) -> None:
+        """One window: buffered messages -> preprocessor -> sums -> CG -> publish, and the
+        state file saved when ``state_period`` of data has come since the last save.
+
+        ``flush``: the stream has ended; process to its last sample and start a new stream.
+        """
+        started = time.perf_counter()
+        samples, window = self._ingest(flush)
+        sums = self.estimator.sums
+        if len(samples) and sums.count and sums.duration >= self.settings.min_duration:
+            solve_started = time.perf_counter()
+            self._solve()
+            window.solve_ms = (time.perf_counter() - solve_started) * 1e3
+            self._publish_estimate()
+        # saves at the window that brings state_period of data (to the nearest window), and
+        # at the end of a stream
+        due = self._unsaved >= self.settings.save_every - 0.5 * self.settings.window
+        if self._state_path and self._unsaved > 0 and (due or flush):
+            self._save_state()
         window.processing_ms = (time.perf_counter() - started) * 1e3
         self._window = window
         self._publish_diagnostics()
+
+    def _solve(self) -> None:
+        self.estimator.solve()
+        self.uncertainty = self.estimator.uncertainty()
+
+    @property
+    def withheld(self) -> tuple[str, ...]:
+        """Parts of the estimate that are not identified; ``inertia`` is published only when
+        there are none."""
+        u = self.uncertainty
+        if u is None or self.estimator.parameters is None:
+            return _PARTS
+        return tuple(part for part in _PARTS if not u.identified[part])
+
+    # ------------------------------------------------------------------ state file
+    def _restore_state(self) -> None:
+        """Resume the sums from the state file if it is there and trusted (see the module
+        docstring); otherwise start empty and say why."""
+        path, log = self._state_path, self.get_logger()
+        if not os.path.exists(path):
+            self._state_note = 'none at start: started empty'
+            log.info(
+                f'no state file {path} yet: starting empty, saving every '
+                f'{self.settings.save_every:g} s of data'
+            )
+            return
+        try:
+            self.estimator.load(path, **state_meta(self._pre_settings))
+        except Exception as err:  # noqa: B902 - whatever fails, the file is not trusted
+            reason = str(err) if isinstance(err, ValueError) else f'{type(err).__name__}: {err}'
+            aside = f'{path}.rejected'
+            try:
+                os.replace(path, aside)
+                reason += f' (moved to {aside})'
+            except OSError as move_error:
+                reason += f' (could not move it aside: {move_error.strerror})'
+            self._state_problem = self._state_note = f'ignored at start: {reason}'
+            log.warning(f'state file not trusted, starting empty: {reason}')
+            return
+        sums = self.estimator.sums
+        self._resumed = f'{sums.count} samples ({sums.duration:.3f} s of data)'
+        self._state_note = f'resumed {self._resumed}'
+        self._sample_ns = _saved_stamp(path) or self.get_clock().now().nanoseconds
+        log.info(f'resumed {sums.count} samples / {sums.duration:.1f} s of data from {path}')
+        if sums.count and sums.duration >= self.settings.min_duration:
+            self._solve()
+            self._publish_estimate()
+
+    def _save_state(self) -> None:
+        sums = self.estimator.sums
+        try:
+            self.estimator.save(
+                self._state_path,
+                **state_meta(self._pre_settings),
+                last_sample=str(self._sample_ns or 0),
+            )
+        except (OSError, ValueError) as err:
+            problem = f'not saved: {err}'
+            if problem != self._state_problem:  # once per new problem, not every window
+                self.get_logger().warning(f'state file {self._state_path} {problem}')
+            self._state_problem = self._state_note = problem
+            return
+        self._unsaved = 0.0
+        self._saves += 1
+        self._state_problem = ''
+        self._state_note = f'saved {sums.count} samples ({sums.duration:.3f} s of data)'
+
+    def _forget_state(self) -> None:
+        """Delete the state file (a reset, or new settings: its sums no longer apply)."""
+        self._unsaved = 0.0
+        if not self._state_path:
+            return
+        try:
+            os.unlink(self._state_path)
+        except FileNotFoundError:
+            pass
+        except OSError as err:
+            self._state_problem = self._state_note = f'not deleted: {err}'
+            self.get_logger().warning(f'state file {self._state_path} {self._state_problem}')
+            return
+        self._state_problem = ''
+        self._state_note = 'deleted (sums restarted)'
+
+    def save_state_on_exit(self) -> tuple[bool, str] | None:
+        """A clean shutdown: the buffered input goes into the sums (the stream ends, as at an
+        idle flush) and the state file is saved. Publishes and logs nothing (the ROS context
+        may be shut down already); returns (saved, a line for the log), or None when there
+        was nothing to save."""
+        if not self._state_path:
+            return None
+        if self._pending or any(i.raws for i in (self._pose, self._wrench)):
+            self._ingest(flush=True)
+        if self._unsaved <= 0:
+            return None
+        self._save_state()
+        if self._state_problem:
+            return False, f'state file {self._state_path} {self._state_problem}'
+        sums = self.estimator.sums
+        return True, (
+            f'state saved to {self._state_path}: {sums.count} samples / '
+            f'{sums.duration:.1f} s of data'
+        )
 
     # ------------------------------------------------------------------ output
     def _publish_estimate(self) -> None:
         H = self.estimator.H
         assert H is not None  # solve() ran
-        stamp = _time_msg(self._sample_ns or 0)
         params = self.estimator.parameters
-        if params is not None:
+        if params is not None and not self.withheld:
             msg = InertiaStamped()
-            msg.header.stamp = stamp
+            msg.header.stamp = _time_msg(self._sample_ns or 0)
             msg.header.frame_id = self.settings.body_frame
             I_G = params.inertia
             msg.inertia = Inertia(
@@ -742,6 +944,7 @@ class FayetNode(Node):
         matrix.layout.data_offset = 0
         matrix.data = [float(x) for x in H.reshape(-1)]
         self._matrix_pub.publish(matrix)
+        self._matrices += 1
 
     @property
     def received(self) -> tuple[int, int]:
@@ -765,10 +968,39 @@ class FayetNode(Node):
         total.update(self.preprocessor.events)
         return total
 
+    def _not_identified(self) -> str:
+        """Why parts of the estimate are withheld, for the status message."""
+        u, params = self.uncertainty, self.estimator.parameters
+        withheld = ', '.join(self.withheld)
+        if u is None or params is None:
+            return f'not identified: {withheld}; inertia withheld'
+        if not math.isfinite(u.std_mass):
+            # the core has no covariance below 12 blocks of data (fayet_ros.uncertainty)
+            block = self._est_settings.block
+            return (
+                f'not identified yet: {withheld} (an uncertainty needs 12 blocks of '
+                f'{block:g} s of data, {u.blocks} so far); inertia withheld'
+            )
+        why = []
+        if not u.identified['mass']:
+            why.append(f'mass ±{100 * u.std_mass / params.mass:.2g} %')
+        if not u.identified['com']:
+            why.append(f'com ±{1e3 * float(np.linalg.norm(u.std_com)):.2g} mm')
+        if not u.identified['inertia']:
+            # absolute: the estimate itself may be anything then
+            spread = float(u.std_inertia.max())
+            why.append(f'inertia ±{spread:.2g} kg m^2 (too little angular acceleration)')
+        if u.unexcited:
+            why.append('unexcited: ' + ', '.join(u.unexcited))
+        return f'not identified: {"; ".join(why)}; inertia withheld'
+
     def status(self) -> DiagnosticStatus:
-        """The diagnostic status of the identification (also published on /diagnostics)."""
+        """The diagnostic status of the identification (also published on /diagnostics).
+
+        WARN while any part of the estimate is not identified (``inertia`` withheld), with
+        poor excitation, or when the state file cannot be relied on; never ERROR: data
+        problems are counted by cause, and the node goes on."""
         est, sums, w = self.estimator, self.estimator.sums, self._window
-        level = DiagnosticStatus.OK
         problems = []
         values: list[tuple[str, str]] = [
             ('samples used', str(sums.count)),
@@ -776,6 +1008,7 @@ class FayetNode(Node):
             ('windows', str(self._windows)),
             ('flushes', str(self._flushes)),
             ('estimates published', str(self._published)),
+            ('pseudo_inertia published', str(self._matrices)),
             ('new samples in window', str(w.new_samples)),
             ('pose messages received', str(self._pose.received)),
             ('wrench messages received', str(self._wrench.received)),
@@ -785,46 +1018,72 @@ class FayetNode(Node):
         rejected = self.rejected
         values.append(('rejected', str(sum(rejected.values()))))
         values += [(f'rejected: {cause}', str(n)) for cause, n in sorted(rejected.items())]
-        values += [(f'event: {name}', str(n)) for name, n in sorted(self.events.items())]
+        events = dict.fromkeys(_EVENTS, 0) | dict(self.events)  # the known ones always
+        values += [(f'event: {name}', str(n)) for name, n in sorted(events.items())]
         values.append(('window processing time (ms)', f'{w.processing_ms:.3f}'))
-        if est.H is None:
+        values += [
+            ('state file', self._state_path or 'off'),
+            ('state file status', self._state_note),
+            ('state resumed at start', self._resumed),
+            ('state saves', str(self._saves)),
+            ('state unsaved data (s)', f'{self._unsaved:.3f}'),
+        ]
+        withheld = self.withheld
+        values.append(('withheld', ', '.join(withheld) if withheld else 'none'))
+        params, result, u = est.parameters, est.result, self.uncertainty
+        if result is None or params is None:
             remaining = max(self.settings.min_duration - sums.duration, 0.0)
-            message = (
+            summary = (
                 f'collecting data: {sums.duration:.1f} s, first estimate in {remaining:.1f} s'
             )
         else:
-            result = est.result
-            assert result is not None
             N, _ = sums.normal_equations()
             condition = float(np.linalg.cond(N))
             consistency = check_consistency(est.H)
+            constrained = est.constrained
             values += [
                 ('CG iterations', str(result.iterations)),
                 ('CG converged', str(result.converged)),
                 ('CG gradient norm', f'{result.gradient_norm:.3e}'),
                 ('solve time (ms)', f'{w.solve_ms:.3f}'),
                 ('residual RMS', f'{est.residual_rms:.6g}'),
+                ('force weight (1/m)', f'{est.force_weight:.6g}'),
                 ('condition number', f'{condition:.4g}'),
                 ('physically consistent', str(consistency.consistent)),
                 ('H min eigenvalue (relative)', f'{consistency.min_eigenvalue:.3e}'),
+                ('constraint H > 0 active', str(bool(constrained and constrained.active))),
+                (
+                    'unconstrained distance (relative)',
+                    f'{constrained.distance if constrained else 0.0:.3e}',
+                ),
+                ('mass (kg)', f'{params.mass:.6g}'),
+                ('com (m)', _vector(params.com)),
             ]
+            if u is not None:
+                values += [
+                    ('mass std (kg)', f'{u.std_mass:.3g}'),
+                    ('com std (m)', '[' + ', '.join(f'{x:.3g}' for x in u.std_com) + ']'),
+                    ('inertia std max (kg m^2)', f'{float(u.std_inertia.max()):.3g}'),
+                    ('condition number (unit diagonal)', f'{u.condition:.4g}'),
+                    ('unexcited directions', '; '.join(u.unexcited) or 'none'),
+                    ('uncertainty blocks', str(u.blocks)),
+                ]
+                values += [(f'identified: {p}', str(bool(u.identified[p]))) for p in _PARTS]
+            if withheld:
+                problems.append(self._not_identified())
             if not consistency.consistent:
                 problems.append('estimate not physically consistent')
             if not condition <= self.settings.max_condition:
                 problems.append(f'poor excitation (condition number {condition:.3g})')
-            params = est.parameters
-            if params is not None:
-                c = params.com
-                message = (
-                    f'm {params.mass:.5g} kg, com [{c[0]:.4f}, {c[1]:.4f}, {c[2]:.4f}] m '
-                    f'from {sums.duration:.1f} s of data'
-                )
-                values.append(('mass (kg)', f'{params.mass:.6g}'))
-            else:
-                message = 'estimated mass not positive'
-            if problems:
-                level = DiagnosticStatus.WARN
-                message = '; '.join(problems) + ' - ' + message
+            c = params.com
+            summary = (
+                f'm {params.mass:.5g} kg, com [{c[0]:.4f}, {c[1]:.4f}, {c[2]:.4f}] m '
+                f'from {sums.duration:.1f} s of data'
+            )
+        if self._state_problem:
+            problems.append(f'state file {self._state_problem}')
+        message = '; '.join(problems) + ' - ' + summary if problems else summary
+        level = DiagnosticStatus.WARN if problems or withheld else DiagnosticStatus.OK
         idle = time.monotonic() - self._last_message
         if idle > max(2 * self.settings.window, 1.0):
             message += f' (no input for {idle:.1f} s)'
@@ -847,7 +1106,7 @@ class FayetNode(Node):
     def _on_idle(self) -> None:
         now = time.monotonic()
         flush_after = self.settings.flush_after
-        buffered = any(len(i.raws) or i.held[0].size for i in (self._pose, self._wrench))
+        buffered = any(i.raws for i in (self._pose, self._wrench))
         if (
             flush_after > 0
             and now - self._last_message >= flush_after
@@ -866,10 +1125,12 @@ class FayetNode(Node):
         self._retired.clear()
         self._retired_events.clear()
         self._node_rejected.clear()
-        self._windows = self._flushes = self._published = 0
+        self._windows = self._flushes = self._published = self._matrices = 0
         self._window = _Window()
         response.success = True
         response.message = f'cleared {count} samples ({duration:.1f} s of data) and the estimate'
+        if self._state_path:
+            response.message += f'; state file {self._state_note}'
         self.get_logger().info(f'reset: {response.message}')
         self._publish_diagnostics()
         return response
@@ -931,7 +1192,11 @@ def main(args: list[str] | None = None) -> int:
         if executor is not None:
             executor.shutdown(timeout_sec=0.0)
         if node is not None:
+            saved = node.save_state_on_exit()
             node.destroy_node()
+            if saved is not None:  # logged after destroy_node: /rosout is shut down by now
+                log = node.get_logger()
+                (log.info if saved[0] else log.warning)(saved[1])
         rclpy.try_shutdown()
     return 0
 

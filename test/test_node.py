@@ -45,7 +45,7 @@ from fayet_ros.cli import identify_bag  # noqa: E402
 from fayet_ros.estimator import Estimator  # noqa: E402
 from fayet_ros.inertia import InertialParameters  # noqa: E402
 from fayet_ros.kinematics import Preprocessor, PreprocessSettings  # noqa: E402
-from fayet_ros.node import STATUS_NAME, FayetNode  # noqa: E402
+from fayet_ros.node import STATUS_NAME, FayetNode, state_meta  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -414,13 +414,18 @@ def test_one_estimate_per_window_of_data(replay: Replay, noisy: Recording) -> No
     stamps = np.array([stamp_ns(m) for m in replay.estimates]) / NS - noisy.t0 / NS
     gaps = np.diff(stamps)
     print(
-        f'{stamps.size} estimates from t = {stamps[0]:.2f} s to {stamps[-1]:.2f} s '
-        f'of data; gaps {gaps.min():.3f} .. {gaps.max():.3f} s'
+        f'{len(replay.matrices)} pseudo-inertias; {stamps.size} estimates from '
+        f't = {stamps[0]:.2f} s to {stamps[-1]:.2f} s of data; gaps {gaps.min():.3f} .. '
+        f'{gaps.max():.3f} s'
     )
-    # first after min_duration (3 s) of filtered data plus the latency (0.5 s) and the
-    # filter's delay; then one per window (1 s) of data; the last one, at the flushed end
-    # of the stream, also has the data the latency held back (0.5 s)
-    assert stamps[0] <= 3.0 + 0.5 + 1.5, f'first estimate only at t = {stamps[0]:.2f} s'
+    # ~/pseudo_inertia: every window (1 s) after min_duration (3 s) of filtered data, the
+    # latency (0.5 s) and the filter's start (0.9 s), and at the flushed end
+    assert len(replay.matrices) >= 30 - 5 - 1, f'{len(replay.matrices)} pseudo-inertias'
+    # inertia: once mass, com and inertia are identified, which needs 12 blocks (1 s) of
+    # data for an uncertainty, plus the latency, the filter's start and a window; then one
+    # per window of data; the last one, at the flushed end of the stream, also has the data
+    # the latency held back (0.5 s)
+    assert stamps[0] <= 12.0 + 0.5 + 1.0 + 1.0, f'first estimate only at t = {stamps[0]:.2f} s'
     assert np.all(gaps > 0), 'estimate stamps must increase'
     assert gaps[:-1].max() <= 1.0 + 1e-3, f'{gaps[:-1].max():.3f} s of data between estimates'
     assert gaps[-1] <= 1.0 + 0.5 + 1e-3, f'{gaps[-1]:.3f} s of data before the flushed end'
@@ -454,6 +459,21 @@ def test_diagnostics_report_the_identification(replay: Replay) -> None:
     assert 1.0 <= float(v['condition number']) < 1e3
     assert 0 < float(v['residual RMS']) < 0.1
     assert 0 < float(v['solve time (ms)']) < 1000
+    # identification: everything identified, nothing withheld, with standard deviations
+    assert status.message.startswith('m 2') and 'not identified' not in status.message
+    assert v['withheld'] == 'none'
+    assert all(v[f'identified: {part}'] == 'True' for part in ('mass', 'com', 'inertia'))
+    assert v['unexcited directions'] == 'none'
+    assert int(v['uncertainty blocks']) >= 25
+    assert 0 < float(v['mass std (kg)']) < 0.002 * 2.0
+    assert 0 < max(float(x) for x in v['com std (m)'].strip('[]').split(',')) < 1e-3
+    assert 0 < float(v['inertia std max (kg m^2)']) < 1e-4
+    assert 1.0 <= float(v['condition number (unit diagonal)']) < 1e2
+    assert 0.01 < float(v['force weight (1/m)']) < 1.0  # sigma_torque / sigma_force ~ 0.05 m
+    assert v['constraint H > 0 active'] == 'False'
+    assert float(v['unconstrained distance (relative)']) == 0.0
+    assert {'event: time_jump_back', 'event: pose_interpolated'} <= set(v)
+    assert v['state file'] == 'off'
 
 
 def test_final_estimate_matches_offline(replay: Replay, noisy: Recording) -> None:
@@ -472,7 +492,7 @@ def test_final_estimate_matches_offline(replay: Replay, noisy: Recording) -> Non
 
 def test_reset_empties_the_state(harness: Harness, noisy: Recording) -> None:
     harness.feed(noisy, stop=6.0)
-    harness.spin_until(lambda: len(harness.estimates) >= 1, 5.0, 'a first estimate')
+    harness.spin_until(lambda: len(harness.matrices) >= 1, 5.0, 'a first estimate')
     assert harness.node.estimator.sums.count > 0
     response = harness.call(harness.reset_client, Trigger.Request(), '~/reset')
     assert response.success, response.message
@@ -483,11 +503,11 @@ def test_reset_empties_the_state(harness: Harness, noisy: Recording) -> None:
     values = status_values(harness.diagnostics[-1])
     assert values is not None and values['samples used'] == '0' and values['rejected'] == '0'
     # a new payload: estimates come again, only after min_duration of new data
-    before = len(harness.estimates)
+    before = len(harness.matrices)
     harness.feed(noisy, start=6.0, stop=9.0)
-    assert len(harness.estimates) == before, 'an estimate from less than min_duration of data'
+    assert len(harness.matrices) == before, 'an estimate from less than min_duration of data'
     harness.feed(noisy, start=9.0, stop=12.0)
-    assert len(harness.estimates) > before, 'no estimate after the reset'
+    harness.spin_until(lambda: len(harness.matrices) > before, 5.0, 'an estimate after reset')
     assert harness.node.estimator.sums.duration < 6.5
 
 
@@ -503,6 +523,8 @@ def test_bad_parameters_are_rejected_and_the_node_keeps_running(
         'half_life': (2.0, 'half_life'),  # keeps less data than min_duration (3 s)
         'wrench_sign': (0, 'wrench_sign'),
         'queue_depth': (10, 'read-only'),
+        'state_file': ('/tmp/elsewhere.npz', 'read-only'),
+        'state_period': (-1.0, 'state_period'),
         'cutoff': ('fast', 'type'),
     }
     for name, (value, word) in cases.items():
@@ -513,13 +535,15 @@ def test_bad_parameters_are_rejected_and_the_node_keeps_running(
         assert word.lower() in result.reason.lower(), result.reason
         assert harness.node.get_parameter(name).value == before
     assert harness.node.estimator.sums.count == count, 'a rejected change touched the sums'
-    before = len(harness.estimates)
+    before = len(harness.matrices)
     harness.feed(noisy, start=5.0, stop=8.0)
-    assert len(harness.estimates) >= before + 2, 'the node stopped publishing'
+    harness.spin_until(
+        lambda: len(harness.matrices) >= before + 2, 5.0, 'estimates after the rejections'
+    )
 
 
 def test_accepted_parameters_apply(harness: Harness, noisy: Recording) -> None:
-    harness.feed(noisy, stop=8.0)
+    harness.feed(noisy, stop=15.0)  # identified (and published) from about 13.6 s on
     count = harness.node.estimator.sums.count
     # window and half_life apply live, the sums stay
     (r1, r2) = harness.set_parameters(window=0.5, half_life=60.0)
@@ -527,7 +551,7 @@ def test_accepted_parameters_apply(harness: Harness, noisy: Recording) -> None:
     assert harness.node.estimator.settings.half_life == 60.0
     assert harness.node.estimator.sums.count == count
     n = len(harness.estimates)
-    harness.feed(noisy, start=8.0, stop=11.0)
+    harness.feed(noisy, start=15.0, stop=18.0)
     stamps = [stamp_ns(m) / NS for m in harness.estimates[n:]]
     assert len(stamps) >= 5 and max(np.diff(stamps)) <= 0.5 + 1e-3, stamps
     # the model changes: the sums start again
@@ -535,7 +559,7 @@ def test_accepted_parameters_apply(harness: Harness, noisy: Recording) -> None:
     assert r3.successful, r3.reason
     assert harness.node.preprocessor.settings.cutoff == 6.0
     assert harness.node.estimator.sums.count == 0
-    harness.feed(noisy, start=11.0, stop=16.0)
+    harness.feed(noisy, start=18.0, stop=23.0)
     assert 0 < harness.node.estimator.sums.duration < 5.0
     assert harness.node.estimator.parameters is not None
 
@@ -545,7 +569,7 @@ def test_windows_follow_the_data_not_the_node_clock(noisy: Recording) -> None:
     # which count header-stamp time, go on
     h = Harness(use_sim_time=True, flush_after=0.3)
     try:
-        h.feed(noisy, stop=7.0)
+        h.feed(noisy, stop=17.0)  # identified (and published) from about 13.6 s on
         h.spin_until(lambda: len(h.estimates) >= 3, 5.0, 'estimates under use_sim_time')
         assert h.node.get_clock().now().nanoseconds == 0
         assert stamp_ns(h.diagnostics[-1]) == 0  # diagnostics are stamped by the node clock
@@ -584,36 +608,105 @@ def test_poor_excitation_warns(harness: Harness) -> None:
     assert float(values['condition number']) > 1e3 and 'poor excitation' in status.message
 
 
+def test_slow_motion_withholds_the_inertia(harness: Harness) -> None:
+    # slow, gravity-dominated motion (test_uncertainty.py): orientation changes, but hardly
+    # any angular acceleration; mass and centre of mass are identified, the inertia is not
+    slow = simulate.SumOfSines.robot_excitation(
+        np.random.default_rng(4), base_frequency=0.004, position_amplitude=0.01
+    )
+    rec = simulate.record(
+        simulate.payload_body(),
+        slow.sample,
+        duration=20.0,
+        pose_rate=200.0,
+        wrench_rate=1000.0,
+        gravity=[0.0, 0.0, -9.81],
+        noise=NOISY,
+        rng=np.random.default_rng(5),
+    )
+    weak = Recording(
+        bag.PoseArrays(rec.pose_stamps, rec.positions, rec.quaternions),
+        bag.WrenchArrays(rec.wrench_stamps, rec.forces, rec.torques),
+        rec.truth,
+    )
+    harness.feed(weak)
+    v = harness.wait_for_flush()
+    status = harness.last_status()
+    print(status.message)
+    print(
+        {k: v[k] for k in v if k.startswith(('identified', 'withheld', 'mass', 'com', 'inertia'))}
+    )
+    # the estimate was made (every window), but not published as one on `inertia`
+    assert int(v['pseudo_inertia published']) >= 10 and len(harness.matrices) >= 10
+    assert harness.estimates == [] and v['estimates published'] == '0', 'inertia published'
+    # ... and the diagnostics say what is withheld and why
+    assert status.level == DiagnosticStatus.WARN
+    assert v['identified: mass'] == 'True' and v['identified: com'] == 'True'
+    assert v['identified: inertia'] == 'False'
+    assert v['withheld'] == 'inertia'
+    assert 'not identified: inertia' in status.message and 'withheld' in status.message
+    assert 'angular acceleration' in status.message
+    # what is identified is there to read, with its standard deviation
+    mass, std = float(v['mass (kg)']), float(v['mass std (kg)'])
+    assert abs(mass - rec.truth.mass) <= max(4 * std, 1e-4 * rec.truth.mass), (mass, std)
+    com = np.array([float(x) for x in v['com (m)'].strip('[]').split(',')])
+    assert np.linalg.norm(com - rec.truth.com) <= 1e-3
+    assert float(v['inertia std max (kg m^2)']) > 1e-4  # the reason: large
+    # the published pseudo-inertia is physically consistent (H > 0) nonetheless
+    H = np.array(harness.matrices[-1].data).reshape(4, 4)
+    assert np.linalg.eigvalsh(H).min() > 0
+
+
 def test_a_replayed_stream_goes_on(harness: Harness, noisy: Recording) -> None:
     # the same 6 s twice, as from a looped bag: the stamps jump back by 6 s; the core starts
     # its alignment over and keeps the sums, so the second pass adds to the first
     harness.feed(noisy, stop=6.0)
     first = harness.node.estimator.sums.duration
-    n = len(harness.estimates)
+    n = len(harness.matrices)
     harness.feed(noisy, stop=6.0)
     values = harness.wait_for_flush()
     print({k: v for k, v in values.items() if k.startswith(('event', 'rejected'))})
     assert int(values['event: time_jump_back']) >= 1
     assert harness.node.estimator.sums.duration > first + 4.0
-    assert len(harness.estimates) >= n + 4, 'no estimates in the second pass'
-    assert_meets_bar(parameters_of(harness.estimates[-1]), noisy.truth, 'after the replay')
+    # (10 s of data: too few for an uncertainty, so on ~/pseudo_inertia only)
+    assert len(harness.matrices) >= n + 4, 'no estimates in the second pass'
+    H = np.array(harness.matrices[-1].data).reshape(4, 4)
+    p = InertialParameters.from_pseudo_inertia(H)
+    assert_meets_bar(p, noisy.truth, 'after the replay')
 
 
-def test_garbage_is_counted_and_dropped(harness: Harness, noisy: Recording) -> None:
+def test_garbage_is_counted_and_dropped(noisy: Recording, replay: Replay) -> None:
+    # jump 3 s (default 1 s): room for a stamp that is late beyond the reorder latency
+    # (0.5 s) and still within `jump` of the stream (out of order, not an outlier)
+    harness = Harness(flush_after=0.3, jump=3.0)
+    try:
+        values = _garbage(harness, noisy)
+    finally:
+        harness.close()
+    # the window grid follows the data clock: no far-off stamp ended a window early
+    assert values['windows'] == replay.values['windows'], 'garbage changed the windows'
+
+
+def _garbage(harness: Harness, noisy: Recording) -> dict[str, str]:
     p, w, t0 = noisy.pose, noisy.wrench, noisy.t0
     k = 2000  # pose index at 10 s
     nan = [math.nan, 0.0, 0.0]
+    late = k + 340  # 11.7 s, sent at 14 s
     inject = {
         10.0: ('pose', pose_message(p.stamps[k] + NS // 1000, nan, p.quaternions[k])),
         12.0: ('pose', pose_message(p.stamps[k + 400] + NS // 1000, p.positions[k], [0] * 4)),
-        # a stamp from the past: 3 s before the stream
-        14.0: ('pose', pose_message(p.stamps[k + 200], p.positions[k], p.quaternions[k])),
+        # 2.3 s late: within `jump` (3 s) of the stream, but its slot went to the core long
+        # ago (the latency is 0.5 s, a window 1 s): out of order
+        14.0: ('pose', pose_message(p.stamps[late] + NS // 1000, p.positions[late],
+                                    p.quaternions[late])),
+        # an hour old: far from the stream's time, and alone: an outlier, not a jump back
+        15.0: ('pose', pose_message(p.stamps[k] - 3600 * NS, p.positions[k], p.quaternions[k])),
         16.0: ('wrench', wrench_message(t0 + 16 * NS + 123, nan, [0, 0, 0])),
-        # a stamp from tomorrow
+        # a stamp from tomorrow: an outlier, not a gap
         18.0: ('wrench', wrench_message(t0 + 86400 * NS, w.forces[0], w.torques[0])),
         # bytes that are no PoseStamped
         20.0: ('pose', b'\x00\x01\x00\x00not a pose'),
-    }
+    }  # fmt: skip
     harness.feed(noisy, inject=inject)
     values = harness.wait_for_flush()
     rejected = {k: int(v) for k, v in values.items() if k.startswith('rejected')}
@@ -622,19 +715,204 @@ def test_garbage_is_counted_and_dropped(harness: Harness, noisy: Recording) -> N
         'rejected: pose_nonfinite': 1,
         'rejected: pose_zero_quaternion': 1,
         'rejected: pose_out_of_order': 1,
+        'rejected: pose_stamp_outlier': 1,
         'rejected: wrench_nonfinite': 1,
         'rejected: wrench_stamp_outlier': 1,
         'rejected: pose_undecodable': 1,
     }
     for key, n in expected.items():
-        assert rejected.get(key) == n, f'{key}: {rejected.get(key)}'
+        assert rejected.get(key) == n, f'{key}: {rejected.get(key)} (all: {rejected})'
     assert rejected['rejected'] == sum(expected.values())
-    assert int(values['pose messages received']) == 6001 + 4
+    assert int(values['event: time_jump_back']) == 0, 'a lone old stamp taken for a jump'
+    assert int(values['pose messages received']) == 6001 + 5
     assert int(values['wrench messages received']) == 30000 + 2
-    # estimates went on after the garbage, and the last one still meets the bar
-    after = [m for m in harness.estimates if stamp_ns(m) > t0 + 21 * NS]
-    assert len(after) >= 8
+    # nothing else was lost: as many samples as without the garbage (edges of the 30 s only)
+    assert int(values['samples used']) > 5700, values['samples used']
+    # estimates went on after the garbage, one per window (the last at the flushed end, with
+    # the latency's data too), and the last one meets the bar
+    after = [stamp_ns(m) for m in harness.estimates if stamp_ns(m) > t0 + 21 * NS]
+    gaps = np.diff(after) / NS
+    assert len(after) >= 8 and gaps[:-1].max() <= 1.0 + 1e-3, gaps
     assert_meets_bar(parameters_of(harness.estimates[-1]), noisy.truth, 'with garbage')
+    return values
+
+
+def test_the_damaged_stream_live(harness: Harness) -> None:
+    # bags/payload_damaged as it arrives (scripts/make_bags.py: the noisy payload, seed 1,
+    # damaged by simulate.damage with seed 5), published in arrival order, 0.1 s at a time
+    rec = simulate.payload_experiment(
+        gravity=[0.0, 0.0, -9.81], noise=NOISY, rng=np.random.default_rng(1)
+    )
+    d = simulate.damage(rec, np.random.default_rng(5))
+    start = int(min(d.pose_log.min(), d.wrench_log.min()))
+    end = int(max(d.pose_log.max(), d.wrench_log.max())) + 1
+    ip = iw = 0
+    for edge in range(start + NS // 10, end + NS // 10, NS // 10):
+        jp = int(np.searchsorted(d.pose_log, edge))
+        jw = int(np.searchsorted(d.wrench_log, edge))
+        poses = [
+            pose_message(d.pose_stamps[i], d.positions[i], d.quaternions[i]) for i in range(ip, jp)
+        ]
+        wrenches = [
+            wrench_message(d.wrench_stamps[i], d.forces[i], d.torques[i]) for i in range(iw, jw)
+        ]
+        harness.publish(poses, wrenches)
+        ip, iw = jp, jw
+    values = harness.wait_for_flush()
+    rejected = {k.split(': ')[1]: int(v) for k, v in values.items() if k.startswith('rejected:')}
+    events = {k.split(': ')[1]: int(v) for k, v in values.items() if k.startswith('event:')}
+    print(f'rejected {values["rejected"]}: {rejected}; events {events}')
+    assert int(values['pose messages received']) == d.pose_stamps.size
+    assert int(values['wrench messages received']) == d.wrench_stamps.size
+    # every defect counted by its cause, as offline (test_damaged.py)
+    for cause, n in [
+        ('pose_nonfinite', 20), ('pose_zero_quaternion', 10), ('pose_zero_stamp', 10),
+        ('wrench_zero_stamp', 30), ('pose_duplicate', 30), ('wrench_duplicate', 100),
+        ('wrench_nonfinite', 50), ('pose_out_of_order', 0), ('wrench_out_of_order', 0),
+        ('pose_stamp_outlier', 0), ('wrench_stamp_outlier', 0),
+    ]:  # fmt: skip
+        assert rejected.get(cause) == n, f'{cause}: {rejected.get(cause)}, injected {n}'
+    assert 40 <= rejected['wrench_spike'] <= 45  # 40 spikes, a few neighbours may go too
+    assert 55 <= rejected['pose_no_wrench'] <= 65  # poses inside the 0.3 s wrench dropout
+    assert int(values['rejected']) == sum(rejected.values())
+    assert events['time_jump_back'] == 1  # the looped first 3 s
+    assert events['pose_interpolated'] == 40 and events['pose_quaternion_normalised'] >= 95
+    # it kept publishing: one estimate a window once identified, through both dropouts, and
+    # after the jump back (the last ones are stamped in the replayed first 3 s)
+    stamps = (np.array([stamp_ns(m) for m in harness.estimates]) - rec.pose_stamps[0]) / NS
+    print(f'{stamps.size} estimates, stamped {np.round(stamps, 2)} s')
+    k = int(np.argmax(stamps)) + 1  # estimates of the first pass, then of the loop
+    first, loop = stamps[:k], stamps[k:]
+    assert first.size >= 30 - 15 - 2, f'{first.size} estimates in the first pass'
+    # (at most a window, plus the 0.3 s wrench dropout and the filter's restart after it)
+    assert np.diff(first).max() <= 1.0 + 0.3 + 1.0, f'a pause: {np.diff(first)}'
+    assert loop.size >= 1 and np.all(loop < 3.0), 'no estimate after the jump back'
+    final = parameters_of(harness.estimates[-1])
+    assert_meets_bar(final, rec.truth, 'damaged stream, live')
+    # the same data offline, in one piece: the same estimate (up to the solve's path, see
+    # test_play.py's test_node_resumes_after_kill_9: about 1e-6)
+    H_offline = identify_bag(REPO / 'bags' / 'payload_damaged').H
+    difference = relative(final.pseudo_inertia, H_offline)
+    print(f'live vs offline (fayet_identify) on the damaged bag: |dH|/|H| = {difference:.2e}')
+    assert difference <= 3e-6
+
+
+# ---------------------------------------------------------------------------- state file
+
+
+def _state_status(h: Harness) -> tuple[DiagnosticStatus, dict[str, str]]:
+    h.spin_until(lambda: bool(h.diagnostics), 5.0, 'diagnostics')
+    status = h.last_status()
+    return status, {kv.key: kv.value for kv in status.values}
+
+
+@pytest.mark.parametrize('damage', ['corrupt', 'incompatible', 'not a state'])
+def test_an_untrusted_state_file_is_ignored_with_a_reason(
+    tmp_path: Path, damage: str, capfd: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / 'state.npz'
+    if damage == 'corrupt':  # e.g. a disk that lost the end of the file
+        Estimator().save(path, **state_meta(PreprocessSettings()))
+        path.write_bytes(path.read_bytes()[:1000])
+        word = 'not readable'
+    elif damage == 'incompatible':  # sums made for another gravity
+        Estimator().save(path, **state_meta(PreprocessSettings(gravity=(0.0, 0.0, -9.80))))
+        word = 'gravity'
+    else:  # an npz of the right format and settings, but with sums missing
+        meta = {f'meta_{k}': np.array(v) for k, v in state_meta(PreprocessSettings()).items()}
+        np.savez(path, format=np.array(Estimator.STATE_FORMAT), P=np.eye(4), **meta)
+        word = '`Q`'
+    h = Harness(state_file=str(path))
+    try:
+        status, v = _state_status(h)
+        print(v['state file status'])
+        assert h.node.estimator.sums.count == 0 and h.node.estimator.H is None
+        assert v['state file status'].startswith('ignored at start: '), v['state file status']
+        assert word in v['state file status']
+        assert status.level == DiagnosticStatus.WARN and 'state file ignored' in status.message
+        assert v['state resumed at start'] == 'no'
+        # never trusted, never lost: moved aside, and a new state is written in its place
+        assert not path.exists() and (tmp_path / 'state.npz.rejected').exists()
+        # and said in the log (rcutils writes to stderr)
+        log = capfd.readouterr().err
+        assert 'state file not trusted, starting empty' in log and word in log, log
+    finally:
+        h.close()
+
+
+def test_state_is_saved_every_window_resumed_and_deleted_by_reset(
+    tmp_path: Path, noisy: Recording
+) -> None:
+    path = tmp_path / 'state.npz'
+    first = Harness(state_file=str(path), state_period=2.0)
+    try:
+        first.feed(noisy, stop=16.0)
+        _, v = _state_status(first)
+        saved = first.node.estimator.sums.copy()
+        unsaved = float(v['state unsaved data (s)'])
+        print(v['state file status'], f'unsaved {unsaved} s', v['state saves'])
+        # every 2 s of data, to the nearest window (1 s): about 12.6 / 2 saves
+        saves, duration = int(v['state saves']), first.node.estimator.sums.duration
+        assert abs(saves - duration / 2.0) <= 1.5, f'{saves} saves of {duration:.1f} s'
+        assert 0.0 <= unsaved < 2.0 + 0.5 + 1e-6
+        assert path.exists() and v['state file status'].startswith('saved ')
+        assert first.estimates, 'no estimate from 16 s of data'
+    finally:
+        first.close()  # no clean shutdown: as after a kill, the last save is what is left
+    second = Harness(state_file=str(path))
+    try:
+        node = second.node
+        # resumed at start, the estimate published at once (before any new data)
+        second.spin_until(lambda: len(second.estimates) >= 1, 5.0, 'the resumed estimate')
+        status, v = _state_status(second)
+        print(v['state resumed at start'])
+        assert abs(saved.duration - unsaved - node.estimator.sums.duration) < 1e-9
+        assert v['state resumed at start'].startswith(f'{node.estimator.sums.count} samples')
+        assert status.level == DiagnosticStatus.OK, status.message
+        # the resumed sums go on with new data (a new stream: 5 s, less the latency, the
+        # filter's start and the last window's half)
+        second.feed(noisy, start=16.0, stop=21.0)
+        assert node.estimator.sums.duration > saved.duration - unsaved + 2.0
+        assert path.exists()
+        response = second.call(second.reset_client, Trigger.Request(), '~/reset')
+        assert response.success and 'state file deleted' in response.message, response.message
+        assert not path.exists()
+    finally:
+        second.close()
+    # reset: a restart starts empty
+    third = Harness(state_file=str(path))
+    try:
+        _, v = _state_status(third)
+        assert third.node.estimator.sums.count == 0
+        assert v['state file status'] == 'none at start: started empty'
+    finally:
+        third.close()
+
+
+def test_a_clean_shutdown_saves_the_buffered_end(tmp_path: Path, noisy: Recording) -> None:
+    path = tmp_path / 'state.npz'
+    h = Harness(state_file=str(path), state_period=100.0, flush_after=0.0)
+    try:
+        h.feed(noisy, stop=5.0)
+        node = h.node
+        assert not path.exists(), 'saved before 100 s of data'
+        before = node.estimator.sums.count
+        saved = node.save_state_on_exit()  # what main() does after Ctrl-C or SIGTERM
+        assert saved is not None and saved[0] and 'state saved' in saved[1], saved
+        saved = Estimator()
+        saved.load(path, **state_meta(PreprocessSettings()))
+        # the buffered end (the last window, the latency) went into the sums first: the
+        # state holds every sample of the 5 s, as offline
+        pre = Preprocessor()
+        p, w = noisy.pose, noisy.wrench
+        i, j = p.stamps < noisy.t0 + 5 * NS, w.stamps < noisy.t0 + 5 * NS
+        pre.push_poses(p.stamps[i], p.positions[i], p.quaternions[i])
+        pre.push_wrenches(w.stamps[j], w.forces[j], w.torques[j])
+        expected = len(pre.finish())
+        print(f'{before} samples in the sums, {saved.sums.count} saved, {expected} offline')
+        assert saved.sums.count == node.estimator.sums.count == expected > before
+    finally:
+        h.close()
 
 
 # ---------------------------------------------------------------------------- process
@@ -688,9 +966,14 @@ def test_process_remaps_and_stops_cleanly(sig: signal.Signals) -> None:
     assert 'Traceback' not in out, out
 
 
-def test_process_refuses_a_bad_parameter() -> None:
+@pytest.mark.parametrize(
+    'parameter, word',
+    [('wrench_frame:=sideways', 'sideways'), ('state_file:=/no/such/dir/s.npz', '/no/such/dir')],
+    ids=['wrench_frame', 'state_file'],
+)
+def test_process_refuses_a_bad_parameter(parameter: str, word: str) -> None:
     proc = subprocess.run(
-        [sys.executable, '-m', 'fayet_ros.node', '--ros-args', '-p', 'wrench_frame:=sideways'],
+        [sys.executable, '-m', 'fayet_ros.node', '--ros-args', '-p', parameter],
         env=ros_env(),
         capture_output=True,
         text=True,
@@ -699,4 +982,4 @@ def test_process_refuses_a_bad_parameter() -> None:
     )
     assert proc.returncode == 1
     assert proc.stderr.strip().splitlines()[-1].startswith('error: '), proc.stderr
-    assert 'sideways' in proc.stderr and 'Traceback' not in proc.stderr
+    assert word in proc.stderr and 'Traceback' not in proc.stderr

@@ -9,9 +9,11 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from typing import Any
 
@@ -45,6 +47,10 @@ from test_node import (  # noqa: E402
 )
 
 from fayet_ros import bag  # noqa: E402
+from fayet_ros.estimator import Estimator, FayetSums  # noqa: E402
+from fayet_ros.inertia import InertialParameters  # noqa: E402
+from fayet_ros.kinematics import Preprocessor, PreprocessSettings  # noqa: E402
+from fayet_ros.node import state_meta  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -369,3 +375,248 @@ def _per_topic(stderr: str) -> list[str]:
     """'topic count' items of fayet_play's summary line."""
     line = next(x for x in stderr.splitlines() if 'published' in x)
     return line[line.index('(') + 1 : line.rindex(')')].split(', ')
+
+
+class NodeProcess:
+    """fayet_node as a subprocess in namespace ns; its output lines collected as they come."""
+
+    def __init__(self, ns: str, *parameters: str) -> None:
+        args = [x for p in parameters for x in ('-p', p)]
+        self.proc = subprocess.Popen(
+            [
+                sys.executable, '-m', 'fayet_ros.node', '--ros-args',
+                '-r', f'__ns:={ns}', '-r', '/diagnostics:=diagnostics', *args,
+            ],
+            env=ros_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=REPO,
+        )  # fmt: skip
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+
+    def line(self, word: str) -> str | None:
+        return next((x for x in self.lines if word in x), None)
+
+    def output(self) -> str:
+        self._reader.join(timeout=5.0)
+        return '\n'.join(self.lines)
+
+    def stop(self, sig: signal.Signals, what: str) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            pytest.fail(f'fayet_node did not end within 10 s of {what}:\n{self.output()}')
+
+
+def _last_values(listener: Listener, since: float = 0.0) -> dict[str, str] | None:
+    """Diagnostics values of the newest status that arrived after ``since`` (monotonic)."""
+    for arrival, msg in reversed(listener.got['diagnostics']):
+        values = status_values(msg)
+        if values is not None and arrival > since:
+            return values
+    return None
+
+
+def _samples(rec: Any, lo: int, hi: int) -> Any:
+    """The core's samples of the recording's messages with stamps in [lo, hi) ns, as one
+    stream (pushed whole, finished)."""
+    pre = Preprocessor(PreprocessSettings())
+    p = (rec.pose.stamps >= lo) & (rec.pose.stamps < hi)
+    w = (rec.wrench.stamps >= lo) & (rec.wrench.stamps < hi)
+    pre.push_poses(rec.pose.stamps[p], rec.pose.positions[p], rec.pose.quaternions[p])
+    pre.push_wrenches(rec.wrench.stamps[w], rec.wrench.forces[w], rec.wrench.torques[w])
+    return pre.finish()
+
+
+def test_node_resumes_after_kill_9(tmp_path: Path, listeners: list) -> None:
+    """fayet_play plays the first 15.5 s of the noisy bag into fayet_node (state file on,
+    saved every window, 1 s); the node is killed with SIGKILL with the last half window and
+    the reorder latency not yet in its sums; a new node resumes from the state file and
+    fayet_play plays the rest of the bag (--start 15.5: the restarted node sees only what is
+    sent after it is up, nothing is counted twice). The uninterrupted run is the offline
+    identification of the whole bag, which a node run matches to 1e-6 (see
+    test_node_and_play_over_dds)."""
+    rec = load_bag(NOISY_BAG)
+    split = 15.5  # s of data played before the kill: half a window after a save
+    state = tmp_path / 'state.npz'
+    ns = new_namespace()
+    listener = Listener(
+        ns,
+        {
+            'inertia': (InertiaStamped, LATCHED),
+            'diagnostics': (DiagnosticArray, QoSProfile(depth=100)),
+        },
+    )
+    listeners.append(listener)
+    rate = '3'
+    # the first node: no idle flush, so that the end of the first part stays unprocessed
+    first = NodeProcess(ns, f'state_file:={state}', 'flush_after:=0.0')
+    second: NodeProcess | None = None
+    try:
+        listener.spin_until(
+            lambda: (
+                listener.subscriptions['inertia'].get_publisher_count() >= 1
+                or first.proc.poll() is not None
+            ),
+            20.0,
+            'the first fayet_node to come up',
+        )
+        listener.spin_until(
+            lambda: first.line('no state file') is not None or first.proc.poll() is not None,
+            5.0,
+            'the first fayet_node to say it starts empty',
+        )
+        assert first.proc.poll() is None, first.output()
+        player = play(
+            NOISY_BAG, ns, '--rate', rate, '--duration', str(split),
+            '--topics', '/pose', '/wrench', '--wait-timeout', '10',
+        )  # fmt: skip
+        listener.spin_until(lambda: player.poll() is not None, 30.0, 'the first part played')
+        _, err = finish(player, 5.0, 'fayet_play (first part)')
+        assert player.returncode == 0, err
+        before_kill = _last_values(listener)
+        assert before_kill is not None and int(before_kill['state saves']) >= 10, before_kill
+        killed_at = time.monotonic()
+        first.stop(signal.SIGKILL, 'SIGKILL')
+        assert first.proc.returncode == -signal.SIGKILL
+        assert state.exists(), 'no state file after 15 s of data'
+
+        second = NodeProcess(ns, f'state_file:={state}', 'flush_after:=1.0')
+        listener.spin_until(
+            lambda: second.line('resumed') is not None or second.proc.poll() is not None,
+            20.0,
+            'the second fayet_node to resume',
+        )
+        resumed = second.line('resumed')
+        assert resumed is not None, second.output()
+        match = re.search(r'resumed (\d+) samples / ([0-9.]+) s of data', resumed)
+        assert match is not None, resumed
+        restored_count = int(match.group(1))
+        # the resumed estimate is published at once (15 s of data: identified)
+        listener.spin_until(
+            lambda: any(t > killed_at for t, _ in listener.got['inertia']),
+            10.0,
+            'the resumed estimate',
+        )
+        up_at = time.monotonic()
+        player = play(
+            NOISY_BAG, ns, '--rate', rate, '--start', str(split),
+            '--topics', '/pose', '/wrench', '--wait-timeout', '10',
+        )  # fmt: skip
+        listener.spin_until(lambda: player.poll() is not None, 30.0, 'the rest played')
+        _, play_err = finish(player, 5.0, 'fayet_play (the rest)')
+        assert player.returncode == 0, play_err
+
+        def flushed() -> dict[str, str] | None:
+            values = _last_values(listener, up_at)
+            return values if values is not None and int(values['flushes']) >= 1 else None
+
+        listener.spin_until(lambda: flushed() is not None, 10.0, 'the flushed end of the bag')
+        values = flushed()
+        assert values is not None
+        listener.spin_until(
+            lambda: (
+                sum(t > killed_at for t, _ in listener.got['inertia'])
+                >= int(values['estimates published'])
+            ),
+            5.0,
+            'every estimate of the second node',
+        )
+    finally:
+        codes = [n.stop(signal.SIGINT, 'SIGINT') for n in (first, second) if n is not None]
+    assert 'Traceback' not in first.output() + second.output()
+    assert codes[1] == 0, second.output()
+    # what the restarted node took: every message of the rest, nothing from before
+    sent = {name: int(n) for name, n in (w.rsplit(' ', 1) for w in _per_topic(play_err))}
+    lo = rec.t0 + int(round(split * NS))
+    assert int(values['pose messages received']) == sent['/pose'] == (rec.pose.stamps >= lo).sum()
+    assert int(values['wrench messages received']) == sent['/wrench']
+    assert int(values['rejected']) == 0
+
+    # 1. a kill -9 loses at most one window (state_period) and the reorder latency: the
+    # restored sums against the samples an uninterrupted run has from the same 15.5 s
+    part1 = _samples(rec, rec.t0, lo)
+    at_kill = float(part1.weights.sum())
+    restored = float(match.group(2))
+    lost = at_kill - restored
+    print(
+        f'data at the kill {split} s ({at_kill:.3f} s of samples uninterrupted); restored '
+        f'{restored_count} samples, {restored:.3f} s: {lost:.3f} s lost'
+    )
+    assert restored >= at_kill - 1.0 - 0.5 - 0.1, f'{lost:.3f} s of data lost by the kill'
+    # 2. nothing counted twice: the final sums are the restored ones plus the rest
+    part2 = _samples(rec, lo, rec.t0 + 100 * NS)
+    assert int(values['samples used']) == restored_count + len(part2), values['samples used']
+    # ... and the estimate is theirs: the first part's samples up to the last save, then the
+    # rest (the core's output does not depend on chunking). What differs is the solve's
+    # path: the force weight, re-estimated while it moves by more than 10 %, and where CG
+    # stops; solving these same sums from other starts differs by 0.4-1.0e-6.
+    sums = FayetSums()
+    sums.add(
+        part1.Psi[:restored_count], part1.Gamma[:restored_count], part1.weights[:restored_count]
+    )
+    sums.add(part2.Psi, part2.Gamma, part2.weights)
+    oracle = Estimator()
+    oracle.sums = sums
+    oracle.solve()
+    final = parameters_of(listener.messages('inertia')[-1])
+    H = final.pseudo_inertia
+    print(f'resumed node vs its data offline: |dH|/|H| = {relative(H, oracle.H):.2e}')
+    assert relative(H, oracle.H) <= 3e-6
+    # 3. the final estimate meets the bar, and is as close to the uninterrupted run's
+    assert_meets_bar(final, rec.truth, 'after kill -9 and resume')
+    uninterrupted = InertialParameters.from_pseudo_inertia(offline_H(rec))
+    assert_meets_bar(uninterrupted, rec.truth, 'uninterrupted')
+    d_mass = abs(final.mass - uninterrupted.mass) / uninterrupted.mass
+    d_com = float(np.linalg.norm(final.com - uninterrupted.com))
+    d_inertia = relative(final.inertia, uninterrupted.inertia)
+    print(
+        f'resumed vs uninterrupted: mass {100 * d_mass:.4f} %, com {1e3 * d_com:.4f} mm, '
+        f'inertia {100 * d_inertia:.3f} %, |dH|/|H| {relative(H, offline_H(rec)):.2e}'
+    )
+    assert d_mass <= 0.002 and d_com <= 1e-3 and d_inertia <= 0.02
+    # 4. the state file holds the end too (saved at the idle flush), and is trusted again
+    final_state = Estimator()
+    final_state.load(state, **state_meta(PreprocessSettings()))
+    assert final_state.sums.count == int(values['samples used'])
+
+
+def test_node_saves_its_state_on_sigterm(tmp_path: Path) -> None:
+    """A clean stop (SIGTERM) puts the buffered end of the stream into the sums and saves
+    them: nothing of what the node took is lost."""
+    rec = load_bag(NOISY_BAG)
+    state = tmp_path / 'state.npz'
+    ns = new_namespace()
+    # no idle flush, no periodic save (100 s): only the stop can save these 5 s
+    node = NodeProcess(ns, f'state_file:={state}', 'flush_after:=0.0', 'state_period:=100.0')
+    try:
+        player = play(
+            NOISY_BAG, ns, '--rate', '4', '--duration', '5', '--topics', '/pose', '/wrench',
+            '--wait-timeout', '15',
+        )  # fmt: skip
+        _, err = finish(player, 30.0, 'fayet_play')
+        assert player.returncode == 0, err
+        assert not state.exists(), 'saved before the stop'
+    finally:
+        code = node.stop(signal.SIGTERM, 'SIGTERM')
+    out = node.output()
+    assert code == 0 and 'Traceback' not in out, out
+    line = node.line('state saved')
+    assert line is not None, out
+    saved = Estimator()
+    saved.load(state, **state_meta(PreprocessSettings()))
+    expected = len(_samples(rec, rec.t0, rec.t0 + 5 * NS))
+    print(f'{line.split("]: ")[-1]}; offline {expected} samples')
+    assert f'{saved.sums.count} samples' in line and saved.sums.count == expected

@@ -214,7 +214,8 @@ def run(path: str, *, rate: float, window: float, out: IO[str] = sys.stdout) -> 
     if not estimates:
         print(
             f'error: no estimate arrived from fayet_node (exit status {node_code}; it '
-            f'publishes after min_duration, 3 s by default, of data):\n'
+            f'publishes once mass, COM and inertia are identified, after 12 s of data or '
+            f'more):\n'
             f'{_tail(node_log)}',
             file=sys.stderr,
         )

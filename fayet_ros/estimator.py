@@ -522,10 +522,13 @@ class Estimator:
             got = str(arrays.get(f'meta_{k}', ''))
             if got != str(v):
                 raise ValueError(f'state file was made with {k}={got!r}, not {v!r}')
-        sums = FayetSums.from_arrays(arrays)
-        scores = ScoreSums.from_arrays(arrays)
-        H = np.asarray(arrays['H'], dtype=np.float64)
-        fw = float(arrays['force_weight'])
+        try:
+            sums = FayetSums.from_arrays(arrays)
+            scores = ScoreSums.from_arrays(arrays)
+            H = np.asarray(arrays['H'], dtype=np.float64)
+            fw = float(arrays['force_weight'])
+        except KeyError as err:
+            raise ValueError(f'state file lacks {err}') from None
         if H.shape != (4, 4) or not (np.isfinite(fw) and fw > 0):
             raise ValueError('state file holds an invalid estimate or force weight')
         self.sums, self.scores, self._block = sums, scores, FayetSums()

@@ -132,3 +132,10 @@ def test_state_save_and_load(tmp_path, noisy_samples):
     with pytest.raises(ValueError, match='no state file'):
         fresh.load(tmp_path / 'missing.npz')
     assert not list(tmp_path.glob('.fayet_state_*'))  # no temporary left behind
+
+
+def test_state_file_missing_arrays_is_refused(tmp_path):
+    path = tmp_path / 'partial.npz'
+    np.savez(path, format=np.array(estimator.Estimator.STATE_FORMAT), P=np.zeros((4, 4)))
+    with pytest.raises(ValueError, match='lacks|Expected array'):
+        estimator.Estimator().load(path)

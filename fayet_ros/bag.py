@@ -52,6 +52,8 @@ from rosbags.rosbag2.reader import DirectoryReader
 from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.rosbag2.storage_mcap import decompress as mcap_decompress
 
+from fayet_ros.cdr import decode_stamped
+
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
 WRENCH_TYPE = 'geometry_msgs/msg/WrenchStamped'
 INERTIA_TYPE = 'geometry_msgs/msg/InertiaStamped'
@@ -312,45 +314,9 @@ def _decode_stamped(
 
     Returns stamps (n,) int64 ns, values (n, nfloat) float64 and the first frame_id.
     """
-    n = len(raws)
-    stamps = np.empty(n, np.int64)
-    values = np.empty((n, nfloat), np.float64)
-    if n == 0:
+    stamps, values, fast, first_frame_id = decode_stamped(raws, nfloat)
+    if not raws:
         return stamps, values, ''
-    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
-    fast = np.zeros(n, dtype=bool)
-    first_frame_id: str | None = None
-    unique = np.unique(lengths)
-    for length in unique.tolist():
-        pad_end = length - 4 - 8 * nfloat  # p: end of header + padding, counted after 4 bytes
-        if pad_end < 16 or pad_end % 8:
-            continue
-        if unique.size == 1:
-            rows = np.arange(n)
-            buf = np.frombuffer(b''.join(raws), np.uint8).reshape(n, length)
-        else:
-            rows = np.flatnonzero(lengths == length)
-            buf = np.frombuffer(b''.join([raws[i] for i in rows.tolist()]), np.uint8)
-            buf = buf.reshape(rows.size, length)
-        # little-endian plain CDR (XCDR1): encapsulation id 0x0001
-        good = (buf[:, 0] == 0) & (buf[:, 1] == 1)
-        strlen = np.ascontiguousarray(buf[:, 12:16]).view('<u4')[:, 0].astype(np.int64)
-        # p = 8 ceil((12 + s) / 8), and the string ends in NUL
-        good &= (strlen >= 1) & ((12 + strlen + 7) // 8 * 8 == pad_end)
-        last = 15 + np.clip(strlen, 1, pad_end - 12)
-        good &= buf[np.arange(rows.size), last] == 0
-        if not good.any():
-            continue
-        sel = buf if good.all() else buf[good]
-        sec = np.ascontiguousarray(sel[:, 4:8]).view('<i4')[:, 0].astype(np.int64)
-        nsec = np.ascontiguousarray(sel[:, 8:12]).view('<u4')[:, 0].astype(np.int64)
-        idx = rows[good]
-        stamps[idx] = sec * _NS + nsec
-        values[idx] = np.ascontiguousarray(sel[:, 4 + pad_end :]).view('<f8')
-        fast[idx] = True
-        if rows[0] == 0 and good[0]:
-            with suppress(UnicodeDecodeError):
-                first_frame_id = buf[0, 16 : 15 + strlen[0]].tobytes().decode('utf-8')
     slow = np.flatnonzero(~fast).tolist()
     if first_frame_id is None and (not slow or slow[0] != 0):
         slow.insert(0, 0)
@@ -366,8 +332,7 @@ def _decode_stamped(
         values[i] = floats_of(msg)
         if i == 0:
             first_frame_id = msg.header.frame_id
-    assert first_frame_id is not None
-    return stamps, values, first_frame_id
+    return stamps, values, first_frame_id or ''
 
 
 def _pose_floats(msg: Any) -> list[float]:

@@ -100,6 +100,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
+from fayet_ros import cdr
 from fayet_ros.estimator import Estimator, EstimatorSettings
 from fayet_ros.inertia import check_consistency
 from fayet_ros.kinematics import Preprocessor, PreprocessSettings, Samples
@@ -429,30 +430,9 @@ def decode_stamped(
     be decoded (left out).
     """
     n = len(raws)
-    stamps = np.zeros(n, np.int64)
-    values = np.zeros((n, nfloat))
-    done = np.zeros(n, bool)
+    stamps, values, done, _ = cdr.decode_stamped(raws, nfloat)
     if n == 0:
         return stamps, values, 0
-    lengths = np.fromiter(map(len, raws), np.int64, n)
-    for length in np.unique(lengths).tolist():
-        pad_end = length - 4 - 8 * nfloat
-        if pad_end < 16 or pad_end % 8:
-            continue
-        rows = np.flatnonzero(lengths == length)
-        buf = np.frombuffer(b''.join([raws[i] for i in rows.tolist()]), np.uint8)
-        buf = buf.reshape(rows.size, length)
-        strlen = np.ascontiguousarray(buf[:, 12:16]).view('<u4')[:, 0].astype(np.int64)
-        good = (buf[:, 0] == 0) & (buf[:, 1] == 1) & (strlen >= 1)
-        good &= (12 + strlen + 7) // 8 * 8 == pad_end
-        good &= buf[np.arange(rows.size), 15 + np.clip(strlen, 1, pad_end - 12)] == 0
-        sel = buf[good]
-        sec = np.ascontiguousarray(sel[:, 4:8]).view('<i4')[:, 0].astype(np.int64)
-        nsec = np.ascontiguousarray(sel[:, 8:12]).view('<u4')[:, 0].astype(np.int64)
-        idx = rows[good]
-        stamps[idx] = sec * _NS + nsec
-        values[idx] = np.ascontiguousarray(sel[:, 4 + pad_end :]).view('<f8')
-        done[idx] = True
     for i in np.flatnonzero(~done).tolist():
         try:
             msg = deserialize_message(raws[i], msg_type)

@@ -7,7 +7,10 @@ import sys
 
 import pytest
 
-CORE = ['inertia', 'fayet', 'estimator', 'kinematics', 'simulate', 'consistency', 'uncertainty']
+CORE = [
+    'inertia', 'fayet', 'estimator', 'kinematics', 'simulate', 'consistency', 'uncertainty',
+    'cdr',
+]
 
 
 def _modules_after(code: str) -> set[str]:

@@ -25,22 +25,19 @@ rosbag2_bagfile_information:
       offered_qos_profiles: []
       serialization_format: cdr
       type: geometry_msgs/msg/PoseStamped
-      type_description_hash: 
-        RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
+      type_description_hash: RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
   - message_count: 1001
     topic_metadata:
       name: /wrench
       offered_qos_profiles: []
       serialization_format: cdr
       type: geometry_msgs/msg/WrenchStamped
-      type_description_hash: 
-        RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
+      type_description_hash: RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
   - message_count: 1
     topic_metadata:
       name: /ground_truth/inertia
       offered_qos_profiles: []
       serialization_format: cdr
       type: geometry_msgs/msg/InertiaStamped
-      type_description_hash: 
-        RIHS01_766be45976252babf7f9d8ac4ae7c912a7ceccf71035622529f27518b695aa09
+      type_description_hash: RIHS01_766be45976252babf7f9d8ac4ae7c912a7ceccf71035622529f27518b695aa09
   version: 9

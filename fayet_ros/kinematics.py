@@ -497,26 +497,13 @@ class Preprocessor:
 
     def push_poses(self, stamps: ArrayLike, positions: ArrayLike, quaternions: ArrayLike) -> None:
         """Pose samples: stamps (n,) int ns, positions (n, 3) [m], quaternions (n, 4) x,y,z,w."""
-        stamps = np.asarray(stamps, dtype=np.int64).reshape(-1)
-        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-        quaternions = np.asarray(quaternions, dtype=np.float64).reshape(-1, 4)
-        if not (stamps.shape[0] == positions.shape[0] == quaternions.shape[0]):
-            raise ValueError(
-                'Expected stamps, positions, quaternions of equal length, got '
-                f'{stamps.shape[0]}, {positions.shape[0]}, {quaternions.shape[0]}.'
-            )
+        stamps, (positions, quaternions), ok = self._checked(
+            'pose', stamps, positions=(positions, 3), quaternions=(quaternions, 4)
+        )
         self._counts.poses += stamps.size
-        rej = self._counts.rejected
-        ok = np.ones(stamps.size, bool)
-        bad = stamps <= 0
-        rej['pose_zero_stamp'] += int((bad & ok).sum())
-        ok &= ~bad
-        bad = ~(np.isfinite(positions).all(1) & np.isfinite(quaternions).all(1))
-        rej['pose_nonfinite'] += int((bad & ok).sum())
-        ok &= ~bad
         norm = np.linalg.norm(np.where(np.isfinite(quaternions), quaternions, 0.0), axis=1)
         bad = norm < 1e-6
-        rej['pose_zero_quaternion'] += int((bad & ok).sum())
+        self._counts.rejected['pose_zero_quaternion'] += int((bad & ok).sum())
         ok &= ~bad
         self.events['pose_quaternion_normalised'] += int((np.abs(norm[ok] - 1.0) > 1e-6).sum())
         q = quaternions[ok] / norm[ok, None]
@@ -524,24 +511,30 @@ class Preprocessor:
 
     def push_wrenches(self, stamps: ArrayLike, forces: ArrayLike, torques: ArrayLike) -> None:
         """Wrench samples: stamps (n,) int ns, forces (n, 3) [N], torques (n, 3) [N m] about A."""
-        stamps = np.asarray(stamps, dtype=np.int64).reshape(-1)
-        forces = np.asarray(forces, dtype=np.float64).reshape(-1, 3)
-        torques = np.asarray(torques, dtype=np.float64).reshape(-1, 3)
-        if not (stamps.shape[0] == forces.shape[0] == torques.shape[0]):
-            raise ValueError(
-                'Expected stamps, forces, torques of equal length, got '
-                f'{stamps.shape[0]}, {forces.shape[0]}, {torques.shape[0]}.'
-            )
+        stamps, (forces, torques), ok = self._checked(
+            'wrench', stamps, forces=(forces, 3), torques=(torques, 3)
+        )
         self._counts.wrenches += stamps.size
-        rej = self._counts.rejected
-        ok = np.ones(stamps.size, bool)
-        bad = stamps <= 0
-        rej['wrench_zero_stamp'] += int((bad & ok).sum())
-        ok &= ~bad
-        bad = ~(np.isfinite(forces).all(1) & np.isfinite(torques).all(1))
-        rej['wrench_nonfinite'] += int((bad & ok).sum())
-        ok &= ~bad
         self._admit('wrench', stamps[ok], np.concatenate([forces[ok], torques[ok]], 1))
+
+    def _checked(
+        self, name: str, stamps: ArrayLike, **columns: tuple[ArrayLike, int]
+    ) -> tuple[NDArray[np.int64], list[NDArray[np.float64]], NDArray[np.bool_]]:
+        """Arrays of one push, and which samples have a stamp and finite values (the others
+        counted as ``<name>_zero_stamp``, ``<name>_nonfinite``)."""
+        stamps = np.asarray(stamps, dtype=np.int64).reshape(-1)
+        arrays = [np.asarray(a, dtype=np.float64).reshape(-1, w) for a, w in columns.values()]
+        if any(a.shape[0] != stamps.shape[0] for a in arrays):
+            raise ValueError(
+                f'Expected stamps, {", ".join(columns)} of equal length, got '
+                f'{", ".join(str(x.shape[0]) for x in [stamps, *arrays])}.'
+            )
+        rej = self._counts.rejected
+        ok = stamps > 0
+        rej[f'{name}_zero_stamp'] += int((~ok).sum())
+        finite = np.all([np.isfinite(a).all(axis=1) for a in arrays], axis=0)
+        rej[f'{name}_nonfinite'] += int((ok & ~finite).sum())
+        return stamps, arrays, ok & finite
 
     def _admit(self, name: str, stamps: NDArray[np.int64], values: NDArray) -> None:
         """Into the reorder buffer, following the stream's time frame (see ``jump``).

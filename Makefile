@@ -20,6 +20,7 @@ $(STAMP): requirements.txt setup.py package.xml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e . --config-settings editable_mode=compat
+	$(PY) -m compileall -q fayet_ros
 	touch $(STAMP)
 
 test: $(STAMP)
@@ -32,6 +33,7 @@ bags: $(STAMP)
 	$(PY) scripts/make_bags.py bags
 
 bench: $(STAMP)
+	$(PY) -m compileall -q fayet_ros  # byte code even where PYTHONDONTWRITEBYTECODE is set
 	$(PY) bench/run.py
 
 lint: $(STAMP)

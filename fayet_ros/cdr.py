@@ -34,7 +34,9 @@ def decode_stamped(
     if n == 0:
         return stamps, values, done, first_frame_id
     lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
-    unique = np.unique(lengths)
+    # one length (one frame_id) is the common case; np.unique's first call costs 14 ms
+    lo, hi = int(lengths.min()), int(lengths.max())
+    unique = np.array([lo]) if lo == hi else np.unique(lengths)
     for length in unique.tolist():
         pad_end = length - 4 - 8 * nfloat  # end of header + padding, counted after 4 bytes
         if pad_end < 16 or pad_end % 8:

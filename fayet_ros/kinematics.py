@@ -341,8 +341,8 @@ class _SpikeGate:
         med = med[start - lo - (k - pad[0]) :][: end - start]
         dev = np.abs(centre - med)
         if end - start >= 50 or self._scale is None:
-            scale = 1.4826 * np.median(dev, axis=0)
-            spread = 1.4826 * np.median(np.abs(centre - np.median(centre, axis=0)), axis=0)
+            scale = 1.4826 * _median(dev, axis=0)
+            spread = 1.4826 * _median(np.abs(centre - _median(centre, axis=0)), axis=0)
             # the first estimate is used as is, later ones are blended in
             self._scale = scale if self._scale is None else 0.8 * self._scale + 0.2 * scale
             self._spread = spread if self._spread is None else 0.8 * self._spread + 0.2 * spread
@@ -358,6 +358,17 @@ class _SpikeGate:
 
     def reset(self) -> None:
         self._t, self._v, self._ready = self._t[:0], self._v[:0], 0
+
+
+def _median(x: NDArray, axis: int = 0) -> NDArray:
+    """numpy.median by partition: the same values, without numpy.median's first call, which
+    imports numpy.ma (13 ms, a tenth of an offline run)."""
+    x = np.asarray(x)
+    n = x.shape[axis]
+    if n % 2:
+        return np.take(np.partition(x, n // 2, axis=axis), n // 2, axis=axis)
+    p = np.partition(x, (n // 2 - 1, n // 2), axis=axis)
+    return 0.5 * (np.take(p, n // 2 - 1, axis=axis) + np.take(p, n // 2, axis=axis))
 
 
 # Sorting network for 6 values (12 compare-exchanges): the median of the 6 neighbours of
@@ -383,7 +394,7 @@ def _median_of_neighbours(x: NDArray, k: int) -> NDArray:
     n = x.shape[0] - 2 * k
     cols = [x[o : o + n] for o in range(2 * k + 1) if o != k]
     if k != 3:
-        return np.median(np.stack(cols, axis=-1), axis=-1)
+        return _median(np.stack(cols, axis=-1), axis=-1)
     for i, j in _NETWORK_6:
         cols[i], cols[j] = np.minimum(cols[i], cols[j]), np.maximum(cols[i], cols[j])
     return 0.5 * (cols[2] + cols[3])
@@ -695,7 +706,7 @@ class Preprocessor:
         self._held = seg[:0]
         dt = np.diff(seg[:, 0])
         if self._pose_dt is None and dt.size >= 8:
-            self._pose_dt = float(np.median(dt))
+            self._pose_dt = float(_median(dt))
         if self._pose_dt is not None:
             seg = self._fill_holes(seg, flush)
             dt = np.diff(seg[:, 0])
@@ -799,7 +810,7 @@ class Preprocessor:
         # uniform sampling (the common case) shares one solve; jittered stamps get their own
         s = self.settings.stencil
         offs = np.concatenate([np.arange(-s, 0), np.arange(1, s + 1)])
-        h = float(np.median(tau[:, s]))
+        h = float(_median(tau[:, s]))
         uniform = np.abs(tau - h * offs).max(axis=1) <= 1e-6 * h
         W = np.empty_like(tau)
         W[uniform] = stencil_weights(h * offs)
@@ -867,7 +878,7 @@ class Preprocessor:
             if ts.size < 2:
                 self._pending_for_design = []
                 return Samples.empty()
-            self._rate = 1.0 / float(np.median(np.diff(ts)))
+            self._rate = 1.0 / float(_median(np.diff(ts)))
             cutoff = min(self.settings.cutoff, 0.4 * self._rate)
             self._fir = _FIR(lowpass_taps(cutoff, self._rate), 18)
             parts = self._pending_for_design

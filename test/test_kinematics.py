@@ -167,3 +167,10 @@ def test_settings_validation():
         PreprocessSettings(wrench_frame='sideways')
     with pytest.raises(ValueError, match='gravity'):
         PreprocessSettings(gravity=(0.0, float('nan'), 1.0))
+
+
+def test_partition_median_equals_numpy_median():
+    rng = np.random.default_rng(12)
+    for shape, axis in [((7,), 0), ((8,), 0), ((30, 6), 0), ((5, 6, 7), -1), ((5, 6, 8), -1)]:
+        x = rng.normal(size=shape)
+        np.testing.assert_array_equal(kinematics._median(x, axis=axis), np.median(x, axis=axis))

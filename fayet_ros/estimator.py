@@ -483,6 +483,8 @@ class Estimator:
         arrays = {
             **self.sums.to_arrays(),
             **self.scores.to_arrays(),
+            # the block being filled, so that no data is lost for the uncertainty either
+            **{f'block_{k}': v for k, v in self._block.to_arrays().items()},
             'format': np.array(self.STATE_FORMAT),
             'force_weight': np.array(self.force_weight),
             'H': np.full((4, 4), np.nan) if self.H is None else self.H,
@@ -525,13 +527,16 @@ class Estimator:
         try:
             sums = FayetSums.from_arrays(arrays)
             scores = ScoreSums.from_arrays(arrays)
+            block = FayetSums.from_arrays(
+                {k[6:]: v for k, v in arrays.items() if k.startswith('block_')}
+            )
             H = np.asarray(arrays['H'], dtype=np.float64)
             fw = float(arrays['force_weight'])
         except KeyError as err:
             raise ValueError(f'state file lacks {err}') from None
         if H.shape != (4, 4) or not (np.isfinite(fw) and fw > 0):
             raise ValueError('state file holds an invalid estimate or force weight')
-        self.sums, self.scores, self._block = sums, scores, FayetSums()
+        self.sums, self.scores, self._block = sums, scores, block
         self.H = None if not np.all(np.isfinite(H)) else H
         self.force_weight = fw if self.settings.force_weight is None else self.force_weight
         self.result = self.constrained = None

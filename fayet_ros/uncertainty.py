@@ -106,7 +106,13 @@ class ScoreSums:
         return 0.5 * (M + M.T)
 
     def to_arrays(self) -> dict[str, NDArray]:
-        return {'score_Y0': self.Y0, 'score_Y1': self.Y1, 'score_blocks': np.array(self.blocks)}
+        last = np.zeros(0) if self.last is None else self.last
+        return {
+            'score_Y0': self.Y0,
+            'score_Y1': self.Y1,
+            'score_blocks': np.array(self.blocks),
+            'score_last': last,
+        }
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, NDArray]) -> ScoreSums:
@@ -116,7 +122,10 @@ class ScoreSums:
             if v.shape != (220, 220) or not np.all(np.isfinite(v)):
                 raise ValueError(f'Expected {k} finite of shape (220, 220), got {v.shape}.')
             values.append(v)
-        return cls(values[0], values[1], int(arrays['score_blocks']))
+        last = np.asarray(arrays.get('score_last', np.zeros(0)), dtype=np.float64)
+        if last.shape not in ((0,), (220,)) or not np.all(np.isfinite(last)):
+            raise ValueError(f'Expected score_last of shape (220,) or (0,), got {last.shape}.')
+        return cls(values[0], values[1], int(arrays['score_blocks']), last if last.size else None)
 
 
 @dataclass(frozen=True)

@@ -115,6 +115,8 @@ def test_state_save_and_load(tmp_path, noisy_samples):
     other.load(path, wrench_frame='body')
     np.testing.assert_array_equal(other.sums.Q, est.sums.Q)
     np.testing.assert_array_equal(other.scores.Y0, est.scores.Y0)
+    np.testing.assert_array_equal(other.scores.last, est.scores.last)
+    np.testing.assert_array_equal(other._block.Q, est._block.Q)  # the block being filled
     np.testing.assert_array_equal(other.H, est.H)
     assert other.force_weight == est.force_weight
     # the restored estimator goes on exactly as the original would

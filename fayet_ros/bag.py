@@ -52,7 +52,7 @@ from rosbags.rosbag2.reader import DirectoryReader
 from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.rosbag2.storage_mcap import decompress as mcap_decompress
 
-from fayet_ros.cdr import decode_stamped
+from fayet_ros.cdr import decode_stamped, pose_floats, wrench_floats
 
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
 WRENCH_TYPE = 'geometry_msgs/msg/WrenchStamped'
@@ -335,16 +335,6 @@ def _decode_stamped(
     return stamps, values, first_frame_id or ''
 
 
-def _pose_floats(msg: Any) -> list[float]:
-    p, q = msg.pose.position, msg.pose.orientation
-    return [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
-
-
-def _wrench_floats(msg: Any) -> list[float]:
-    f, t = msg.wrench.force, msg.wrench.torque
-    return [f.x, f.y, f.z, t.x, t.y, t.z]
-
-
 def _encode_stamped(
     stamps: NDArray[np.int64], values: NDArray[np.float64], frame_id: str, what: str
 ) -> tuple[bytes, int]:
@@ -560,10 +550,10 @@ def _rosbags_blocks(messages: Iterator[Any], code: dict[str, int]) -> Iterator[B
 def _chunk_of(codes: list[int], datas: list[bytes], pose_topic: str, wrench_topic: str) -> Chunk:
     pose_raw = list(compress(datas, [1 - c for c in codes]))
     wrench_raw = list(compress(datas, codes))
-    stamps, values, frame_id = _decode_stamped(pose_raw, 7, POSE_TYPE, _pose_floats, pose_topic)
+    stamps, values, frame_id = _decode_stamped(pose_raw, 7, POSE_TYPE, pose_floats, pose_topic)
     pose = PoseArrays(stamps, values[:, :3], values[:, 3:], frame_id)
     stamps, values, frame_id = _decode_stamped(
-        wrench_raw, 6, WRENCH_TYPE, _wrench_floats, wrench_topic
+        wrench_raw, 6, WRENCH_TYPE, wrench_floats, wrench_topic
     )
     wrench = WrenchArrays(stamps, values[:, :3], values[:, 3:], frame_id)
     return Chunk(pose, wrench)

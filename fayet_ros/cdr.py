@@ -13,10 +13,12 @@ node.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['decode_stamped']
+__all__ = ['decode_stamped', 'pose_floats', 'wrench_floats']
 
 _NS = 1_000_000_000
 
@@ -67,3 +69,18 @@ def decode_stamped(
             except UnicodeDecodeError:
                 done[0] = False  # let the deserializer judge it
     return stamps, values, done, first_frame_id
+
+
+# The float fields of a deserialized message, in the order of the serialized body: the
+# fallback for what decode_stamped leaves undecoded (any message class with these fields:
+# rosbags' or rclpy's).
+def pose_floats(msg: Any) -> list[float]:
+    """PoseStamped: position x, y, z, orientation x, y, z, w."""
+    p, q = msg.pose.position, msg.pose.orientation
+    return [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
+
+
+def wrench_floats(msg: Any) -> list[float]:
+    """WrenchStamped: force x, y, z, torque x, y, z."""
+    f, t = msg.wrench.force, msg.wrench.torque
+    return [f.x, f.y, f.z, t.x, t.y, t.z]

@@ -403,16 +403,6 @@ def state_meta(pre: PreprocessSettings) -> dict[str, str]:
 # ---------------------------------------------------------------------------- messages
 
 
-def _pose_values(msg: PoseStamped) -> list[float]:
-    p, q = msg.pose.position, msg.pose.orientation
-    return [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
-
-
-def _wrench_values(msg: WrenchStamped) -> list[float]:
-    f, t = msg.wrench.force, msg.wrench.torque
-    return [f.x, f.y, f.z, t.x, t.y, t.z]
-
-
 def decode_stamped(
     raws: list[bytes],
     nfloat: int,
@@ -610,8 +600,8 @@ class FayetNode(Node):
         qos_in = QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT
         )
-        self._pose = _Inbox('pose', 7, PoseStamped, _pose_values)
-        self._wrench = _Inbox('wrench', 6, WrenchStamped, _wrench_values)
+        self._pose = _Inbox('pose', 7, PoseStamped, cdr.pose_floats)
+        self._wrench = _Inbox('wrench', 6, WrenchStamped, cdr.wrench_floats)
         self._drain_limit = depth
         self._pose.subscription = self.create_subscription(
             PoseStamped, 'pose', self._on_pose, qos_in, raw=True

@@ -333,7 +333,7 @@ def test_encoder_equals_serialize_cdr(tmp_path: Path) -> None:
 
 def test_decoder_refuses_garbage_with_bag_error() -> None:
     with pytest.raises(BagError, match='not a valid geometry_msgs/msg/PoseStamped'):
-        bag._decode_stamped([b'\x00\x01\x00\x00\x01'], 7, bag.POSE_TYPE, bag._pose_floats, '/p')
+        bag._decode_stamped([b'\x00\x01\x00\x00\x01'], 7, bag.POSE_TYPE, bag.pose_floats, '/p')
 
 
 # ---------------------------------------------------------------------------- chunking

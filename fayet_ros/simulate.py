@@ -30,12 +30,15 @@ Sampling and noise: :func:`record` samples pose and wrench at independent rates 
 sampling grid offset from the pose grid), stamps them in integer nanoseconds, and adds seeded
 Gaussian noise: position [m], orientation (a random rotation vector of per-axis σ [rad]),
 force [N], torque [N m]; quaternion signs are random (q and -q are the same pose).
+
+A disturbance of the model: ``payload_experiment(switch=...)`` changes the body part way
+through (a grasp, a release, a tool change).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -77,6 +80,7 @@ __all__ = [
     'stop_and_go',
     'stop_and_go_experiment',
     'quantise',
+    'payload_body_plus',
 ]
 
 # Recordings start at this stamp (2024-01-01T00:00:00Z) so that stamps look like real ones.
@@ -309,6 +313,9 @@ class Recording:
     torques: NDArray[np.float64]
     wrench_frame: str
     truth: InertialParameters
+    #: ``(t_s, second)``: from ``t_s`` [s from the start] on, the wrench is that of the body
+    #: ``second`` (``truth`` is the body before); None: one body throughout
+    switch: tuple[float, InertialParameters] | None = None
 
 
 def record(
@@ -450,11 +457,35 @@ def payload_experiment(
     noise: Noise = Noise(),
     rng: np.random.Generator,
     body: InertialParameters | None = None,
+    switch: tuple[float, InertialParameters] | None = None,
 ) -> Recording:
-    """A payload on a robot's F/T sensor under :meth:`SumOfSines.robot_excitation`."""
+    """A payload on a robot's F/T sensor under :meth:`SumOfSines.robot_excitation`.
+
+    ``switch = (t_s, second)``: a payload switch (grasp, release, tool change) at ``t_s`` [s
+    from the start, 0 < t_s < duration]: the wrench samples at ``t >= t_s`` are the inverse
+    dynamics of ``second`` under the same motion, at once (no transient). The motion and the
+    noise are those of the same seed without a switch; ``truth`` stays the first body and
+    ``switch`` records the second.
+    """
+    first = payload_body() if body is None else body
+    wrench_at: Callable[[MotionSamples], tuple[NDArray, NDArray]] | None = None
+    if switch is not None:
+        t_s, second = switch
+        if not 0.0 < t_s < duration:
+            raise ValueError(f'Expected a switch time in (0, {duration}) s, got {t_s}.')
+
+        def switched(m: MotionSamples) -> tuple[NDArray, NDArray]:
+            # the same computation as record's own for the first body (bit-for-bit before t_s)
+            f1, m1 = inverse_dynamics(first, m, gravity)
+            f2, m2 = inverse_dynamics(second, m, gravity)
+            after = (m.t >= t_s)[:, None]
+            return np.where(after, f2, f1), np.where(after, m2, m1)
+
+        wrench_at = switched
+
     motion = SumOfSines.robot_excitation(rng)
-    return record(
-        payload_body() if body is None else body,
+    rec = record(
+        first,
         motion.sample,
         duration=duration,
         pose_rate=pose_rate,
@@ -464,7 +495,25 @@ def payload_experiment(
         wrench_offset=wrench_offset,
         noise=noise,
         rng=rng,
+        wrench_at=wrench_at,
     )
+    return rec if switch is None else replace(rec, switch=(float(switch[0]), switch[1]))
+
+
+#: The box grasped by :func:`payload_body_plus`: edges [m] and centre in B [m]
+_GRASPED_SIZE = (0.06, 0.06, 0.04)
+_GRASPED_CENTER = (0.02, 0.01, 0.11)
+
+
+def payload_body_plus(extra: float = 0.5) -> InertialParameters:
+    """The payload after a grasp: :func:`payload_body` and a homogeneous box of ``extra`` kg,
+    0.06 x 0.06 x 0.04 m, centred at (0.02, 0.01, 0.11) m in B (the default second body of a
+    payload switch: "+0.5 kg grasped")."""
+    from fayet_ros.inertia import box, composite
+
+    if not extra > 0:
+        raise ValueError(f'Expected an extra mass > 0 kg, got {extra}.')
+    return composite(payload_body(), box(extra, _GRASPED_SIZE, center=_GRASPED_CENTER))
 
 
 @dataclass(frozen=True)
@@ -730,15 +779,10 @@ def quantise(rec: Recording, *, force_step: float, torque_step: float) -> Record
         raise ValueError(
             f'Expected force_step and torque_step > 0, got {force_step}, {torque_step}.'
         )
-    return Recording(
-        rec.pose_stamps,
-        rec.positions,
-        rec.quaternions,
-        rec.wrench_stamps,
-        force_step * np.round(rec.forces / force_step),
-        torque_step * np.round(rec.torques / torque_step),
-        rec.wrench_frame,
-        rec.truth,
+    return replace(
+        rec,
+        forces=force_step * np.round(rec.forces / force_step),
+        torques=torque_step * np.round(rec.torques / torque_step),
     )
 
 
@@ -775,10 +819,12 @@ def measured(rec: Recording, sensor: Sensor) -> Recording:
     b_F, b_M = sensor.bias_at(t)
     sign = -1.0 if sensor.reaction else 1.0
     shift = int(round(sensor.stamp_offset * 1e9))
-    return Recording(
-        rec.pose_stamps, rec.positions, rec.quaternions, rec.wrench_stamps + shift,
-        sign * rec.forces + b_F, sign * rec.torques + b_M, rec.wrench_frame, rec.truth,
-    )  # fmt: skip
+    return replace(
+        rec,
+        wrench_stamps=rec.wrench_stamps + shift,
+        forces=sign * rec.forces + b_F,
+        torques=sign * rec.torques + b_M,
+    )
 
 
 # ------------------------------------------------------------------ tools of several materials

@@ -33,6 +33,7 @@ Numpy only (part of the ROS-free core); the recording is written by :mod:`fayet_
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +42,14 @@ from numpy.typing import ArrayLike, NDArray
 from fayet_ros.inertia import InertialParameters, box, composite, cylinder
 from fayet_ros.robot import JointStates, RobotModel
 from fayet_ros.rotations import matrix_to_quaternion, rotation_vector_to_matrix
-from fayet_ros.simulate import STAMP_ORIGIN_NS, MotionSamples, Sensor, inverse_dynamics
+from fayet_ros.simulate import (
+    STAMP_ORIGIN_NS,
+    Contact,
+    MotionSamples,
+    Sensor,
+    contact_wrench_at,
+    inverse_dynamics,
+)
 
 __all__ = [
     'UR5E_DH',
@@ -357,11 +365,14 @@ def arm_experiment(
     setup: ArmSetup = ArmSetup(),
     body: InertialParameters | None = None,
     trajectory: FourierTrajectory | None = None,
+    contacts: Sequence[Contact] = (),
 ) -> ArmRecording:
     """The arm under a seeded Fourier excitation: joint states at ``joint_rate``, the wrench
     at ``wrench_rate`` (its sampling grid ``wrench_offset`` [s] after the joints') as
     ``sensor`` reports it (its header stamps ``sensor.stamp_offset`` [s] after its sampling
-    times)."""
+    times). ``contacts`` (:class:`fayet_ros.simulate.Contact`, in S axes, times from the first
+    wrench sample) are added to the wrench on the payload before the sensor's sign and offset,
+    as :func:`fayet_ros.simulate.with_contacts` does."""
     for name, value in (('duration', duration), ('joint_rate', joint_rate),
                         ('wrench_rate', wrench_rate)):  # fmt: skip
         if not value > 0:
@@ -376,6 +387,9 @@ def arm_experiment(
     q, qd, qdd = traj.sample(t_wrench)
     motion = sensor_motion(t_wrench, q, qd, qdd, setup)
     force, torque = inverse_dynamics(body, motion, gravity)  # on the payload, S axes
+    if contacts:
+        contact_force, contact_torque = contact_wrench_at(contacts, t_wrench - t_wrench[0])
+        force, torque = force + contact_force, torque + contact_torque
     sign = -1.0 if sensor.reaction else 1.0
     bias_f, bias_m = sensor.bias_at(t_wrench)
     force = sign * force + bias_f

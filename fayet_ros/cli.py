@@ -503,6 +503,36 @@ def simulate_parser() -> argparse.ArgumentParser:
     sensor.add_argument(
         '--stamp-offset', type=float, default=0.0, help='s added to the wrench stamps (late: > 0)'
     )
+    events = p.add_argument_group(
+        'disturbances (--scenario payload; --contact and --pushes also arm)',
+        'contacts add an external wrench to the true wrench (before the sensor options), in '
+        "the recorded wrench's axes, times from the first wrench sample",
+    )
+    events.add_argument(
+        '--contact',
+        type=float,
+        nargs=5,
+        action='append',
+        metavar=('START', 'DURATION', 'FX', 'FY', 'FZ'),
+        help='a push of force F (N, no torque) from START for DURATION s, raised-cosine '
+        'ramps of 0.1 s; repeat for several',
+    )
+    events.add_argument(
+        '--pushes',
+        type=int,
+        metavar='N',
+        help='N random pushes of 1.5 s, 5-15 N, none in the first 20%% (seeded by --seed)',
+    )
+    events.add_argument(
+        '--switch-at',
+        type=float,
+        metavar='T',
+        help='a payload switch at T s: from then on the payload carries a grasped 0.06 x '
+        '0.06 x 0.04 m box (the ground truth stays the body before)',
+    )
+    events.add_argument(
+        '--switch-mass', type=float, metavar='KG', help='the grasped box in kg (default 0.5)'
+    )
     arm = p.add_argument_group(
         'the arm scenario (also: --duration, --wrench-rate, --noisy, --noise-force/torque, the '
         'payload and the sensor options)'
@@ -537,6 +567,59 @@ def _payload(args: argparse.Namespace) -> InertialParameters | None:
     return body
 
 
+#: --pushes draws from its own stream of --seed (the motion and the noise stay those of the seed)
+_PUSHES_STREAM = 1
+
+
+def _contacts(args: argparse.Namespace, duration: float) -> tuple[Any, ...]:
+    """The contacts of --contact or --pushes (``simulate.Contact``), checked."""
+    from fayet_ros import simulate
+
+    if args.contact and args.pushes is not None:
+        raise CliError('give --contact or --pushes, not both')
+    if args.pushes is not None:
+        if args.pushes < 1:
+            raise CliError(f'--pushes must be >= 1, got {args.pushes}')
+        rng = np.random.default_rng([args.seed, _PUSHES_STREAM])
+        return simulate.pushes(duration, rng, args.pushes)
+    contacts = []
+    for start, length, *force in args.contact or ():
+        if not length > 0:
+            raise CliError(f'--contact: the duration must be > 0 s, got {length}')
+        if not 0.0 <= start < duration:
+            raise CliError(f'--contact: the start must be in [0, {duration}) s, got {start}')
+        if not np.all(np.isfinite(force)):
+            raise CliError(f'--contact: the force must be finite, got {force}')
+        contacts.append(simulate.Contact(start, length, (force[0], force[1], force[2])))
+    return tuple(contacts)
+
+
+def _switch(
+    args: argparse.Namespace, duration: float, body: InertialParameters | None
+) -> tuple[float, InertialParameters] | None:
+    """The payload switch of --switch-at / --switch-mass: (time, the body after), or None."""
+    from fayet_ros import simulate
+
+    if args.switch_at is None:
+        if args.switch_mass is not None:
+            raise CliError('--switch-mass goes with --switch-at')
+        return None
+    if not 0.0 < args.switch_at < duration:
+        raise CliError(f'--switch-at must be in (0, {duration}) s, got {args.switch_at}')
+    extra = 0.5 if args.switch_mass is None else args.switch_mass
+    if not extra > 0:
+        raise CliError(f'--switch-mass must be > 0, got {extra}')
+    return args.switch_at, simulate.payload_body_plus(extra, body)
+
+
+def _disturbances(contacts: Sequence[Any], switch: tuple[float, Any] | None) -> str:
+    """The summary line's words for the contacts and the switch ('' for none)."""
+    words = [f'{len(contacts)} contact' + ('s' if len(contacts) != 1 else '')] if contacts else []
+    if switch is not None:
+        words.append(f'payload switch at {switch[0]:g} s')
+    return ''.join(f', {w}' for w in words)
+
+
 def _simulate_arm(args: argparse.Namespace, rng: np.random.Generator, sensor: Any) -> str:
     """The arm scenario (--scenario arm): write the bag, return the summary line."""
     from dataclasses import replace
@@ -557,8 +640,12 @@ def _simulate_arm(args: argparse.Namespace, rng: np.random.Generator, sensor: An
         )
     if min(noise.joint, noise.force, noise.torque) < 0:
         raise CliError('noise levels must be >= 0')
+    if args.switch_at is not None or args.switch_mass is not None:
+        raise CliError('--switch-at and --switch-mass are options of --scenario payload')
+    duration = args.duration or 40.0
+    contacts = _contacts(args, duration)
     rec = simulate_arm.arm_experiment(
-        duration=args.duration or 40.0,
+        duration=duration,
         joint_rate=args.joint_rate or 500.0,
         wrench_rate=args.wrench_rate or 1000.0,
         wrench_offset=args.wrench_offset,
@@ -567,10 +654,14 @@ def _simulate_arm(args: argparse.Namespace, rng: np.random.Generator, sensor: An
         sensor=sensor,
         rng=rng,
         body=_payload(args),
+        contacts=contacts,
     )
     write_arm_recording(rec, args.out, tf=args.tf, storage=args.storage)
     poses = f'{len(rec.joint_states)} ' + ('TF messages' if args.tf else 'joint states')
-    return f'wrote {args.out}: {poses}, {rec.wrench_stamps.size} wrenches ({args.storage})'
+    return (
+        f'wrote {args.out}: {poses}, {rec.wrench_stamps.size} wrenches ({args.storage})'
+        f'{_disturbances(contacts, None)}'
+    )
 
 
 def simulate_main(argv: Sequence[str] | None = None) -> int:
@@ -607,7 +698,15 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
         if args.scenario == 'arm':
             print(_simulate_arm(args, rng, sensor))
             return 0
+        contacts: tuple[Any, ...] = ()
+        switch = None
         if args.scenario == 'paper':
+            events = (args.contact, args.pushes, args.switch_at, args.switch_mass)
+            if any(v is not None for v in events):
+                raise CliError(
+                    '--contact, --pushes, --switch-at and --switch-mass do not apply to '
+                    '--scenario paper'
+                )
             rate = args.pose_rate or 1000.0
             rec = simulate.paper_experiment(
                 args.force,
@@ -619,9 +718,11 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
                 rng=rng,
             )
         else:
+            body, duration = _payload(args), args.duration or 30.0
+            contacts, switch = _contacts(args, duration), _switch(args, duration, body)
             rec = simulate.payload_experiment(
-                body=_payload(args),
-                duration=args.duration or 30.0,
+                body=body,
+                duration=duration,
                 pose_rate=args.pose_rate or 200.0,
                 wrench_rate=args.wrench_rate or 1000.0,
                 wrench_offset=args.wrench_offset,
@@ -629,7 +730,10 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
                 wrench_frame=args.wrench_frame,
                 noise=noise,
                 rng=rng,
+                switch=switch,
             )
+        if contacts:
+            rec = simulate.with_contacts(rec, contacts)  # the true wrench, before the sensor
         if sensor != simulate.Sensor():
             rec = simulate.measured(rec, sensor)
         write_recording(rec, args.out, storage=args.storage)
@@ -638,6 +742,6 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
         return 1
     print(
         f'wrote {args.out}: {rec.pose_stamps.size} poses, {rec.wrench_stamps.size} wrenches '
-        f'({args.storage})'
+        f'({args.storage}){_disturbances(contacts, switch)}'
     )
     return 0

@@ -511,15 +511,18 @@ _GRASPED_SIZE = (0.06, 0.06, 0.04)
 _GRASPED_CENTER = (0.02, 0.01, 0.11)
 
 
-def payload_body_plus(extra: float = 0.5) -> InertialParameters:
-    """The payload after a grasp: :func:`payload_body` and a homogeneous box of ``extra`` kg,
-    0.06 x 0.06 x 0.04 m, centred at (0.02, 0.01, 0.11) m in B (the default second body of a
-    payload switch: "+0.5 kg grasped")."""
+def payload_body_plus(
+    extra: float = 0.5, body: InertialParameters | None = None
+) -> InertialParameters:
+    """The payload after a grasp: ``body`` (default :func:`payload_body`) and a homogeneous box
+    of ``extra`` kg, 0.06 x 0.06 x 0.04 m, centred at (0.02, 0.01, 0.11) m in B (the default
+    second body of a payload switch: "+0.5 kg grasped")."""
     from fayet_ros.inertia import box, composite
 
     if not extra > 0:
         raise ValueError(f'Expected an extra mass > 0 kg, got {extra}.')
-    return composite(payload_body(), box(extra, _GRASPED_SIZE, center=_GRASPED_CENTER))
+    grasped = box(extra, _GRASPED_SIZE, center=_GRASPED_CENTER)
+    return composite(payload_body() if body is None else body, grasped)
 
 
 @dataclass(frozen=True)

@@ -214,6 +214,7 @@ def pipeline_settings(
         return PipelineSettings(
             time_offset=offset,
             auto_sign=sign == 'auto',
+            on_change='reset' if getattr(args, 'segments', False) else 'warn',
             preprocess=pre,
             estimator=estimator,
             window=window,
@@ -303,6 +304,13 @@ def identify_parser() -> argparse.ArgumentParser:
         default='world',
         help='--format yaml: the frame gravity is given in (default world)',
     )
+    p.add_argument(
+        '--segments',
+        action='store_true',
+        help='a payload change (grasp, release, tool change) starts a new estimate: JSON '
+        '"segments" lists each payload with its start and end; the top-level estimate is the '
+        "last one's (without it, a change is only warned about)",
+    )
     p.add_argument('--plot', metavar='FILE.png', help='plot the estimate over time')
     p.add_argument(
         '--progress',
@@ -358,8 +366,15 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
         )
         if progress is not None:
             progress.end()
-        for warning in res.warnings:
+        fit = res.estimate.fit if res.estimate is not None else None
+        for warning in [*res.warnings, *(fit.warnings if fit is not None else ())]:
             sys.stderr.write(f'warning: {warning}\n')
+        if fit is not None and not fit.ok and not fit.warnings:
+            sys.stderr.write(
+                f'warning: the fit is {fit.residual_ratio:.1f}x the noise: the rigid-body model '
+                'does not explain these data, and no usual cause does (the estimate is '
+                'withheld: identified false)\n'
+            )
         if res.salvaged is not None:
             s = res.salvaged
             sys.stderr.write(

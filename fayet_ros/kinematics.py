@@ -220,6 +220,11 @@ class Preprocessor:
         """Nominal pose rate [Hz] the filter was designed for (None until known)."""
         return None if self._lowpass is None else self._lowpass.rate
 
+    @property
+    def taps(self) -> NDArray[np.float64] | None:
+        """The low-pass filter's taps once designed (None before, or without a filter)."""
+        return None if self._lowpass is None else self._lowpass.taps
+
     def push_poses(self, stamps: ArrayLike, positions: ArrayLike, quaternions: ArrayLike) -> None:
         """Pose samples: stamps (n,) int ns, positions (n, 3) [m], quaternions (n, 4) x,y,z,w."""
         n, stamps, positions, quaternions = valid_poses(

@@ -39,7 +39,14 @@ from numpy.typing import NDArray
 from fayet_ros import bag
 from fayet_ros.estimator import Estimator, EstimatorSettings
 from fayet_ros.inertia import InertialParameters
-from fayet_ros.pipeline import Estimate, Identifier, PipelineSettings, PoseBatch, WrenchBatch
+from fayet_ros.pipeline import (
+    Estimate,
+    Identifier,
+    PipelineSettings,
+    PoseBatch,
+    Segment,
+    WrenchBatch,
+)
 from fayet_ros.transforms import WrenchTransform
 
 if TYPE_CHECKING:  # the simulator imports scipy: not on the offline path
@@ -66,7 +73,9 @@ __all__ = [
 TRUTH_TOPIC = '/ground_truth/inertia'
 #: Offline: one estimate at the end, from however little data there is; the defaults of
 #: fayet_identify (a body-frame wrench, its offset estimated).
-OFFLINE = PipelineSettings(window=None, min_duration=0.0, estimator=EstimatorSettings(bias=True))
+OFFLINE = PipelineSettings(
+    window=None, min_duration=0.0, estimator=EstimatorSettings(bias=True), on_change='warn'
+)
 
 
 class RecordingError(Exception):
@@ -142,6 +151,9 @@ class Identification:
     salvaged: bag.Salvage | None = None  # what the read of a damaged bag met
     passes: int = 1  # reads of the bag (2: again with the clock offset found)
     estimator: Estimator | None = None
+    # the payload's segments between changes (on_change reset): the closed ones, then the
+    # last, whose estimate is ``estimate``
+    segments: list[Segment] = field(default_factory=list)
 
     @property
     def parameters(self) -> InertialParameters | None:
@@ -222,7 +234,58 @@ def identify_bag(
             corrected = replace(settings, time_offset=offset)
             res = _identify_pass(path, corrected, pose_topic, wrench_topic, robot, progress)
             res.passes = 2
+    fit = res.estimate.fit if res.estimate is not None else None
+    if fit is not None and not fit.ok and robot is None and set(fit.causes) <= {'contact'}:
+        _diagnose_frame(res, path, pose_topic, wrench_topic)
     return res
+
+
+# The wrench's axes a user most often gets wrong, tried when the fit fails for no reason
+# the sums can name: the sensor turned about its axis, or upside down (rotation matrices
+# that take the recorded axes to B)
+_TURNS = (
+    ('turned 90 deg about z', np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])),
+    ('turned -90 deg about z', np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])),
+    ('turned 180 deg about z', np.diag([-1.0, -1.0, 1.0])),
+    ('upside down (180 deg about x)', np.diag([1.0, -1.0, -1.0])),
+)
+
+
+def _diagnose_frame(
+    res: Identification, path: str, pose_topic: str | None, wrench_topic: str | None
+) -> None:
+    """The fit failed and the sums name no cause: read the bag again with the wrench in
+    the other frame (world <-> body) and with the sensor's axes turned the usual ways; the
+    first that fits is named in the fit's warnings (docs/method.md §3.16). Only on a
+    failed fit, so a good recording never pays for it."""
+    est = res.estimate
+    assert est is not None and est.fit is not None
+    base = replace(res.settings, time_offset=res.settings.time_offset, window=None)
+    pre = base.preprocess
+    other = 'world' if pre.wrench_frame == 'body' else 'body'
+    trials: list[tuple[str, PipelineSettings, NDArray | None]] = [(
+        f'with the wrench in {other} axes (--wrench-frame {other})',
+        replace(base, preprocess=replace(pre, wrench_frame=other),
+                estimator=replace(base.estimator, bias=other == 'body')),
+        None,
+    )]  # fmt: skip
+    if pre.wrench_frame == 'body':
+        trials += [(f"with the sensor's axes {name}", base, R) for name, R in _TURNS]
+    head = f'the fit is {est.fit.residual_ratio:.0f}x the noise'
+    for what, settings, R in trials:
+        try:
+            trial = _identify_pass(path, settings, pose_topic, res.wrench_topic, None, None, R)
+        except (RecordingError, bag.BagError, ValueError):
+            continue
+        f = trial.estimate.fit if trial.estimate is not None else None
+        if f is not None and f.ok:
+            est_fit = est.fit.with_warning(
+                'frame',
+                f'{head}; {what} it fits ({f.residual_ratio:.1f}x): the wrench is not in B '
+                "(check --wrench-frame, --body-frame and the sensor's mounting)",
+            )
+            res.estimate = replace(est, fit=est_fit)
+            return
 
 
 def _identify_pass(
@@ -232,7 +295,10 @@ def _identify_pass(
     wrench_topic: str | None,
     robot: RobotInput | None,
     progress: Callable[[int, int], None] | None,
+    turn: NDArray | None = None,
 ) -> Identification:
+    """One read of the bag; ``turn`` (3, 3): the wrench's axes turned by it first (a
+    diagnosis of the frame)."""
     if robot is not None:
         return _identify_robot(path, settings, robot, wrench_topic=wrench_topic,
                                progress=progress)  # fmt: skip
@@ -259,6 +325,8 @@ def _identify_pass(
                 warning = _frame_warning(p.frame_id, w.frame_id, settings.preprocess.wrench_frame)
                 if warning:
                     warnings.append(warning)
+            if turn is not None:
+                w = WrenchBatch(w.stamps, w.forces @ turn.T, w.torques @ turn.T)
             history += identifier.push(p, w)
             done += len(p) + len(w)
             if progress is not None:
@@ -285,7 +353,16 @@ def _identify_pass(
         wrench_frame_id=wrench_frame_id,
         salvaged=salvaged,
         estimator=identifier.estimator,
+        segments=_segments(identifier, final),
     )
+
+
+def _segments(identifier: Identifier, final: Estimate | None) -> list[Segment]:
+    """The closed segments and the last one (whose estimate is ``final``)."""
+    out = list(identifier.segments)
+    if final is not None and identifier.segment_start is not None:
+        out.append(Segment(identifier.segment_start, final.stamp, final))
+    return out
 
 
 def bag_sums(
@@ -612,6 +689,7 @@ def _identify_robot(
         source=info,
         wrench_frame_id=info.sensor_frame,
         estimator=identifier.estimator,
+        segments=_segments(identifier, final),
     )
 
 

@@ -51,6 +51,16 @@ from numpy.typing import NDArray
 from fayet_ros.estimator import Estimator, EstimatorSettings, PriorResult
 from fayet_ros.inertia import InertialParameters
 from fayet_ros.kinematics import Preprocessor, PreprocessSettings, Samples
+from fayet_ros.residuals import (
+    MAX_RUN,
+    Fit,
+    NoiseMeter,
+    ResidualMonitor,
+    Screened,
+    check_fit,
+    model_wrench,
+    predicted_noise,
+)
 from fayet_ros.solvers import CGResult, ConstrainedResult
 from fayet_ros.stages.fir import MAX_CUTOFF_RATIO
 from fayet_ros.uncertainty import Uncertainty
@@ -61,7 +71,9 @@ __all__ = [
     'WrenchBatch',
     'PipelineSettings',
     'Estimate',
+    'Segment',
     'WindowInfo',
+    'ON_CHANGE',
     'Identifier',
     'state_meta',
     'BIAS_MODES',
@@ -85,6 +97,12 @@ MIN_SAMPLES = 20
 # Live, a clock offset estimated above this [s] is put on the wrench stamps and the sums
 # restarted (the estimate is first-order in the offset: 1 ms costs about 0.005 % of the mass)
 LIVE_LAG = 1e-3
+# Without a window's solve (offline), the estimate the residuals are screened at is renewed
+# every this many seconds of data
+REFERENCE_PERIOD = 2.0
+#: ``on_change`` settings: start a new estimate at a payload change, only say it, or do not
+#: test for one
+ON_CHANGE = ('reset', 'warn', 'off')
 
 
 class SettingsError(ValueError):
@@ -142,6 +160,11 @@ class PipelineSettings:
     - ``auto_sign``: the wrench's sign is decided from the data (on top of
       ``preprocess.wrench_sign``): a negative least-squares mass is impossible, so a sensor
       that reports the reaction (the sign of most F/T sensors) is recognised and flipped
+    - ``screen``: samples whose residual at an estimate that fits is far above the noise
+      for a sustained time (a contact) are kept out of the sums (:mod:`fayet_ros.residuals`)
+    - ``on_change``: at a payload change (the residual jumps and a new body explains it),
+      ``reset`` closes the segment and starts a new estimate, ``warn`` says so and goes on,
+      ``off`` does not test for one
     """
 
     preprocess: PreprocessSettings = PreprocessSettings()
@@ -152,8 +175,14 @@ class PipelineSettings:
     state_period: float = 0.0
     auto_sign: bool = True
     time_offset: float = 0.0
+    screen: bool = True
+    on_change: str = 'reset'
 
     def __post_init__(self) -> None:
+        if self.on_change not in ON_CHANGE:
+            raise ValueError(
+                f"Expected on_change 'reset', 'warn' or 'off', got {self.on_change!r}."
+            )
         if self.window is not None and not (self.window > 0 and math.isfinite(self.window)):
             raise ValueError(f'Expected window > 0 s, got {self.window}.')
         if not (self.min_duration >= 0 and math.isfinite(self.min_duration)):
@@ -253,6 +282,7 @@ class Estimate:
     prior: PriorResult | None = None
     Z_data: NDArray[np.float64] | None = None
     data_only_uncertainty: Uncertainty | None = None
+    fit: Fit | None = None
 
     @property
     def H(self) -> NDArray[np.float64]:
@@ -265,12 +295,29 @@ class Estimate:
         return 0.5 * (Z + Z.T)
 
     @property
-    def withheld(self) -> tuple[str, ...]:
-        """Parts not identified (all of them without an uncertainty or a positive mass)."""
+    def identified(self) -> dict[str, bool]:
+        """Per part: the data determine it and the model fits (``fit.ok``)."""
         u = self.uncertainty
+        fits = self.fit is None or self.fit.ok
         if u is None or self.parameters is None:
-            return PARTS
-        return tuple(part for part in PARTS if not u.identified[part])
+            return dict.fromkeys(PARTS, False)
+        return {part: bool(u.identified[part]) and fits for part in PARTS}
+
+    @property
+    def withheld(self) -> tuple[str, ...]:
+        """Parts not identified (all of them without an uncertainty or a positive mass, or
+        when the model does not fit)."""
+        return tuple(part for part, known in self.identified.items() if not known)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """The estimate of one payload between two changes: ``start``, ``end`` [ns]: header
+    stamps of its first and last samples (a change's stamp ends one and starts the next)."""
+
+    start: int
+    end: int
+    estimate: Estimate
 
 
 @dataclass
@@ -349,6 +396,24 @@ class _Stream:
         self.reset_clock()
 
 
+def _cat_samples(a: Samples, b: Samples) -> Samples:
+    return Samples(
+        *(np.concatenate([getattr(a, k), getattr(b, k)]) for k in
+          ('Psi', 'Gamma', 'weights', 'stamps', 'dGamma'))
+    )  # fmt: skip
+
+
+def _slice(s: Samples, start: int, stop: int) -> Samples:
+    return Samples(
+        s.Psi[start:stop], s.Gamma[start:stop], s.weights[start:stop], s.stamps[start:stop],
+        s.dGamma[start:stop],
+    )  # fmt: skip
+
+
+# Filtered samples kept for explained() [s]: the node's window and the filter delay
+RECENT = 3.0
+
+
 def _as_arrays(batch: _Poses | _Wrenches | None, kind: str) -> tuple[NDArray, NDArray]:
     if batch is None:
         return np.zeros(0, np.int64), np.zeros((0, 7 if kind == 'pose' else 6))
@@ -409,6 +474,17 @@ class Identifier:
         self._invalidated: str | None = None
         self._offset_learned = False  # the clock offset put on the stamps (live)
         self._last_invalidation = ''
+        # the fit, contacts and payload changes (fayet_ros.residuals)
+        self.noise = NoiseMeter()
+        self.monitor = ResidualMonitor(detect_change=settings.on_change != 'off')
+        self._reference_ns: int | None = None  # stamp of the newest sample at the reference
+        self.segments: list[Segment] = []  # closed by payload changes
+        self.segment_start: int | None = None  # stamp of the current segment's first sample
+        self.changes: list[int] = []  # stamps [ns] of the payload changes found
+        self._recent: Samples | None = None  # the newest filtered samples (explained())
+        self.keep_recent = False  # set by an adapter that calls explained()
+        # the low-pass of the samples in the sums: taps and rate [Hz], once designed
+        self._filter: tuple[NDArray[np.float64], float] | None = None
         # the state file
         self.state_path = settings.state_file
         self.unsaved = 0.0  # s of data in the sums not saved yet
@@ -550,13 +626,17 @@ class Identifier:
         pose_stamps, pose_values = self._pose.take()
         wrench_stamps, wrench_values = self._wrench.take()
         self._check_rate(pose_stamps, wrench_stamps.size)
+        self.noise.add_poses(pose_stamps, pose_values)
+        self.noise.add_wrenches(wrench_stamps, wrench_values)
         pre = self.preprocessor
         pre.push_poses(pose_stamps, pose_values[:, :3], pose_values[:, 3:])
         pre.push_wrenches(wrench_stamps, wrench_values[:, :3], wrench_values[:, 3:])
         if pose_stamps.size or wrench_stamps.size:
             self._pushed = True
         samples = pre.finish() if flush else pre.step()
-        self._add(samples)
+        if pre.taps is not None and pre.rate:
+            self._filter = (pre.taps, pre.rate)
+        self._add(samples, flush=flush)
         self.windows += 1
         if flush:
             self.flushes += 1
@@ -603,20 +683,183 @@ class Identifier:
                 'use a lower cutoff (default 4 Hz)'
             )
 
-    def _add(self, samples: Samples) -> None:
-        sign = self._sign
-        Gamma, dGamma = (
-            (samples.Gamma, samples.dGamma)
-            if sign > 0
-            else (
-                -samples.Gamma,
-                -samples.dGamma,
+    def _add(self, samples: Samples, *, flush: bool = False) -> None:
+        """New samples, in the sign the sums are taken with, through the residual screening
+        (contacts, payload changes) into the sums."""
+        if self._sign < 0 and len(samples):
+            samples = replace(samples, Gamma=-samples.Gamma, dGamma=-samples.dGamma)
+        if len(samples) and self.segment_start is None:
+            self.segment_start = int(samples.stamps[0])
+        if len(samples) and self.keep_recent:
+            recent = samples if self._recent is None else _cat_samples(self._recent, samples)
+            keep = recent.stamps >= recent.stamps[-1] - int(RECENT * _NS)
+            self._recent = _slice(recent, int(np.argmax(keep)), len(recent))
+        if not self.settings.screen:
+            self._commit(samples)
+            return
+        period = int(REFERENCE_PERIOD * _NS)
+        start = 0
+        n = len(samples)
+        while start < n:
+            # without windows, the reference is renewed every REFERENCE_PERIOD of data
+            stop = n
+            if self.settings.window is None and self._reference_ns is not None:
+                due = self._reference_ns + period
+                stop = max(int(np.searchsorted(samples.stamps, due, 'left')), start + 1)
+            piece = samples if (start, stop) == (0, n) else _slice(samples, start, stop)
+            self._screened(self.monitor.screen(piece))
+            start = stop
+            if self.settings.window is None and self._due_reference():
+                self._refresh_reference()
+        if flush:
+            self.count_rejected('contact', self.monitor.end_run())
+            self._commit(self.monitor.release())
+
+    def _due_reference(self) -> bool:
+        if self._sample_ns is None:
+            return False
+        if self._reference_ns is None:
+            sums = self.estimator.sums
+            return sums.count >= MIN_SAMPLES and sums.duration >= max(
+                self.settings.min_duration, REFERENCE_PERIOD
             )
+        return self._sample_ns - self._reference_ns >= REFERENCE_PERIOD * _NS
+
+    def _refresh_reference(self) -> None:
+        """A solve (warm) for the estimate the residuals are screened at (offline)."""
+        est = self.estimator
+        est.solve()
+        self._reference_ns = self._sample_ns
+        u = est.uncertainty()
+        fit = self._fit()
+        self._set_reference(fit, u is not None and bool(u.identified['mass']))
+
+    def _set_reference(self, fit: Fit | None, identified: bool) -> None:
+        est = self.estimator
+        ok = fit is not None and fit.ok and identified and est.Z is not None
+        self.monitor.set_reference(est.Z if ok else None, est.lag, fit.noise if ok else None)
+        if self._filter is not None:
+            taps, rate = self._filter
+            self.monitor.span = (taps.size + 2 * self.settings.preprocess.stencil + 3) / rate
+
+    def _fit(self) -> Fit | None:
+        est = self.estimator
+        if est.Z is None:
+            return None
+        pre = self.settings.preprocess
+        noise = predicted_noise(
+            self.noise.levels,
+            None if self._filter is None else self._filter[0],
+            pre.stencil,
+            est.parameters,
+            float(np.linalg.norm(pre.gravity)),
         )
-        self.estimator.update(samples.Psi, Gamma, samples.weights, dGamma)
-        if len(samples):
-            self._sample_ns = int(samples.stamps[-1])
-            self.unsaved += float(samples.weights.sum())
+        fit = check_fit(
+            est,
+            noise,
+            gravity=pre.gravity,
+            cutoff=pre.cutoff,
+            auto_sign=self.settings.auto_sign,
+            wrench_sign=pre.wrench_sign,
+        )
+        if not fit.ok and self.changes and self.settings.on_change == 'warn':
+            at = ', '.join(f'{t * 1e-9:.2f}' for t in self.changes)
+            fit = fit.with_warning(
+                'change',
+                f'the payload changed at {at} s (header stamps): the estimate mixes two '
+                'bodies; identify them apart (--segments / on_change: reset)',
+            )
+        contacts = self.rejected.get('contact', 0)
+        if not fit.ok and contacts:
+            fit = fit.with_warning(
+                'contact', f'{contacts} samples were screened out as contacts'
+            )
+        return fit
+
+    def _screened(self, out: Screened) -> None:
+        self._commit(out.accept)
+        self.count_rejected('contact', out.contact)
+        self.count_rejected('payload_change_transition', out.transition)
+        if out.gave_up:
+            self._retired_events['screening_stopped'] += 1
+            self._log(
+                'warning',
+                f'the residual stayed above the noise for more than {MAX_RUN:g} s and no '
+                'body explains it: contact screening stops until the estimate fits again',
+            )
+        if out.change is None:
+            return
+        stamp = out.change
+        self.changes.append(stamp)
+        self._retired_events['payload_change'] += 1
+        if self.settings.on_change == 'warn':
+            self._log('warning', f'the payload changed at {stamp * 1e-9:.3f} s (header stamp)')
+            if out.after is not None:
+                self._commit(out.after)
+            return
+        # reset: the segment so far is closed with its own estimate, a new one starts
+        if self.estimator.sums.count >= MIN_SAMPLES:
+            closed = self._solve(cold=True)
+            self.segments.append(Segment(self.segment_start or stamp, stamp, closed))
+        self._log(
+            'info',
+            f'the payload changed at {stamp * 1e-9:.3f} s (header stamp): a new estimate '
+            'starts',
+        )
+        self.estimator.reset()
+        self.estimator.break_chain()
+        self.estimate = None
+        self._reference_ns = None
+        self.segment_start = stamp
+        self._forget_state()
+        self.invalidate(f'payload change at {stamp * 1e-9:.3f} s: a new estimate starts')
+        if out.after is not None:
+            self._commit(out.after)
+
+    def _commit(self, samples: Samples) -> None:
+        """Samples (already in the sums' sign) into the sums."""
+        if not len(samples):
+            return
+        self.estimator.update(samples.Psi, samples.Gamma, samples.weights, samples.dGamma)
+        self._sample_ns = int(samples.stamps[-1])
+        self.unsaved += float(samples.weights.sum())
+
+    def explained(self, stamps: NDArray[np.int64]) -> NDArray[np.float64] | None:
+        """The wrench (n, 6: force, torque) that the current estimate explains at wrench
+        ``stamps`` [ns], in the recorded stream's axes and sign with its bias (recorded -
+        explained = the external, contact wrench); rows not known yet are nan (the filtered
+        samples come a filter delay later). None without an estimate that fits, or with
+        world-frame wrenches."""
+        est, Z = self.estimate, self.estimator.Z
+        recent = self._recent
+        if (
+            est is None
+            or Z is None
+            or est.fit is None
+            or not est.fit.ok
+            or self.settings.preprocess.wrench_frame != 'body'
+            or recent is None
+            or len(recent) < 2
+        ):
+            return None
+        delay = 0
+        if self._filter is not None:
+            taps, rate = self._filter
+            delay = int(round((taps.size - 1) / 2 / rate * _NS))
+        offset = int(round(self.settings.time_offset * _NS))
+        # the filtered sample at stamp t is the signal at t - delay, on the pose clock
+        t = (recent.stamps - delay - offset).astype(np.float64)
+        K = 0.5 * (Z - Z.T)
+        w = model_wrench(recent.Psi, Z)  # torque, force
+        w[:, :3] += np.array([K[2, 1], K[0, 2], K[1, 0]])
+        w[:, 3:] += K[:3, 3]
+        q = stamps.astype(np.float64)
+        out = np.full((stamps.size, 6), np.nan)
+        inside = (q >= t[0]) & (q <= t[-1])
+        for i in range(6):
+            out[inside, i] = np.interp(q[inside], t, w[:, i])
+        sign = self.settings.preprocess.wrench_sign * self._sign
+        return sign * np.concatenate([out[:, 3:], out[:, :3]], axis=1)
 
     def _solve(self, *, cold: bool = False) -> Estimate:
         est = self.estimator
@@ -631,6 +874,8 @@ class Identifier:
         if self.settings.auto_sign and not self._sign_settled and result.H[3, 3] < 0:
             # a negative least-squares mass: the sensor reports the reaction (method.md §3.13)
             est.negate_wrench()
+            self.monitor.negate()
+            self._recent = None
             self._sign = -self._sign
             result = est.solve()
         u = est.uncertainty()
@@ -662,7 +907,11 @@ class Identifier:
             data_only_uncertainty=(
                 est.data_only_uncertainty() if est.prior_result is not None else None
             ),
+            fit=self._fit(),
         )
+        if self.settings.screen:
+            self._reference_ns = self._sample_ns
+            self._set_reference(self.estimate.fit, u is not None and bool(u.identified['mass']))
         return self.estimate
 
     def _learn_offset(self, estimate: Estimate) -> bool:

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from fayet_ros.inertia import InertialParameters, check_consistency
 from fayet_ros.pipeline import PARTS, Estimate, Identifier, PipelineSettings
 from fayet_ros.priors import Prior
+from fayet_ros.residuals import Fit
 from fayet_ros.uncertainty import Uncertainty
 
 if TYPE_CHECKING:  # the offline module reads bags (rosbags): not needed by the node
@@ -126,9 +127,47 @@ def estimate_json(est: Estimate | None) -> dict[str, Any]:
         out['excitation'] = {
             'condition': u.condition,
             'unexcited': list(u.unexcited),
-            'identified': {k: bool(v) for k, v in u.identified.items()},
+            'identified': est.identified,
             'blocks': u.blocks,
         }
+    out['fit'] = fit_json(est.fit)
+    return out
+
+
+def fit_json(fit: Fit | None) -> dict[str, Any] | None:
+    """JSON ``fit``: ok, residual_ratio, warnings; and the residual, the noise it is
+    compared with (force [N], torque [N m] RMS per axis), the poses' share of that noise and
+    the named causes."""
+    if fit is None:
+        return None
+    return {
+        'ok': bool(fit.ok),
+        'residual_ratio': float(fit.residual_ratio),
+        'warnings': list(fit.warnings),
+        'residual': {'force': fit.residual[0], 'torque': fit.residual[1]},
+        'noise': {'force': fit.noise[0], 'torque': fit.noise[1]},
+        'pose_noise_share': fit.pose_noise_share,
+        'causes': list(fit.causes),
+    }
+
+
+def segments_json(res: Identification) -> list[dict[str, Any]]:
+    """JSON ``segments`` (``--segments``): one object per payload between changes, start and
+    end in header-stamp seconds; the last is the top-level estimate."""
+    out = []
+    for seg in res.segments:
+        p = seg.estimate.parameters
+        out.append({
+            'start': seg.start * 1e-9,
+            'end': seg.end * 1e-9,
+            'mass': p.mass if p else None,
+            'com': _list(p.com) if p else None,
+            'inertia': _list(p.inertia) if p else None,
+            'pseudo_inertia': _list(seg.estimate.H),
+            'samples': seg.estimate.samples,
+            'identified': seg.estimate.identified,
+            'fit_ok': bool(seg.estimate.fit.ok) if seg.estimate.fit else None,
+        })  # fmt: skip
     return out
 
 
@@ -264,6 +303,8 @@ def identification_json(res: Identification) -> dict[str, Any]:
         out['pose_source'] = pose_source_json(res)
     if res.salvaged is not None:
         out['salvaged'] = dataclasses.asdict(res.salvaged)
+    if res.settings.on_change == 'reset':
+        out['segments'] = segments_json(res)
     if res.truth is not None:
         t = res.truth
         out['truth'] = {'mass': t.mass, 'com': _list(t.com), 'inertia': _list(t.inertia)}
@@ -359,7 +400,7 @@ def identification_table(res: Identification) -> str:
     if u is not None:
         lines.append(
             'identified    '
-            + ', '.join(f'{k} {"yes" if v else "NO"}' for k, v in u.identified.items())
+            + ', '.join(f'{k} {"yes" if v else "NO"}' for k, v in est.identified.items())
             + f' (condition {u.condition:.3g})'
         )
         lines.extend(f'not excited   {text}' for text in u.unexcited)
@@ -369,6 +410,21 @@ def identification_table(res: Identification) -> str:
         + (', decided from the data' if res.settings.auto_sign else '')
         + ')'
     )
+    if est.fit is not None:
+        f = est.fit
+        lines.append(
+            f'fit           {"yes" if f.ok else "NO"}: residual {f.residual_ratio:.2f}x the noise '
+            f'(force {f.residual[0]:.3g} N vs {f.noise[0]:.3g} N, torque {f.residual[1]:.3g} vs '
+            f'{f.noise[1]:.3g} N m per axis)'
+        )
+        lines.extend(f'              {w}' for w in f.warnings)
+    if res.segments:
+        for seg in res.segments:
+            sp = seg.estimate.parameters
+            lines.append(
+                f'segment       {seg.start * 1e-9:.3f}-{seg.end * 1e-9:.3f} s: '
+                + (f'mass {sp.mass:.5f} kg, com {_fmt_vec(sp.com, 1e3, 3)} mm' if sp else 'none')
+            )
     if est.time_offset is not None:
         how = 'estimated' if res.settings.estimator.lag else 'given'
         lines.append(

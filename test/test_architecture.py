@@ -18,7 +18,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / 'fayet_ros'
 # fleet taking fayet_identify's pipeline options from the cli)
 LAYERS = {
     'core': ['layout', 'inertia', 'fayet', 'rotations', 'sums', 'priors', 'solvers',
-             'uncertainty', 'estimator', 'stages', 'kinematics', 'cdr', 'simulate',
+             'uncertainty', 'estimator', 'residuals', 'stages', 'kinematics', 'cdr', 'simulate',
              'transforms', 'robot', 'tf', 'simulate_arm'],
     'pipeline': ['pipeline'],
     'io': ['damage', 'bag_fast', 'salvage', 'bag_source', 'bag', 'bag_robot', 'urdf',

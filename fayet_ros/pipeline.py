@@ -58,8 +58,8 @@ from fayet_ros.residuals import (
     ResidualMonitor,
     Screened,
     check_fit,
-    model_wrench,
     predicted_noise,
+    sample_residuals,
 )
 from fayet_ros.solvers import CGResult, ConstrainedResult
 from fayet_ros.stages.fir import MAX_CUTOFF_RATIO
@@ -481,8 +481,8 @@ class Identifier:
         self.segments: list[Segment] = []  # closed by payload changes
         self.segment_start: int | None = None  # stamp of the current segment's first sample
         self.changes: list[int] = []  # stamps [ns] of the payload changes found
-        self._recent: Samples | None = None  # the newest filtered samples (explained())
-        self.keep_recent = False  # set by an adapter that calls explained()
+        self._recent: Samples | None = None  # the newest filtered samples (contact_wrench)
+        self.keep_recent = False  # set by an adapter that calls contact_wrench()
         # the low-pass of the samples in the sums: taps and rate [Hz], once designed
         self._filter: tuple[NDArray[np.float64], float] | None = None
         # the state file
@@ -706,6 +706,11 @@ class Identifier:
             if self.settings.window is None and self._reference_ns is not None:
                 due = self._reference_ns + period
                 stop = max(int(np.searchsorted(samples.stamps, due, 'left')), start + 1)
+            elif self.settings.window is None:
+                # the first reference: once REFERENCE_PERIOD s of data are in
+                need = REFERENCE_PERIOD - self.estimator.sums.duration
+                cum = np.cumsum(samples.weights[start:])
+                stop = min(start + int(np.searchsorted(cum, need, 'left')) + 1, n)
             piece = samples if (start, stop) == (0, n) else _slice(samples, start, stop)
             self._screened(self.monitor.screen(piece))
             start = stop
@@ -730,9 +735,15 @@ class Identifier:
         est = self.estimator
         est.solve()
         self._reference_ns = self._sample_ns
-        u = est.uncertainty()
-        fit = self._fit()
-        self._set_reference(fit, u is not None and bool(u.identified['mass']))
+        self._set_reference(self._fit(), self._trusted(est.uncertainty()))
+
+    def _trusted(self, u: Uncertainty | None) -> bool:
+        """Whether the estimate may screen the samples that follow (with a fit that holds):
+        its mass identified, or before the uncertainty has its blocks, REFERENCE_PERIOD s of
+        data in the sums."""
+        if u is not None and u.known:
+            return bool(u.identified['mass'])
+        return self.estimator.sums.duration >= REFERENCE_PERIOD
 
     def _set_reference(self, fit: Fit | None, identified: bool) -> None:
         est = self.estimator
@@ -771,9 +782,7 @@ class Identifier:
             )
         contacts = self.rejected.get('contact', 0)
         if not fit.ok and contacts:
-            fit = fit.with_warning(
-                'contact', f'{contacts} samples were screened out as contacts'
-            )
+            fit = fit.with_warning('contact', f'{contacts} samples were screened out as contacts')
         return fit
 
     def _screened(self, out: Screened) -> None:
@@ -803,11 +812,11 @@ class Identifier:
             self.segments.append(Segment(self.segment_start or stamp, stamp, closed))
         self._log(
             'info',
-            f'the payload changed at {stamp * 1e-9:.3f} s (header stamp): a new estimate '
-            'starts',
+            f'the payload changed at {stamp * 1e-9:.3f} s (header stamp): a new estimate starts',
         )
         self.estimator.reset()
         self.estimator.break_chain()
+        self.monitor.set_reference(None, 0.0, None)  # the closing solve set the old body
         self.estimate = None
         self._reference_ns = None
         self.segment_start = stamp
@@ -824,12 +833,13 @@ class Identifier:
         self._sample_ns = int(samples.stamps[-1])
         self.unsaved += float(samples.weights.sum())
 
-    def explained(self, stamps: NDArray[np.int64]) -> NDArray[np.float64] | None:
-        """The wrench (n, 6: force, torque) that the current estimate explains at wrench
-        ``stamps`` [ns], in the recorded stream's axes and sign with its bias (recorded -
-        explained = the external, contact wrench); rows not known yet are nan (the filtered
-        samples come a filter delay later). None without an estimate that fits, or with
-        world-frame wrenches."""
+    def contact_wrench(self, stamps: NDArray[np.int64]) -> NDArray[np.float64] | None:
+        """The external (contact) wrench (n, 6: force, torque) at wrench ``stamps`` [ns], in
+        the recorded stream's axes and sign: the low-passed recorded wrench minus the bias
+        and what the current estimate explains (docs/method.md §3.16). The filtered samples
+        describe the signal a filter delay before their stamps, so rows within that delay of
+        the newest sample are nan (not known yet). None without an estimate that fits, or
+        with world-frame wrenches."""
         est, Z = self.estimate, self.estimator.Z
         recent = self._recent
         if (
@@ -849,17 +859,15 @@ class Identifier:
         offset = int(round(self.settings.time_offset * _NS))
         # the filtered sample at stamp t is the signal at t - delay, on the pose clock
         t = (recent.stamps - delay - offset).astype(np.float64)
-        K = 0.5 * (Z - Z.T)
-        w = model_wrench(recent.Psi, Z)  # torque, force
-        w[:, :3] += np.array([K[2, 1], K[0, 2], K[1, 0]])
-        w[:, 3:] += K[:3, 3]
+        M, F = sample_residuals(recent.Psi, recent.Gamma, Z, recent.dGamma, self.estimator.lag)
+        w = np.concatenate([F, M], axis=1)
         q = stamps.astype(np.float64)
         out = np.full((stamps.size, 6), np.nan)
         inside = (q >= t[0]) & (q <= t[-1])
         for i in range(6):
             out[inside, i] = np.interp(q[inside], t, w[:, i])
-        sign = self.settings.preprocess.wrench_sign * self._sign
-        return sign * np.concatenate([out[:, 3:], out[:, :3]], axis=1)
+        # residual = model - measured: the contact is its opposite, in the recorded sign
+        return -self._sign * self.settings.preprocess.wrench_sign * out
 
     def _solve(self, *, cold: bool = False) -> Estimate:
         est = self.estimator
@@ -911,7 +919,7 @@ class Identifier:
         )
         if self.settings.screen:
             self._reference_ns = self._sample_ns
-            self._set_reference(self.estimate.fit, u is not None and bool(u.identified['mass']))
+            self._set_reference(self.estimate.fit, self._trusted(u))
         return self.estimate
 
     def _learn_offset(self, estimate: Estimate) -> bool:

@@ -653,4 +653,3 @@ class ResidualMonitor:
             return None
         r = _ratio(sums, sums.J_parts(Z), ref.sigma)
         return Z if r < FIT_RATIO else None
-

@@ -1,0 +1,144 @@
+"""Contacts, payload changes and the compensated wrench (fayet_ros.residuals through the
+pipeline), against the injected truth of the simulator."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+import json
+
+import numpy as np
+import pytest
+from support import GRAVITY, NOISY, errors, payload_recording, run_cli
+
+from fayet_ros import simulate
+from fayet_ros.offline import OFFLINE, identify_bag, write_recording
+from fayet_ros.pipeline import Identifier, PipelineSettings, PoseBatch, WrenchBatch
+from fayet_ros.residuals import NoiseMeter
+
+NS = 1_000_000_000
+
+
+def _bag(tmp_path, rec, name='bag'):
+    path = str(tmp_path / name)
+    write_recording(rec, path)
+    return path
+
+
+def test_the_noise_meter_reads_the_noise_of_a_moving_body():
+    rec = payload_recording(seed=4, duration=10.0, noise=NOISY)
+    meter = NoiseMeter()
+    meter.add_poses(rec.pose_stamps, np.concatenate([rec.positions, rec.quaternions], 1))
+    meter.add_wrenches(rec.wrench_stamps, np.concatenate([rec.forces, rec.torques], 1))
+    lv = meter.levels
+    np.testing.assert_allclose(
+        [lv.position, lv.orientation, lv.force, lv.torque],
+        [NOISY.position, NOISY.orientation, NOISY.force, NOISY.torque],
+        rtol=0.05,
+    )
+    assert abs(lv.pose_rate - 200) < 1e-6 and abs(lv.wrench_rate - 1000) < 1e-6
+
+
+@pytest.fixture(scope='module')
+def pushed():
+    rec = payload_recording(seed=21, duration=30.0, noise=NOISY)
+    contacts = simulate.pushes(30.0, np.random.default_rng(3))
+    return rec, contacts, simulate.with_contacts(rec, contacts)
+
+
+def test_three_pushes_are_screened_out(tmp_path, pushed):
+    rec, contacts, with_pushes = pushed
+    path = _bag(tmp_path, with_pushes)
+    res = identify_bag(path, OFFLINE)
+    e = errors(res.parameters, rec.truth)
+    assert e['mass'] <= 1e-3 and e['com'] <= 5e-4 and e['inertia'] <= 1e-2, e
+    assert res.estimate.fit.ok
+    # each push (1.5 s at 200 Hz) and the filter's span around it
+    n = res.rejected.get('contact', 0)
+    assert 3 * 1.5 * 200 <= n <= 3 * 3.0 * 200, res.rejected
+    # without the screening the pushes are in the sums: the fit says so
+    unscreened = identify_bag(path, replace(OFFLINE, screen=False))
+    assert not unscreened.estimate.fit.ok
+    assert 'contact' not in unscreened.rejected
+
+
+def _switched(seed=5, duration=60.0, at=30.0):
+    second = simulate.payload_body_plus()
+    rec = simulate.payload_experiment(
+        duration=duration, gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(seed),
+        switch=(at, second),
+    )  # fmt: skip
+    return rec, second
+
+
+def test_a_payload_change_splits_the_segments(tmp_path):
+    rec, second = _switched()
+    path = _bag(tmp_path, rec)
+    out = run_cli('fayet_identify', path, '--json', '--segments')
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    segments = res['segments']
+    assert len(segments) == 2, segments
+    t0 = rec.pose_stamps[0] / NS
+    found = segments[0]['end'] - t0
+    assert 30.0 <= found <= 31.0, found  # found within 1 s of the change
+    assert segments[1]['start'] == segments[0]['end']
+    from fayet_ros.inertia import InertialParameters
+
+    for seg, truth in zip(segments, (rec.truth, second), strict=True):
+        p = InertialParameters(seg['mass'], np.array(seg['com']), np.array(seg['inertia']))
+        e = errors(p, truth)
+        assert e['mass'] <= 5e-3 and e['com'] <= 2e-3 and e['inertia'] <= 5e-2, e
+    assert res['mass'] == segments[-1]['mass']  # the top level is the last segment
+    assert res['events']['payload_change'] == 1
+    # without --segments the change is said, and the mixture does not fit
+    out = run_cli('fayet_identify', path, '--json')
+    res = json.loads(out.stdout)
+    assert 'segments' not in res
+    assert not res['fit']['ok'] and 'change' in res['fit']['causes']
+    assert 'the payload changed at' in out.stderr
+
+
+@pytest.mark.slow
+def test_no_change_and_no_contact_in_ten_minutes(tmp_path):
+    rec = payload_recording(seed=31, duration=600.0, noise=NOISY)
+    res = identify_bag(_bag(tmp_path, rec), replace(OFFLINE, on_change='reset'))
+    assert 'payload_change' not in res.events and 'contact' not in res.rejected
+    assert len(res.segments) == 1 and res.estimate.fit.ok
+
+
+def test_the_contact_wrench_is_the_injected_one(pushed):
+    rec, contacts, with_pushes = pushed
+    ident = Identifier(PipelineSettings(window=1.0))
+    ident.keep_recent = True
+    t0 = with_pushes.wrench_stamps[0]
+    step = NS // 10
+    pose_at, wrench_at = 0, 0
+    got, want = [], []
+    queue = np.zeros(0, np.int64)
+    for end in range(int(with_pushes.pose_stamps[0]) + step, int(rec.pose_stamps[-1]), step):
+        p1 = int(np.searchsorted(with_pushes.pose_stamps, end))
+        w1 = int(np.searchsorted(with_pushes.wrench_stamps, end))
+        ident.push(
+            PoseBatch(with_pushes.pose_stamps[pose_at:p1], with_pushes.positions[pose_at:p1],
+                      with_pushes.quaternions[pose_at:p1]),
+            WrenchBatch(with_pushes.wrench_stamps[wrench_at:w1], with_pushes.forces[wrench_at:w1],
+                        with_pushes.torques[wrench_at:w1]),
+        )  # fmt: skip
+        queue = np.concatenate([queue, np.arange(wrench_at, w1)])
+        pose_at, wrench_at = p1, w1
+        contact = ident.contact_wrench(with_pushes.wrench_stamps[queue])
+        if contact is None:
+            continue
+        ready = np.all(np.isfinite(contact), axis=1)
+        idx = queue[ready]
+        got.append(contact[ready])
+        t = (with_pushes.wrench_stamps[idx] - t0) / NS
+        F, M = simulate.contact_wrench_at(contacts, t)
+        want.append(np.concatenate([F, M], 1))
+        # the rows not ready yet wait; the first ones were before any estimate
+        queue = queue[~ready]
+    err = np.concatenate(got) - np.concatenate(want)
+    assert len(err) > 20 * 1000  # most of the 30 s
+    rms_force = np.sqrt(np.mean(err[:, :3] ** 2))
+    rms_torque = np.sqrt(np.mean(err[:, 3:] ** 2))
+    assert rms_force <= 2 * NOISY.force and rms_torque <= 2 * NOISY.torque, (rms_force, rms_torque)

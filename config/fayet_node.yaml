@@ -19,6 +19,11 @@
     # ms put on the stamps (the sums start again). A change restarts the sums. ['auto' or
     # seconds]
     time_offset: 'auto'
+    # At a payload change (a grasp, a release, a tool change: the residual jumps and a new rigid
+    # body explains it): 'reset' starts a new estimate (m = 0 on inertia until it is
+    # identified), 'warn' logs it and goes on, 'off' does not test for one. ['reset', 'warn' or
+    # 'off']
+    on_change: 'reset'
     # Gravitational acceleration in the world frame [m/s^2]. A change restarts the sums. [3
     # finite numbers]
     gravity: [0.0, 0.0, -9.81]

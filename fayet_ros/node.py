@@ -91,6 +91,15 @@ _NS = 1_000_000_000
 _COALESCE = 0.01  # s to let input queue up after a wake-up, before taking it
 _DIAGNOSTICS_PERIOD = 1.0  # s of wall time between diagnostics when no window completes
 _IDLE_TICK = 0.1  # s of wall time between idle checks
+_CONTACT_WAIT = 5_000_000_000  # ns a wrench stamp waits for its contact wrench, at most
+_CONTACT_BURST = 50  # contact wrenches published per callback at least
+
+
+def _recent_stamps(stamps: np.ndarray) -> np.ndarray:
+    """The stamps within _CONTACT_WAIT of the newest (older ones will never be reached)."""
+    return stamps[stamps >= stamps.max() - _CONTACT_WAIT] if stamps.size else stamps
+
+
 _LEVELS = {
     'OK': DiagnosticStatus.OK,
     'WARN': DiagnosticStatus.WARN,
@@ -331,6 +340,14 @@ class FayetNode(Node):
         self._inertia_pub = self.create_publisher(InertiaStamped, 'inertia', latched)
         self._matrix_pub = self.create_publisher(Float64MultiArray, '~/pseudo_inertia', latched)
         self._bias_pub = self.create_publisher(WrenchStamped, '~/bias', latched)
+        # the recorded wrench minus the bias and what the payload explains, one per input
+        # wrench (computed only while someone subscribes)
+        # (a window's worth comes ready at once; it goes out a few times the input rate,
+        # spread over the next callbacks: a burst of thousands overruns DDS's queues)
+        self._contact_pub = self.create_publisher(WrenchStamped, '~/contact_wrench', 1000)
+        self._contact_queue = np.zeros(0, np.int64)  # wrench stamps waiting for it [ns]
+        self.contacts_published = 0
+        self._contact_out = np.zeros((0, 7))  # ready to publish: stamp, force, torque
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/save', self._on_save)
@@ -466,6 +483,7 @@ class FayetNode(Node):
         for estimate in estimates:
             self._publish(estimate)
         self._withdraw()
+        self._publish_contact(ws)
         if self.identifier.windows != windows:
             self._publish_diagnostics()
 
@@ -509,6 +527,39 @@ class FayetNode(Node):
         msg.header.frame_id = self.body_frame
         self._inertia_pub.publish(msg)  # every field 0: m = 0 means "no estimate"
         self.get_logger().info(f'estimate withdrawn ({reason}): m = 0 published on inertia')
+
+    def _publish_contact(self, stamps: np.ndarray) -> None:
+        """``~/contact_wrench`` for the wrench stamps known so far, once the filtered samples
+        reach them (a filter delay later); only while subscribed."""
+        subscribed = self._contact_pub.get_subscription_count() > 0
+        self.identifier.keep_recent = subscribed
+        if not subscribed:
+            self._contact_queue = self._contact_queue[:0]
+            return
+        queue = np.concatenate([self._contact_queue, stamps])
+        contact = self.identifier.contact_wrench(queue)
+        if contact is None:  # no estimate that fits: nothing to take out
+            self._contact_queue = _recent_stamps(queue)
+            return
+        ready = np.all(np.isfinite(contact), axis=1)
+        force, torque = contact[ready, :3], contact[ready, 3:]
+        moved = self.robot.wrench if self.robot is not None else None
+        if moved is not None and len(force):
+            force, torque = moved.back(force, torque)  # in the sensor's own axes
+        self._contact_queue = _recent_stamps(queue[~ready])
+        out = np.concatenate([self._contact_out, np.column_stack([queue[ready], force, torque])])
+        n = max(_CONTACT_BURST, 4 * len(stamps))
+        now, self._contact_out = out[:n], out[n:]
+        frame = self._wrench_frame or self.body_frame
+        for row in now.tolist():
+            msg = WrenchStamped()
+            msg.header.stamp = _time_msg(int(row[0]))
+            msg.header.frame_id = frame
+            w = msg.wrench
+            w.force.x, w.force.y, w.force.z = row[1:4]
+            w.torque.x, w.torque.y, w.torque.z = row[4:7]
+            self._contact_pub.publish(msg)
+        self.contacts_published += len(now)
 
     def _publish(self, estimate: Estimate) -> None:
         params = estimate.parameters

@@ -122,6 +122,15 @@ PARAMETERS: dict[str, tuple[Any, Param]] = {
             constraints="'auto' or seconds",
         ),
     ),
+    'on_change': (
+        'reset',
+        Param(
+            'At a payload change (a grasp, a release, a tool change: the residual jumps and a '
+            "new rigid body explains it): 'reset' starts a new estimate (m = 0 on inertia until "
+            "it is identified), 'warn' logs it and goes on, 'off' does not test for one.",
+            constraints="'reset', 'warn' or 'off'",
+        ),
+    ),
     'gravity': (
         list(_CORE.gravity),
         Param(
@@ -397,6 +406,7 @@ def settings_from(values: dict[str, Any]) -> tuple[PipelineSettings, NodeSetting
         state_file=str(values['state_file']),
         state_period=_number(values, 'state_period'),
         auto_sign=auto_sign,
+        on_change=str(values['on_change']),
     )
     node = NodeSettings(
         body_frame=str(values['body_frame']),

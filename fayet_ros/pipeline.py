@@ -973,6 +973,7 @@ class Identifier:
         if settings.state_file != self.settings.state_file:
             raise ValueError('Expected the same state_file: it cannot change while running.')
         self.settings = settings
+        self.monitor.detect_change = settings.on_change != 'off'
         if restart:
             self._new_stream()
             self.estimator = Estimator(settings.estimator)

@@ -40,7 +40,9 @@ __all__ = [
 ]
 
 # Repairs of the input listed in the node's diagnostics even when 0
-KNOWN_EVENTS = ('time_jump_back', 'pose_interpolated', 'pose_quaternion_normalised')
+KNOWN_EVENTS = (
+    'time_jump_back', 'pose_interpolated', 'pose_quaternion_normalised', 'payload_change',
+)  # fmt: skip
 
 
 # ---------------------------------------------------------------------- conversions
@@ -712,8 +714,21 @@ def node_status(
                 ('unexcited directions', '; '.join(u.unexcited) or 'none'),
                 ('uncertainty blocks', str(u.blocks)),
             ]
-            values += [(f'identified: {p}', str(bool(u.identified[p]))) for p in PARTS]
-        if withheld:
+            values += [(f'identified: {p}', str(bool(est.identified[p]))) for p in PARTS]
+        if est.fit is not None:
+            f = est.fit
+            values += [
+                ('fit', 'ok' if f.ok else 'FAILS'),
+                ('fit residual ratio', f'{f.residual_ratio:.3g}'),
+                ('fit warnings', ' | '.join(f.warnings) or 'none'),
+            ]
+            if not f.ok:
+                problems.append(
+                    f'the model does not fit ({f.residual_ratio:.0f}x the noise'
+                    + (f': {", ".join(f.causes)}' if f.causes else '')
+                    + '): inertia withheld'
+                )
+        if withheld and (est.fit is None or est.fit.ok):
             layout = ident.estimator.layout
             problems.append(not_identified(est, settings.estimator.block, layout.min_blocks))
         if not consistency.consistent:

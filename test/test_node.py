@@ -1034,3 +1034,54 @@ def test_static_poses_identify_mass_com_and_offset_and_withhold_the_inertia(
     harness.spin_until(lambda: bool(bias), 2.0, 'the offset on ~/bias')
     f = bias[-1].wrench.force
     np.testing.assert_allclose([f.x, f.y, f.z], BIAS.bias_force, rtol=0, atol=0.05)
+
+
+def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
+    """+0.5 kg grasped at 20 s of 40: m = 0 on the latched inertia at the change, the new
+    payload meets the live bar within 10 s of data after it; ~/contact_wrench is published
+    per input wrench while someone subscribes, near the sensor's noise without a contact."""
+    from fayet_ros import simulate
+    from fayet_ros.offline import write_recording
+
+    second = simulate.payload_body_plus()
+    rec = simulate.payload_experiment(
+        duration=40.0, gravity=[0.0, 0.0, -9.81], noise=simulate.NOISY,
+        rng=np.random.default_rng(8), switch=(20.0, second),
+    )  # fmt: skip
+    write_recording(rec, str(tmp_path / 'switch'))
+    bag = load_bag(tmp_path / 'switch')
+    h = Harness(flush_after=0.3)
+    try:
+        contacts: list[WrenchStamped] = []
+        h.client.create_subscription(
+            WrenchStamped, 'fayet_node/contact_wrench', contacts.append, 1000
+        )
+        h.spin_until(
+            lambda: h.node._contact_pub.get_subscription_count() >= 1, 5.0, 'contact subscriber'
+        )
+        h.feed(bag, stop=19.5)
+        before = [m for m in h.estimates if m.inertia.m > 0]
+        assert before, 'no estimate of the first payload'
+        assert_meets_bar(parameters_of(before[-1]), rec.truth, 'first payload')
+        # one per input wrench once the estimate fits (the first seconds have none)
+        assert h.node.contacts_published > 15 * 1000, h.node.contacts_published
+        h.spin_until(lambda: len(contacts) >= 50, 2.0, 'contact wrenches on the topic')
+        force = np.array([[c.wrench.force.x, c.wrench.force.y, c.wrench.force.z]
+                          for c in contacts])  # fmt: skip
+            [[c.wrench.force.x, c.wrench.force.y, c.wrench.force.z] for c in contacts]
+        )
+        assert np.sqrt(np.mean(force**2)) < 2 * simulate.NOISY.force
+        assert contacts[-1].header.frame_id == 'body'
+        n = len(h.estimates)
+        h.feed(bag, start=19.5, stop=30.0)
+        after = h.estimates[n:]
+        zero = [i for i, m in enumerate(after) if m.inertia.m == 0.0]
+        assert zero, 'the old payload was not withdrawn at the change'
+        new = [m for m in after[zero[0] :] if m.inertia.m > 0]
+        assert new, 'no estimate of the new payload within 10 s of data'
+        assert_meets_bar(parameters_of(new[-1]), second, 'new payload')
+        values = status_values(h.diagnostics[-1])
+        assert values is not None and values['event: payload_change'] == '1'
+        assert values['fit'] == 'ok'
+    finally:
+        h.close()

@@ -1066,8 +1066,7 @@ def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
         # one per input wrench once the estimate fits (the first seconds have none)
         assert h.node.contacts_published > 15 * 1000, h.node.contacts_published
         h.spin_until(lambda: len(contacts) >= 50, 2.0, 'contact wrenches on the topic')
-        force = np.array([[c.wrench.force.x, c.wrench.force.y, c.wrench.force.z]
-                          for c in contacts])  # fmt: skip
+        force = np.array(
             [[c.wrench.force.x, c.wrench.force.y, c.wrench.force.z] for c in contacts]
         )
         assert np.sqrt(np.mean(force**2)) < 2 * simulate.NOISY.force

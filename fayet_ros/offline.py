@@ -325,9 +325,10 @@ def _identify_pass(
                 warning = _frame_warning(p.frame_id, w.frame_id, settings.preprocess.wrench_frame)
                 if warning:
                     warnings.append(warning)
+            wrench: bag.WrenchArrays | WrenchBatch = w
             if turn is not None:
-                w = WrenchBatch(w.stamps, w.forces @ turn.T, w.torques @ turn.T)
-            history += identifier.push(p, w)
+                wrench = WrenchBatch(w.stamps, w.forces @ turn.T, w.torques @ turn.T)
+            history += identifier.push(p, wrench)
             done += len(p) + len(w)
             if progress is not None:
                 progress(done, total)

@@ -748,7 +748,8 @@ class Identifier:
     def _set_reference(self, fit: Fit | None, identified: bool) -> None:
         est = self.estimator
         ok = fit is not None and fit.ok and identified and est.Z is not None
-        self.monitor.set_reference(est.Z if ok else None, est.lag, fit.noise if ok else None)
+        noise = fit.noise if ok and fit is not None else None
+        self.monitor.set_reference(est.Z if ok else None, est.lag, noise)
         if self._filter is not None:
             taps, rate = self._filter
             self.monitor.span = (taps.size + 2 * self.settings.preprocess.stencil + 3) / rate

@@ -182,7 +182,9 @@ class NoiseMeter:
             total, count = self._rate_steps[kind]
             return count / total if total > 0 else float('nan')
 
-        return NoiseLevels(*(float(v) for v in s), rate('pose'), rate('wrench'))
+        return NoiseLevels(
+            float(s[0]), float(s[1]), float(s[2]), float(s[3]), rate('pose'), rate('wrench')
+        )
 
 
 def kernels(

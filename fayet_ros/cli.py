@@ -428,6 +428,9 @@ def _formatted(res: Identification, fmt: str, args: argparse.Namespace) -> str:
         sensor_frame=res.wrench_frame_id or 'ft_sensor',
         world_frame=args.world_frame,
         gravity=res.settings.preprocess.gravity,
+        sensor_in_body=(
+            res.source.wrench_transform.X if res.source.wrench_transform is not None else None
+        ),
     )
 
 

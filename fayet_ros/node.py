@@ -691,6 +691,11 @@ class FayetNode(Node):
                     else 'world'
                 ),
                 gravity=settings.preprocess.gravity,
+                sensor_in_body=(
+                    self.robot.wrench.X
+                    if self.robot is not None and self.robot.wrench is not None
+                    else None
+                ),
             ),
             '.json': json.dumps(
                 {**report.estimate_json(estimate), 'settings': report.settings_json(settings)}

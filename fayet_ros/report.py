@@ -784,18 +784,29 @@ def urdf_link(p: InertialParameters, link_name: str = 'payload') -> str:
 
 
 def gravity_compensation_yaml(
-    est: Estimate, *, sensor_frame: str, world_frame: str, gravity: Sequence[float]
+    est: Estimate,
+    *,
+    sensor_frame: str,
+    world_frame: str,
+    gravity: Sequence[float],
+    sensor_in_body: NDArray | None = None,
 ) -> str:
     """The parameters of ros2_control's GravityCompensation filter (control_toolbox
     ``control_filters/GravityCompensationWrench``: ``tool.CoG`` in the sensor frame,
     ``tool.mass``, ``tool.gravity_field`` in the world frame), and the sensor's offset (not a
-    parameter of the filter: subtract it from the wrench first, or zero the sensor with it)."""
+    parameter of the filter: subtract it from the wrench first, or zero the sensor with it).
+    ``sensor_in_body``: the pose X_B_S (4, 4) of the sensor's frame in B when the wrench was
+    moved from S into B (the COM is then given in S, as the filter reads it)."""
     import yaml
 
     p = est.parameters
     if p is None:
         raise ValueError('no estimate with a positive mass to write')
     bias = est.bias if est.bias is not None else (np.zeros(3), np.zeros(3))
+    com = np.asarray(p.com)
+    if sensor_in_body is not None:  # c_S = R^T (c_B - p), X_B_S = [[R, p], [0, 1]]
+        X = np.asarray(sensor_in_body)
+        com = X[:3, :3].T @ (com - X[:3, 3])
     doc = {
         'gravity_compensation': {
             'type': 'control_filters/GravityCompensationWrench',
@@ -803,7 +814,7 @@ def gravity_compensation_yaml(
                 'world_frame': world_frame,
                 'sensor_frame': sensor_frame,
                 'tool': {
-                    'CoG': [float(x) for x in p.com],
+                    'CoG': [float(x) for x in com],
                     'mass': float(p.mass),
                     'gravity_field': [float(g) for g in gravity],
                 },

@@ -57,6 +57,7 @@ from fayet_ros.layout import INERTIAL, Layout
 from fayet_ros.solvers import direct_solve
 from fayet_ros.stages.derivatives import stencil_offsets, stencil_weights
 from fayet_ros.stages.records import Samples
+from fayet_ros.stages.stats import median
 from fayet_ros.sums import FayetSums
 
 __all__ = [
@@ -98,8 +99,8 @@ def _mad_sigma(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
     if x.shape[0] < 9:
         return np.zeros(x.shape[1]), 0
     d4 = x[:-4] - 4 * x[1:-3] + 6 * x[2:-2] - 4 * x[3:-1] + x[4:]
-    med = np.median(d4, axis=0)
-    return _MAD * np.median(np.abs(d4 - med), axis=0) / _D4_GAIN, d4.shape[0]
+    med = median(d4, axis=0)
+    return _MAD * median(np.abs(d4 - med), axis=0) / _D4_GAIN, d4.shape[0]
 
 
 @dataclass(frozen=True)
@@ -131,7 +132,7 @@ class NoiseMeter:
         steps = steps[steps > 0]
         if steps.size:
             acc = self._rate_steps[kind]
-            acc[0] += float(np.median(steps)) * steps.size * 1e-9
+            acc[0] += float(median(steps)) * steps.size * 1e-9
             acc[1] += int(steps.size)
 
     def add_poses(self, stamps: NDArray[np.int64], values: NDArray[np.float64]) -> None:

@@ -310,3 +310,23 @@ def test_the_bundled_arm_bag_meets_the_bars_from_its_20_s():
     e = errors(res.parameters, res.truth)
     assert e['mass'] <= BAR['mass'] and e['com'] <= BAR['com'], e
     assert e['inertia'] <= BAR['inertia'], e
+
+
+def test_the_gravity_compensation_cog_is_in_the_sensor_frame_whatever_the_body_frame():
+    # ros2_control's filter reads CoG in sensor_frame: the same point with B = the sensor's
+    # frame (default) and with B = tool0 (the COM moved back into the sensor's axes)
+    import yaml
+
+    base = ['fayet_identify', str(ARM_BAG), '--joint-states', '/joint_states', '--format']
+    cogs = []
+    for extra in ([], ['--body-frame', 'tool0']):
+        out = run_cli(*base, 'yaml', *extra)
+        assert out.returncode == 0, out.stderr
+        params = yaml.safe_load(out.stdout)['gravity_compensation']['params']
+        assert params['sensor_frame'] == 'ft_sensor'
+        cogs.append(params['tool']['CoG'])
+    np.testing.assert_allclose(cogs[0], cogs[1], atol=2e-5)
+    # and the URDF keeps B: tool0's origin is 38 mm from the sensor's along z here
+    urdf = run_cli(*base, 'json', '--body-frame', 'tool0')
+    com = json.loads(urdf.stdout)['com']
+    assert abs(com[2] - cogs[0][2]) > 0.02

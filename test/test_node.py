@@ -60,6 +60,7 @@ from fayet_ros.node import STATUS_NAME, FayetNode  # noqa: E402
 from fayet_ros.offline import identify_bag  # noqa: E402
 from fayet_ros.pipeline import state_meta  # noqa: E402
 from fayet_ros.report import parameters_of_inertia  # noqa: E402
+from fayet_ros.residuals import MARGIN  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -380,11 +381,12 @@ def test_one_estimate_per_window_of_data(replay: Replay, noisy: Recording) -> No
     # inertia: once mass, com and inertia are identified, which needs 12 blocks (1 s) of
     # data for an uncertainty, plus the latency, the filter's start and a window; then one
     # per window of data; the last one, at the flushed end of the stream, also has the data
-    # the latency held back (0.5 s)
+    # the latency held back (0.5 s) and the contact screening's delay line (MARGIN: the
+    # newest samples wait that long before they go into the sums)
     assert stamps[0] <= 12.0 + 0.5 + 1.0 + 1.0, f'first estimate only at t = {stamps[0]:.2f} s'
     assert np.all(gaps > 0), 'estimate stamps must increase'
     assert gaps[:-1].max() <= 1.0 + 1e-3, f'{gaps[:-1].max():.3f} s of data between estimates'
-    assert gaps[-1] <= 1.0 + 0.5 + 1e-3, f'{gaps[-1]:.3f} s of data before the flushed end'
+    assert gaps[-1] <= 1.0 + 0.5 + MARGIN + 1e-3, f'{gaps[-1]:.3f} s before the flushed end'
     per_second = stamps.size / (stamps[-1] - stamps[0])
     assert per_second >= 1.0, f'{per_second:.2f} estimates per second of data'
 

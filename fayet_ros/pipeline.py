@@ -756,8 +756,8 @@ class Identifier:
 
     def _fit(self) -> Fit | None:
         est = self.estimator
-        if est.Z is None:
-            return None
+        if est.Z is None or not self.noise.measured:
+            return None  # e.g. resumed from a state file: judged once new data come
         pre = self.settings.preprocess
         noise = predicted_noise(
             self.noise.levels,

@@ -176,6 +176,11 @@ class NoiseMeter:
             self._n[i] += n
 
     @property
+    def measured(self) -> bool:
+        """Whether both streams have given their noise (the fit can be judged)."""
+        return bool(np.all(self._n > 0))
+
+    @property
     def levels(self) -> NoiseLevels:
         s = np.sqrt(np.divide(self._var, self._n, out=np.zeros(4), where=self._n > 0))
 

@@ -79,9 +79,13 @@ def env() -> dict[str, str]:
     return e
 
 
-def run(bag_path: Path, *, rate: float, seconds: float, ns: str) -> dict[str, Any]:
-    """One playback into a fresh node; the figures of it."""
+def run(
+    bag_path: Path, *, rate: float, seconds: float, ns: str, contact: bool = False
+) -> dict[str, Any]:
+    """One playback into a fresh node; the figures of it. ``contact``: a subscriber of
+    ``~/contact_wrench`` too (the node computes it only while someone subscribes)."""
     from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
     import rclpy
     from rclpy.qos import QoSProfile
 
@@ -112,6 +116,12 @@ def run(bag_path: Path, *, rate: float, seconds: float, ns: str) -> dict[str, An
     sub = listener.create_subscription(
         DiagnosticArray, 'diagnostics', on_diagnostics, QoSProfile(depth=1000)
     )
+    contacts: list[int] = []
+    if contact:
+        listener.create_subscription(
+            WrenchStamped, f'{ns}/fayet_node/contact_wrench',
+            lambda m: contacts.append(1), QoSProfile(depth=1000),
+        )  # fmt: skip
     try:
         deadline = time.monotonic() + 20
         while sub.get_publisher_count() < 1 and time.monotonic() < deadline:
@@ -183,6 +193,8 @@ def run(bag_path: Path, *, rate: float, seconds: float, ns: str) -> dict[str, An
         'window': totals,
         'rss': {**rss_at, 'end': rss_end},
         'mass': last.get('mass (kg)', '?'),
+        'contact': contact,
+        'contacts': (len(contacts), int(last.get('contact wrenches published', 0))),
     }
 
 
@@ -197,9 +209,11 @@ def main() -> int:
             f'(written in {time.monotonic() - t0:.1f} s)',
             flush=True,
         )
-        for rate, seconds in ((1.0, 60.0), (5.0, 600.0)):
-            print(f'playing {seconds:g} s at {rate:g}x ...', flush=True)
-            runs.append(run(path, rate=rate, seconds=seconds, ns=f'/bench_{os.getpid()}_{rate:g}'))
+        for rate, seconds, contact in ((1.0, 60.0, False), (1.0, 60.0, True), (5.0, 600.0, False)):
+            what = ' with a ~/contact_wrench subscriber' if contact else ''
+            print(f'playing {seconds:g} s at {rate:g}x{what} ...', flush=True)
+            ns = f'/bench_{os.getpid()}_{rate:g}_{int(contact)}'
+            runs.append(run(path, rate=rate, seconds=seconds, ns=ns, contact=contact))
     print()
     print(
         f'{"playback":>14} | {"pose recv/sent":>15} | {"wrench recv/sent":>17} | '
@@ -223,6 +237,12 @@ def main() -> int:
             f'{r["seconds"]:g} s at {r["rate"]:g}x: {lost} messages lost, {r["rejected"]} '
             f'rejected, {r["windows"]} windows in {r["wall"]:.1f} s, final mass {r["mass"]} kg'
         )
+        if r['contact']:
+            got, published = r['contacts']
+            print(
+                f'  with the ~/contact_wrench subscriber: node CPU {r["cpu"]:.1f} %, '
+                f'{published} contact wrenches published, {got} received by the subscriber'
+            )
     big = runs[-1]['rss']
     if 60.0 in big:
         print(

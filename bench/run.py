@@ -88,6 +88,8 @@ def main() -> int:
             '(1.0 = independent of length)'
         )
 
+    print('\n# the compensated wrench and contact screening (bench/bench_contact.py)', flush=True)
+    subprocess.run([sys.executable, str(REPO / 'bench' / 'bench_contact.py')], check=False)
     print('\n# priors on light and multi-material tools (bench/bench_priors.py)', flush=True)
     subprocess.run([sys.executable, str(REPO / 'bench' / 'bench_priors.py')], check=False)
 

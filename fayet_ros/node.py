@@ -606,6 +606,7 @@ class FayetNode(Node):
             counts={
                 'published': self._published,
                 'matrices': self._matrices,
+                'contacts': self.contacts_published,
                 'pose': self._pose.received,
                 'wrench': self._wrench.received,
             },

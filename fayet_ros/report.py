@@ -626,6 +626,7 @@ def node_status(
         ('flushes', str(ident.flushes)),
         ('estimates published', str(counts['published'])),
         ('pseudo_inertia published', str(counts['matrices'])),
+        ('contact wrenches published', str(counts.get('contacts', 0))),
         ('new samples in window', str(w.new_samples)),
         ('pose messages received', str(counts['pose'])),
         ('wrench messages received', str(counts['wrench'])),

@@ -56,14 +56,17 @@ from fayet_ros.residuals import (
     Fit,
     NoiseMeter,
     ResidualMonitor,
+    ResidualNoise,
     Screened,
     check_fit,
+    least_squares,
     predicted_noise,
+    reference_fit,
     sample_residuals,
 )
 from fayet_ros.solvers import CGResult, ConstrainedResult
 from fayet_ros.stages.fir import MAX_CUTOFF_RATIO
-from fayet_ros.uncertainty import Uncertainty
+from fayet_ros.uncertainty import Uncertainty, uncertainty
 
 __all__ = [
     'PARTS',
@@ -396,6 +399,13 @@ class _Stream:
         self.reset_clock()
 
 
+def _cat_list(parts: list[Samples]) -> Samples:
+    return Samples(
+        *(np.concatenate([getattr(p, k) for p in parts]) for k in
+          ('Psi', 'Gamma', 'weights', 'stamps', 'dGamma'))
+    )  # fmt: skip
+
+
 def _cat_samples(a: Samples, b: Samples) -> Samples:
     return Samples(
         *(np.concatenate([getattr(a, k), getattr(b, k)]) for k in
@@ -483,6 +493,10 @@ class Identifier:
         self.changes: list[int] = []  # stamps [ns] of the payload changes found
         self._recent: Samples | None = None  # the newest filtered samples (contact_wrench)
         self.keep_recent = False  # set by an adapter that calls contact_wrench()
+        self._reference_Z: NDArray[np.float64] | None = None  # warm start of the reference
+        self._identified = False  # the reference identified in this segment (offline)
+        self._screened_ns: int | None = None  # stamp of the newest screened sample
+        self._accepted: list[Samples] = []  # screened, for the sums at the end of _add
         # the low-pass of the samples in the sums: taps and rate [Hz], once designed
         self._filter: tuple[NDArray[np.float64], float] | None = None
         # the state file
@@ -697,78 +711,103 @@ class Identifier:
         if not self.settings.screen:
             self._commit(samples)
             return
-        period = int(REFERENCE_PERIOD * _NS)
-        start = 0
-        n = len(samples)
+        start, n = 0, len(samples)
         while start < n:
-            # without windows, the reference is renewed every REFERENCE_PERIOD of data
+            # without windows, the reference is renewed every REFERENCE_PERIOD s of stamps
             stop = n
-            if self.settings.window is None and self._reference_ns is not None:
-                due = self._reference_ns + period
+            due = self._reference_due()
+            if due is not None:
                 stop = max(int(np.searchsorted(samples.stamps, due, 'left')), start + 1)
-            elif self.settings.window is None:
-                # the first reference: once REFERENCE_PERIOD s of data are in
-                need = REFERENCE_PERIOD - self.estimator.sums.duration
-                cum = np.cumsum(samples.weights[start:])
-                stop = min(start + int(np.searchsorted(cum, need, 'left')) + 1, n)
             piece = samples if (start, stop) == (0, n) else _slice(samples, start, stop)
             self._screened(self.monitor.screen(piece))
+            self._screened_ns = int(samples.stamps[stop - 1])
             start = stop
-            if self.settings.window is None and self._due_reference():
+            if due is not None and self._screened_ns >= due:
+                self._commit_accepted()
+                sign = self._sign
                 self._refresh_reference()
+                if self._sign != sign:  # flipped: the rest of the batch too
+                    samples = replace(samples, Gamma=-samples.Gamma, dGamma=-samples.dGamma)
         if flush:
             self.count_rejected('contact', self.monitor.end_run())
-            self._commit(self.monitor.release())
+            self._accepted.append(self.monitor.release())
+        self._commit_accepted()
 
-    def _due_reference(self) -> bool:
-        if self._sample_ns is None:
-            return False
-        if self._reference_ns is None:
-            sums = self.estimator.sums
-            return sums.count >= MIN_SAMPLES and sums.duration >= max(
-                self.settings.min_duration, REFERENCE_PERIOD
-            )
-        return self._sample_ns - self._reference_ns >= REFERENCE_PERIOD * _NS
+    def _reference_due(self) -> int | None:
+        """Offline: the stamp [ns] at which the screening's reference is renewed (every
+        REFERENCE_PERIOD s of screened stamps, from the segment's start); None with windows
+        (each window's solve renews it)."""
+        if self.settings.window is not None or self.segment_start is None:
+            return None
+        base = self._reference_ns if self._reference_ns is not None else self.segment_start
+        return base + int(REFERENCE_PERIOD * _NS)
 
     def _refresh_reference(self) -> None:
-        """A solve (warm) for the estimate the residuals are screened at (offline)."""
+        """Offline (no window's solve to take it from): the estimate the residuals are
+        screened at, the plain least squares of the data so far by the same CG (warm from the
+        last one; no force weighting, barrier or prior: a screen, not the estimate),
+        trusted when it fits and its mass, COM and inertia are identified."""
         est = self.estimator
-        est.solve()
-        self._reference_ns = self._sample_ns
-        self._set_reference(self._fit(), self._trusted(est.uncertainty()))
+        self._reference_ns = self._screened_ns
+        if est.sums.count < MIN_SAMPLES:
+            return
+        Z = least_squares(est.data, est.layout, self._reference_Z)
+        if self.settings.auto_sign and not self._sign_settled and Z[3, 3] < 0:
+            self._flip_sign()
+            Z = -Z
+        self._reference_Z = Z
+        if not (self.noise.measured and Z[3, 3] > 0):
+            self.monitor.set_reference(None, 0.0, None)
+            return
+        if not self._identified:
+            # once identified in this segment, more data keep it so: not computed again
+            u = uncertainty(est.sums, est.scores, Z, lag=est.lag)
+            if u.known and u.identified['mass']:
+                self._sign_settled = True
+            self._identified = self._trusted(u)
+        body = InertialParameters.from_pseudo_inertia(0.5 * (Z + Z.T))
+        ok, sigma = reference_fit(est.data, Z, self._predicted(body))
+        self.monitor.set_reference(Z if ok and self._identified else None, est.lag, sigma)
+        self._set_span()
 
-    def _trusted(self, u: Uncertainty | None) -> bool:
-        """Whether the estimate may screen the samples that follow (with a fit that holds):
-        its mass identified, or before the uncertainty has its blocks, REFERENCE_PERIOD s of
-        data in the sums."""
-        if u is not None and u.known:
-            return bool(u.identified['mass'])
-        return self.estimator.sums.duration >= REFERENCE_PERIOD
+    @staticmethod
+    def _trusted(u: Uncertainty | None) -> bool:
+        """Whether an estimate that fits may screen the samples that follow: mass, COM and
+        inertia identified (an inertia the data have not pinned down would make new motion
+        look like a contact, or a new body)."""
+        return u is not None and u.known and all(bool(u.identified[p]) for p in PARTS)
+
+    def _predicted(self, body: InertialParameters | None) -> ResidualNoise:
+        pre = self.settings.preprocess
+        return predicted_noise(
+            self.noise.levels,
+            None if self._filter is None else self._filter[0],
+            pre.stencil,
+            body,
+            float(np.linalg.norm(pre.gravity)),
+        )
+
+    def _set_span(self) -> None:
+        if self._filter is not None:
+            taps, rate = self._filter
+            self.monitor.span = (taps.size + 2 * self.settings.preprocess.stencil + 3) / rate
 
     def _set_reference(self, fit: Fit | None, identified: bool) -> None:
         est = self.estimator
         ok = fit is not None and fit.ok and identified and est.Z is not None
         noise = fit.noise if ok and fit is not None else None
         self.monitor.set_reference(est.Z if ok else None, est.lag, noise)
-        if self._filter is not None:
-            taps, rate = self._filter
-            self.monitor.span = (taps.size + 2 * self.settings.preprocess.stencil + 3) / rate
+        self._reference_Z = est.Z
+        self._set_span()
 
     def _fit(self) -> Fit | None:
         est = self.estimator
         if est.Z is None or not self.noise.measured:
             return None  # e.g. resumed from a state file: judged once new data come
         pre = self.settings.preprocess
-        noise = predicted_noise(
-            self.noise.levels,
-            None if self._filter is None else self._filter[0],
-            pre.stencil,
-            est.parameters,
-            float(np.linalg.norm(pre.gravity)),
-        )
         fit = check_fit(
             est,
-            noise,
+            self._predicted(est.parameters),
             gravity=pre.gravity,
             cutoff=pre.cutoff,
             auto_sign=self.settings.auto_sign,
@@ -786,8 +825,15 @@ class Identifier:
             fit = fit.with_warning('contact', f'{contacts} samples were screened out as contacts')
         return fit
 
+    def _commit_accepted(self) -> None:
+        """The screened samples into the sums, in one update (fewer, larger pieces)."""
+        parts = [p for p in self._accepted if len(p)]
+        self._accepted = []
+        if parts:
+            self._commit(parts[0] if len(parts) == 1 else _cat_list(parts))
+
     def _screened(self, out: Screened) -> None:
-        self._commit(out.accept)
+        self._accepted.append(out.accept)
         self.count_rejected('contact', out.contact)
         self.count_rejected('payload_change_transition', out.transition)
         if out.gave_up:
@@ -799,6 +845,7 @@ class Identifier:
             )
         if out.change is None:
             return
+        self._commit_accepted()  # the segment so far, complete before it is closed
         stamp = out.change
         self.changes.append(stamp)
         self._retired_events['payload_change'] += 1
@@ -819,7 +866,8 @@ class Identifier:
         self.estimator.break_chain()
         self.monitor.set_reference(None, 0.0, None)  # the closing solve set the old body
         self.estimate = None
-        self._reference_ns = None
+        self._reference_ns = self._reference_Z = None
+        self._identified = False
         self.segment_start = stamp
         self._forget_state()
         self.invalidate(f'payload change at {stamp * 1e-9:.3f} s: a new estimate starts')
@@ -879,17 +927,8 @@ class Identifier:
                 1.0 if est.settings.force_weight is None else float(est.settings.force_weight)
             )
         started = time.perf_counter()
-        result = est.solve()
-        if self.settings.auto_sign and not self._sign_settled and result.H[3, 3] < 0:
-            # a negative least-squares mass: the sensor reports the reaction (method.md §3.13)
-            est.negate_wrench()
-            self.monitor.negate()
-            self._recent = None
-            self._sign = -self._sign
-            result = est.solve()
+        result = self._decide_sign(est.solve())
         u = est.uncertainty()
-        if u is not None and u.identified['mass']:
-            self._sign_settled = True
         elapsed = time.perf_counter() - started
         assert est.Z is not None  # solve() made one
         sign = self.settings.preprocess.wrench_sign * self._sign
@@ -922,6 +961,28 @@ class Identifier:
             self._reference_ns = self._sample_ns
             self._set_reference(self.estimate.fit, self._trusted(u))
         return self.estimate
+
+    def _decide_sign(self, result: CGResult) -> CGResult:
+        """With ``auto_sign``, until settled: a negative least-squares mass means that the
+        sensor reports the reaction (method.md §3.13): every sample so far is flipped and
+        the estimate solved again; settled once the mass is identified. The solve's result."""
+        est = self.estimator
+        if self.settings.auto_sign and not self._sign_settled and result.H[3, 3] < 0:
+            self._flip_sign()
+            result = est.solve()
+        if self.settings.auto_sign and not self._sign_settled:
+            u = est.uncertainty()
+            if u is not None and u.identified['mass']:
+                self._sign_settled = True
+        return result
+
+    def _flip_sign(self) -> None:
+        """Every sample so far taken with the wrench's sign flipped (exact: the sums')."""
+        self.estimator.negate_wrench()
+        self.monitor.negate()
+        self._recent = None
+        self._reference_Z = None
+        self._sign = -self._sign
 
     def _learn_offset(self, estimate: Estimate) -> bool:
         """Live (with windows): once the clock offset is estimated from identified data and

@@ -54,7 +54,7 @@ from fayet_ros.estimator import Estimator
 from fayet_ros.fayet import fayet_body, wrench_from_gamma
 from fayet_ros.inertia import InertialParameters
 from fayet_ros.layout import INERTIAL, Layout
-from fayet_ros.solvers import direct_solve
+from fayet_ros.solvers import SolverSettings, solve
 from fayet_ros.stages.derivatives import stencil_offsets, stencil_weights
 from fayet_ros.stages.records import Samples
 from fayet_ros.stages.stats import median
@@ -311,9 +311,31 @@ def _noise_with_floor(
     )
 
 
+def least_squares(
+    sums: FayetSums, layout: Layout, Z0: NDArray[np.float64] | None = None
+) -> NDArray[np.float64]:
+    """The plain least-squares Z of the sums (the paper's CG, run to convergence: exact in
+    the layout's n steps), without the estimator's force weighting, barrier or prior: the
+    what-ifs of the causes, the reference of the screening, a new body's test."""
+    return solve(sums, Z0, layout=layout, settings=SolverSettings()).Z
+
+
 def _least_squares_J(sums: FayetSums, layout: Layout) -> tuple[NDArray, tuple[float, float]]:
-    Z = direct_solve(sums, layout)
+    Z = least_squares(sums, layout)
     return Z, sums.J_parts(Z)
+
+
+def reference_fit(
+    sums: FayetSums, Z: NDArray[np.float64], noise: ResidualNoise
+) -> tuple[bool, tuple[float, float]]:
+    """Whether Z fits the sums (the ratio below ``FIT_RATIO``, the poses' noise small), and
+    the noise per axis (force, torque) with the floor: the screening's reference."""
+    sigma = _noise_with_floor(sums, noise, Z)
+    rms_F = math.sqrt(max(2.0 * sums.c_force, 0.0) / (3.0 * sums.duration))
+    ok = (
+        _ratio(sums, sums.J_parts(Z), sigma) < FIT_RATIO and noise.pose_force <= POSE_NOISE * rms_F
+    )
+    return ok, sigma
 
 
 def check_fit(
@@ -534,8 +556,9 @@ class ResidualMonitor:
         def flip(p: Samples) -> Samples:
             return Samples(p.Psi, -p.Gamma, p.weights, p.stamps, -p.dGamma)
 
-        self._held = [flip(p) for p in self._held]
-        self._run = [flip(p) for p in self._run]
+        # a run screened at the other sign was no contact: back with the held samples
+        self._held = [flip(p) for p in [*self._held, *self._run]]
+        self._run, self._run_start, self._quiet_since = [], None, None
         self._ref = None
 
     def release(self) -> Samples:
@@ -615,12 +638,12 @@ class ResidualMonitor:
                 out.change = self._run_start
                 out.after = _take(run, clean)
                 out.transition = int(np.count_nonzero(~clean))
-                accept.append(_cat(self._held))
-                self._held = [_take(s, slice(i, n))]  # the rest: screened by the new estimate
+                # before the change: to the old sums; the rest waits for the new estimate
+                out.accept = _cat([*accept, *self._held])
+                self._held = [_take(s, slice(i, n))]
                 self._run, self._run_start, self._quiet_since = [], None, None
                 self._ref = None
-                i = n
-                break
+                return out
             if length > MAX_RUN:
                 out.gave_up = True
                 out.contact += len(run)
@@ -656,7 +679,7 @@ class ResidualMonitor:
         G = part.Gamma + ref.lag * part.dGamma - K  # the bias kept as it was
         sums = FayetSums()
         sums.add(part.Psi, G, part.weights)
-        Z = direct_solve(sums, INERTIAL)
+        Z = least_squares(sums, INERTIAL)
         if not Z[3, 3] > 0:
             return None
         r = _ratio(sums, sums.J_parts(Z), ref.sigma)

@@ -61,6 +61,18 @@ def test_three_pushes_are_screened_out(tmp_path, pushed):
     assert 'contact' not in unscreened.rejected
 
 
+def test_pushes_on_a_sensor_that_reports_the_reaction_are_screened_too(tmp_path, pushed):
+    # the sign is decided at the first reference already, so the screening starts as early
+    rec, _, with_pushes = pushed
+    res = identify_bag(
+        _bag(tmp_path, simulate.measured(with_pushes, simulate.Sensor(reaction=True))), OFFLINE
+    )
+    assert res.estimate.wrench_sign == -1 and res.estimate.fit.ok
+    assert res.rejected.get('contact', 0) >= 3 * 1.5 * 200, res.rejected
+    e = errors(res.parameters, rec.truth)
+    assert e['mass'] <= 1e-3 and e['com'] <= 5e-4 and e['inertia'] <= 1e-2, e
+
+
 def _switched(seed=5, duration=60.0, at=30.0):
     second = simulate.payload_body_plus()
     rec = simulate.payload_experiment(

@@ -179,6 +179,11 @@ def test_plot_changes_no_number(tmp_path):
     H, H_plot = np.array(plain['pseudo_inertia']), np.array(plotted['pseudo_inertia'])
     # physically_consistent speaks of the published H, not of the least-squares one
     assert plain['physically_consistent'] is True and np.linalg.eigvalsh(H).min() > 0
-    assert np.abs(H_plot - H).max() <= 1e-9 * np.abs(H).max()
+    # the same sums but for rounding (1e-16 relative: the windows cut the input elsewhere);
+    # with the barrier active, the force weight's rounds (stopped at 1 %) and the barrier's
+    # Newton steps (36 or 41 here) take one path or another on such a perturbation, and stop
+    # within their tolerance: 1.2e-7 relative measured, against the 78 % the issue saw
+    assert np.abs(H_plot - H).max() <= 1e-6 * np.abs(H).max()
     for part in ('mass', 'com', 'inertia'):
-        assert np.allclose(plotted['std'][part], plain['std'][part], rtol=1e-6, atol=0), part
+        # the standard deviations at those H (the sandwich at the barrier's solution)
+        assert np.allclose(plotted['std'][part], plain['std'][part], rtol=1e-4, atol=0), part

@@ -66,6 +66,7 @@ from fayet_ros.residuals import (
 )
 from fayet_ros.solvers import CGResult, ConstrainedResult
 from fayet_ros.stages.fir import MAX_CUTOFF_RATIO
+from fayet_ros.stages.records import concat
 from fayet_ros.uncertainty import Uncertainty, uncertainty
 
 __all__ = [
@@ -399,27 +400,6 @@ class _Stream:
         self.reset_clock()
 
 
-def _cat_list(parts: list[Samples]) -> Samples:
-    return Samples(
-        *(np.concatenate([getattr(p, k) for p in parts]) for k in
-          ('Psi', 'Gamma', 'weights', 'stamps', 'dGamma'))
-    )  # fmt: skip
-
-
-def _cat_samples(a: Samples, b: Samples) -> Samples:
-    return Samples(
-        *(np.concatenate([getattr(a, k), getattr(b, k)]) for k in
-          ('Psi', 'Gamma', 'weights', 'stamps', 'dGamma'))
-    )  # fmt: skip
-
-
-def _slice(s: Samples, start: int, stop: int) -> Samples:
-    return Samples(
-        s.Psi[start:stop], s.Gamma[start:stop], s.weights[start:stop], s.stamps[start:stop],
-        s.dGamma[start:stop],
-    )  # fmt: skip
-
-
 # Filtered samples kept for explained() [s]: the node's window and the filter delay
 RECENT = 3.0
 
@@ -705,9 +685,9 @@ class Identifier:
         if len(samples) and self.segment_start is None:
             self.segment_start = int(samples.stamps[0])
         if len(samples) and self.keep_recent:
-            recent = samples if self._recent is None else _cat_samples(self._recent, samples)
+            recent = samples if self._recent is None else concat([self._recent, samples])
             keep = recent.stamps >= recent.stamps[-1] - int(RECENT * _NS)
-            self._recent = _slice(recent, int(np.argmax(keep)), len(recent))
+            self._recent = recent[int(np.argmax(keep)) :]
         if not self.settings.screen:
             self._commit(samples)
             return
@@ -718,7 +698,7 @@ class Identifier:
             due = self._reference_due()
             if due is not None:
                 stop = max(int(np.searchsorted(samples.stamps, due, 'left')), start + 1)
-            piece = samples if (start, stop) == (0, n) else _slice(samples, start, stop)
+            piece = samples if (start, stop) == (0, n) else samples[start:stop]
             self._screened(self.monitor.screen(piece))
             self._screened_ns = int(samples.stamps[stop - 1])
             start = stop
@@ -830,7 +810,7 @@ class Identifier:
         parts = [p for p in self._accepted if len(p)]
         self._accepted = []
         if parts:
-            self._commit(parts[0] if len(parts) == 1 else _cat_list(parts))
+            self._commit(concat(parts))
 
     def _screened(self, out: Screened) -> None:
         self._accepted.append(out.accept)

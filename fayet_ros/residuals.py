@@ -56,7 +56,7 @@ from fayet_ros.inertia import InertialParameters
 from fayet_ros.layout import INERTIAL, Layout
 from fayet_ros.solvers import SolverSettings, solve
 from fayet_ros.stages.derivatives import stencil_offsets, stencil_weights
-from fayet_ros.stages.records import Samples
+from fayet_ros.stages.records import Samples, concat
 from fayet_ros.stages.stats import median
 from fayet_ros.sums import FayetSums
 
@@ -482,22 +482,9 @@ class Screened:
 
 
 def _cat(parts: list[Samples]) -> Samples:
+    """The samples of the parts, in order (empty parts left out)."""
     parts = [p for p in parts if len(p)]
-    if not parts:
-        return Samples.empty()
-    if len(parts) == 1:
-        return parts[0]
-    return Samples(
-        np.concatenate([p.Psi for p in parts]),
-        np.concatenate([p.Gamma for p in parts]),
-        np.concatenate([p.weights for p in parts]),
-        np.concatenate([p.stamps for p in parts]),
-        np.concatenate([p.dGamma for p in parts]),
-    )
-
-
-def _take(s: Samples, idx: NDArray | slice) -> Samples:
-    return Samples(s.Psi[idx], s.Gamma[idx], s.weights[idx], s.stamps[idx], s.dGamma[idx])
+    return concat(parts) if parts else Samples.empty()
 
 
 @dataclass
@@ -592,18 +579,18 @@ class ResidualMonitor:
             if not self.in_run:
                 above = np.flatnonzero(z[i:] > Z_ON)
                 if not above.size:
-                    self._held.append(_take(s, slice(i, n)))
+                    self._held.append(s[i:n])
                     i = n
                     break
                 j = i + int(above[0])
-                self._held.append(_take(s, slice(i, j)))
+                self._held.append(s[i:j])
                 start = int(ns[j])
                 self._run_start, self._quiet_since, self._tested_until = start, None, start
                 # the held samples within MARGIN of the start join the run
                 held = _cat(self._held)
                 keep = held.stamps < start - margin
-                self._held = [_take(held, keep)]
-                self._run = [_take(held, ~keep)]
+                self._held = [held[keep]]
+                self._run = [held[~keep]]
                 i = j
                 continue
             # in a run: find where it ends (QUIET s below Z_OFF)
@@ -621,7 +608,7 @@ class ResidualMonitor:
                     self._quiet_since = None
                 k += 1
             stop = ended_at if ended_at is not None else n
-            self._run.append(_take(s, slice(i, stop)))
+            self._run.append(s[i:stop])
             i = stop
             run = _cat(self._run)
             length = (int(run.stamps[-1]) - self._run_start) * 1e-9 if len(run) else 0.0
@@ -636,11 +623,11 @@ class ResidualMonitor:
             if change is not None:
                 clean = run.stamps >= self._run_start + int(self.span * 1e9)
                 out.change = self._run_start
-                out.after = _take(run, clean)
+                out.after = run[clean]
                 out.transition = int(np.count_nonzero(~clean))
                 # before the change: to the old sums; the rest waits for the new estimate
                 out.accept = _cat([*accept, *self._held])
-                self._held = [_take(s, slice(i, n))]
+                self._held = [s[i:n]]
                 self._run, self._run_start, self._quiet_since = [], None, None
                 self._ref = None
                 return out
@@ -654,8 +641,8 @@ class ResidualMonitor:
         if len(held):
             limit = int(ns[-1]) - margin
             ready = held.stamps < limit
-            accept.append(_take(held, ready))
-            self._held = [_take(held, ~ready)]
+            accept.append(held[ready])
+            self._held = [held[~ready]]
         out.accept = _cat([out.accept, *accept])
         return out
 
@@ -674,7 +661,7 @@ class ResidualMonitor:
         if newest - first < CLEAN * 1e9 or newest - self._tested_until < CLEAN * 1e9:
             return None
         self._tested_until = newest
-        part = _take(run, clean)
+        part = run[clean]
         K = 0.5 * (ref.Z - ref.Z.T)
         G = part.Gamma + ref.lag * part.dGamma - K  # the bias kept as it was
         sums = FayetSums()

@@ -171,3 +171,6 @@ class Samples:
 
     def __len__(self) -> int:
         return int(self.weights.shape[0])
+
+    def __getitem__(self, i: slice | NDArray) -> Samples:
+        return Samples(self.Psi[i], self.Gamma[i], self.weights[i], self.stamps[i], self.dGamma[i])

@@ -54,7 +54,7 @@ from fayet_ros.estimator import Estimator
 from fayet_ros.fayet import fayet_body, wrench_from_gamma
 from fayet_ros.inertia import InertialParameters
 from fayet_ros.layout import INERTIAL, Layout
-from fayet_ros.solvers import SolverSettings, solve
+from fayet_ros.solvers import SolverSettings, solve, solve_with_lag
 from fayet_ros.stages.derivatives import stencil_offsets, stencil_weights
 from fayet_ros.stages.records import Samples, concat
 from fayet_ros.stages.stats import median
@@ -330,12 +330,18 @@ def reference_fit(
 ) -> tuple[bool, tuple[float, float]]:
     """Whether Z fits the sums (the ratio below ``FIT_RATIO``, the poses' noise small), and
     the noise per axis (force, torque) with the floor: the screening's reference."""
+    ratio, sigma, noisy_poses = _judge(sums, Z, noise)
+    return ratio < FIT_RATIO and not noisy_poses, sigma
+
+
+def _judge(
+    sums: FayetSums, Z: NDArray[np.float64], noise: ResidualNoise
+) -> tuple[float, tuple[float, float], bool]:
+    """The residual ratio of Z, the noise per axis it is taken against (floor included),
+    and whether the poses' noise is too large for least squares (module docstring)."""
     sigma = _noise_with_floor(sums, noise, Z)
     rms_F = math.sqrt(max(2.0 * sums.c_force, 0.0) / (3.0 * sums.duration))
-    ok = (
-        _ratio(sums, sums.J_parts(Z), sigma) < FIT_RATIO and noise.pose_force <= POSE_NOISE * rms_F
-    )
-    return ok, sigma
+    return _ratio(sums, sums.J_parts(Z), sigma), sigma, noise.pose_force > POSE_NOISE * rms_F
 
 
 def check_fit(
@@ -353,13 +359,11 @@ def check_fit(
     sums = est.data
     if Z is None or sums.duration <= 0:
         return Fit(False, float('nan'), ('no estimate to check',))
-    sigma = _noise_with_floor(sums, noise, Z)
+    ratio, sigma, noisy_poses = _judge(sums, Z, noise)
     J_M, J_F = sums.J_parts(Z)
     T = sums.duration
     residual = (math.sqrt(max(2 * J_F, 0) / (3 * T)), math.sqrt(max(2 * J_M, 0) / (3 * T)))
-    ratio = _ratio(sums, (J_M, J_F), sigma)
     rms_F = math.sqrt(max(2.0 * sums.c_force, 0.0) / (3.0 * T))
-    noisy_poses = noise.pose_force > POSE_NOISE * rms_F
     fit = Fit(ratio < FIT_RATIO and not noisy_poses, ratio, (), residual, sigma, noise.pose_share)
     if fit.ok:
         return fit
@@ -407,8 +411,6 @@ def check_fit(
             f'wrench_sign: {-int(wrench_sign)})',
         )
     if not est.settings.lag and est.sums.a > 0:
-        from fayet_ros.solvers import solve_with_lag
-
         lagged = solve_with_lag(
             est.sums, None, None, layout=est.layout, settings=est.settings.solver,
             max_lag=est.settings.max_lag,

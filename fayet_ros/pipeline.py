@@ -844,10 +844,8 @@ class Identifier:
         )
         self.estimator.reset()
         self.estimator.break_chain()
-        self.monitor.set_reference(None, 0.0, None)  # the closing solve set the old body
+        self._restart_screening(keep_held=True)  # the closing solve set the old body
         self.estimate = None
-        self._reference_ns = self._reference_Z = None
-        self._identified = False
         self.segment_start = stamp
         self._forget_state()
         self.invalidate(f'payload change at {stamp * 1e-9:.3f} s: a new estimate starts')
@@ -956,6 +954,20 @@ class Identifier:
                 self._sign_settled = True
         return result
 
+    def _restart_screening(self, *, keep_held: bool = False) -> None:
+        """The sums start again (a reset, a restart, a payload change): no reference body,
+        nothing in the screening's delay line (``keep_held``: the samples it holds go on, as
+        after a payload change, where they are the new body's), a new segment."""
+        if keep_held:
+            self.monitor.set_reference(None, 0.0, None)
+        else:
+            self.monitor = ResidualMonitor(detect_change=self.settings.on_change != 'off')
+            self._accepted = []
+            self._recent = None
+            self.segment_start = None
+        self._reference_ns = self._reference_Z = None
+        self._identified = False
+
     def _flip_sign(self) -> None:
         """Every sample so far taken with the wrench's sign flipped (exact: the sums')."""
         self.estimator.negate_wrench()
@@ -985,6 +997,7 @@ class Identifier:
         self.settings = replace(self.settings, time_offset=offset)
         self._new_stream()
         self.estimator.reset()
+        self._restart_screening()
         self.estimate = None
         self._sign, self._sign_settled = 1.0, False
         self._offset_learned = True
@@ -1019,6 +1032,7 @@ class Identifier:
         if restart:
             self._new_stream()
             self.estimator = Estimator(settings.estimator)
+            self._restart_screening()
             self.estimate = None
             self._sample_ns = None
             self._sign, self._sign_settled = 1.0, False
@@ -1038,6 +1052,8 @@ class Identifier:
         self._wrench.clear()
         self._new_stream()
         self.estimator.reset()
+        self._restart_screening()
+        self.segments, self.changes = [], []
         self.estimate = None
         self._sample_ns = None
         self._sign, self._sign_settled = 1.0, False

@@ -154,3 +154,37 @@ def test_the_contact_wrench_is_the_injected_one(pushed):
     rms_force = np.sqrt(np.mean(err[:, :3] ** 2))
     rms_torque = np.sqrt(np.mean(err[:, 3:] ** 2))
     assert rms_force <= 2 * NOISY.force and rms_torque <= 2 * NOISY.torque, (rms_force, rms_torque)
+
+
+def _push_all(ident, rec, start=0.0, stop=None, step=0.1):
+    t0 = int(rec.pose_stamps[0])
+    lo = t0 + int(start * NS)
+    hi = int(rec.pose_stamps[-1]) + 1 if stop is None else t0 + int(stop * NS)
+    for a in range(lo, hi, int(step * NS)):
+        b = min(a + int(step * NS), hi)
+        p = (rec.pose_stamps >= a) & (rec.pose_stamps < b)
+        w = (rec.wrench_stamps >= a) & (rec.wrench_stamps < b)
+        ident.push(
+            PoseBatch(rec.pose_stamps[p], rec.positions[p], rec.quaternions[p]),
+            WrenchBatch(rec.wrench_stamps[w], rec.forces[w], rec.torques[w]),
+        )
+
+
+def test_a_reset_forgets_the_screening_body_too():
+    # ~/reset for a tool change: the new payload is not screened against the old one
+    first = payload_recording(seed=41, duration=15.0, noise=NOISY)
+    second = simulate.payload_body_plus()
+    rec = simulate.payload_experiment(
+        duration=30.0, gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(42),
+        switch=(0.001, second),
+    )  # fmt: skip
+    ident = Identifier(PipelineSettings(window=1.0))
+    _push_all(ident, first)
+    assert ident.estimate is not None and ident.monitor.active
+    ident.reset()
+    assert not ident.monitor.active
+    _push_all(ident, rec, start=1.0)
+    ident.flush()
+    assert 'contact' not in ident.rejected and 'payload_change' not in ident.events
+    e = errors(ident.estimate.parameters, second)
+    assert e['mass'] <= 2e-3 and e['com'] <= 1e-3 and e['inertia'] <= 2e-2, e

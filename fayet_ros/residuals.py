@@ -125,25 +125,29 @@ class NoiseMeter:
     def __init__(self) -> None:
         self._var = np.zeros(4)  # Σ n σ^2: position, orientation, force, torque
         self._n = np.zeros(4)
-        self._rate_steps = {'pose': [0.0, 0], 'wrench': [0.0, 0]}  # Σ log dt, count
+        # per stream: Σ (median step [s] x steps) and Σ steps over the chunks
+        self._rate_steps = {'pose': [0.0, 0], 'wrench': [0.0, 0]}
 
-    def _rate(self, kind: str, stamps: NDArray[np.int64]) -> None:
-        steps = np.diff(stamps)
+    def _ordered(
+        self, kind: str, stamps: NDArray[np.int64], values: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The finite rows of a chunk in stamp order; the stream's rate counted."""
+        order = np.argsort(stamps, kind='stable')
+        stamps, values = stamps[order], values[order]
+        ok = np.all(np.isfinite(values), axis=1)
+        steps = np.diff(stamps[ok])
         steps = steps[steps > 0]
         if steps.size:
             acc = self._rate_steps[kind]
             acc[0] += float(median(steps)) * steps.size * 1e-9
             acc[1] += int(steps.size)
+        return values[ok]
 
     def add_poses(self, stamps: NDArray[np.int64], values: NDArray[np.float64]) -> None:
         """Poses (n,) int ns and (n, 7) positions and quaternions x, y, z, w."""
         if stamps.size < 9:
             return
-        order = np.argsort(stamps, kind='stable')
-        stamps, values = stamps[order], values[order]
-        ok = np.all(np.isfinite(values), axis=1)
-        stamps, values = stamps[ok], values[ok]
-        self._rate('pose', stamps)
+        values = self._ordered('pose', stamps, values)
         q = values[:, 3:7]
         norms = np.linalg.norm(q, axis=1, keepdims=True)
         q = q / np.where(norms > 0, norms, 1.0)
@@ -161,12 +165,7 @@ class NoiseMeter:
         """Wrenches (n,) int ns and (n, 6) forces and torques."""
         if stamps.size < 9:
             return
-        order = np.argsort(stamps, kind='stable')
-        stamps, values = stamps[order], values[order]
-        ok = np.all(np.isfinite(values), axis=1)
-        stamps, values = stamps[ok], values[ok]
-        self._rate('wrench', stamps)
-        s, n = _mad_sigma(values)
+        s, n = _mad_sigma(self._ordered('wrench', stamps, values))
         self._add(2, float(np.mean(s[:3] ** 2)), n)
         self._add(3, float(np.mean(s[3:] ** 2)), n)
 
@@ -551,8 +550,8 @@ class ResidualMonitor:
         self._ref = None
 
     def release(self) -> Samples:
-        """End of a stream: the held samples (and a run's, as a contact is over: they are
-        counted by the caller through :meth:`end_run`)."""
+        """End of a stream: the held samples, for the sums (a run in progress is ended
+        first by :meth:`end_run`: its samples are dropped as a contact)."""
         out, self._held = _cat(self._held), []
         return out
 

@@ -341,9 +341,9 @@ class FayetNode(Node):
         self._matrix_pub = self.create_publisher(Float64MultiArray, '~/pseudo_inertia', latched)
         self._bias_pub = self.create_publisher(WrenchStamped, '~/bias', latched)
         # the recorded wrench minus the bias and what the payload explains, one per input
-        # wrench (computed only while someone subscribes)
-        # (a window's worth comes ready at once; it goes out a few times the input rate,
-        # spread over the next callbacks: a burst of thousands overruns DDS's queues)
+        # wrench (computed only while someone subscribes, when a window brought new samples;
+        # a window's worth goes out at a few times the input rate over the next callbacks,
+        # not as one burst of a thousand messages)
         self._contact_pub = self.create_publisher(WrenchStamped, '~/contact_wrench', 1000)
         self._contact_queue = np.zeros(0, np.int64)  # wrench stamps waiting for it [ns]
         self.contacts_published = 0
@@ -483,7 +483,7 @@ class FayetNode(Node):
         for estimate in estimates:
             self._publish(estimate)
         self._withdraw()
-        self._publish_contact(ws)
+        self._publish_contact(ws, new_samples=self.identifier.windows != windows)
         if self.identifier.windows != windows:
             self._publish_diagnostics()
 
@@ -528,26 +528,29 @@ class FayetNode(Node):
         self._inertia_pub.publish(msg)  # every field 0: m = 0 means "no estimate"
         self.get_logger().info(f'estimate withdrawn ({reason}): m = 0 published on inertia')
 
-    def _publish_contact(self, stamps: np.ndarray) -> None:
+    def _publish_contact(self, stamps: np.ndarray, *, new_samples: bool) -> None:
         """``~/contact_wrench`` for the wrench stamps known so far, once the filtered samples
-        reach them (a filter delay later); only while subscribed."""
+        reach them (a filter delay later: computed when a window brought new ones); only
+        while subscribed."""
         subscribed = self._contact_pub.get_subscription_count() > 0
         self.identifier.keep_recent = subscribed
         if not subscribed:
             self._contact_queue = self._contact_queue[:0]
             return
         queue = np.concatenate([self._contact_queue, stamps])
-        contact = self.identifier.contact_wrench(queue)
-        if contact is None:  # no estimate that fits: nothing to take out
+        contact = self.identifier.contact_wrench(queue) if new_samples else None
+        if contact is None:  # nothing new, or no estimate that fits: nothing to take out
             self._contact_queue = _recent_stamps(queue)
-            return
-        ready = np.all(np.isfinite(contact), axis=1)
-        force, torque = contact[ready, :3], contact[ready, 3:]
-        moved = self.robot.wrench if self.robot is not None else None
-        if moved is not None and len(force):
-            force, torque = moved.back(force, torque)  # in the sensor's own axes
-        self._contact_queue = _recent_stamps(queue[~ready])
-        out = np.concatenate([self._contact_out, np.column_stack([queue[ready], force, torque])])
+        else:
+            ready = np.all(np.isfinite(contact), axis=1)
+            force, torque = contact[ready, :3], contact[ready, 3:]
+            moved = self.robot.wrench if self.robot is not None else None
+            if moved is not None and len(force):
+                force, torque = moved.back(force, torque)  # in the sensor's own axes
+            self._contact_queue = _recent_stamps(queue[~ready])
+            rows = np.column_stack([queue[ready], force, torque])
+            self._contact_out = np.concatenate([self._contact_out, rows])
+        out = self._contact_out
         n = max(_CONTACT_BURST, 4 * len(stamps))
         now, self._contact_out = out[:n], out[n:]
         frame = self._wrench_frame or self.body_frame

@@ -400,7 +400,7 @@ class _Stream:
         self.reset_clock()
 
 
-# Filtered samples kept for explained() [s]: the node's window and the filter delay
+# Filtered samples kept for contact_wrench() [s]: the node's window and the filter delay
 RECENT = 3.0
 
 

@@ -55,7 +55,8 @@ _NS = 1_000_000_000
 _AHEAD = 0.001  # s: sleep only when the next message is due later than this
 _SLICE = 0.05  # s: longest single sleep (progress and clock keep running in long gaps)
 _DEPTH = 1000  # history depth of the stream publishers
-_SETTLE = 0.2  # s after the subscribers are matched, for their side of the match
+_SETTLE = 0.5  # s after the subscribers are matched, for their side of the match (at 0.2 s
+# a node that had just started missed its first 4 + 17 messages in about 1 of 15 plays)
 # s to stay alive after the last message: best-effort readers do not acknowledge, and
 # messages still in transit when the process ends are lost (measured: the last 1-3)
 _LINGER = 0.5
@@ -352,16 +353,19 @@ class Player:
             f'{time.perf_counter() - self._started:.2f} s ({per_topic})'
         )
 
-    def finish(self, timeout: float = 2.0) -> None:
+    def finish(self, timeout: float = 10.0) -> list[str]:
         """Wait (bounded) until reliable subscribers have acknowledged every message, and
-        a moment more for best-effort ones."""
+        a moment more for best-effort ones. The topics whose messages some subscriber had
+        not acknowledged by then: those messages may be lost when the process ends (a
+        subscriber that stalls, or a machine so loaded that delivery trails)."""
         deadline = time.monotonic() + timeout
+        pending = []
         for pub in self.publishers.values():
-            left = deadline - time.monotonic()
-            if left <= 0:
-                break
-            pub.wait_for_all_acked(Duration(seconds=left))
+            left = max(deadline - time.monotonic(), 0.0)
+            if not pub.wait_for_all_acked(Duration(seconds=left)):
+                pending.append(pub.topic_name)
         time.sleep(_LINGER)
+        return pending
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -476,7 +480,13 @@ def main(args: list[str] | None = None) -> int:
         player = Player(node, source, settings)
         player.wait_for_subscribers()
         player.run()
-        player.finish()
+        pending = player.finish()
+        if pending:
+            print(
+                f'warning: not every message acknowledged by every subscriber within 10 s '
+                f'({", ".join(pending)}); some may not have arrived',
+                file=sys.stderr,
+            )
     except (KeyboardInterrupt, _Stop):
         if player is not None and not ns.quiet:
             player._end_progress()

@@ -135,6 +135,7 @@ def ros_env() -> dict[str, str]:
         [str(REPO), *([env['PYTHONPATH']] if env.get('PYTHONPATH') else [])]
     )
     env['PYTHONUNBUFFERED'] = '1'
+    env['PYTHONFAULTHANDLER'] = '1'  # a crash of a node prints its Python stack
     return env
 
 

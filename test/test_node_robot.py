@@ -45,9 +45,8 @@ from test_node import (  # noqa: E402
     parameters_of,
     ros_env,
     stamp_ns,
-    status_values,
 )
-from test_play import Listener, finish  # noqa: E402
+from test_play import Listener, finish, wait_flushed_end  # noqa: E402
 
 from fayet_ros import cdr, simulate_arm  # noqa: E402
 from fayet_ros.live_robot import LiveJointStates  # noqa: E402
@@ -336,15 +335,7 @@ def test_node_fed_by_fayet_play_from_joint_states(tmp_path: Path, listeners: lis
         _, play_err = finish(player, 5.0, 'fayet_play')
         assert player.returncode == 0, play_err
 
-        def flushed() -> dict[str, str] | None:
-            for _, msg in reversed(listener.got['diagnostics']):
-                values = status_values(msg)
-                if values is not None and int(values['flushes']) >= 1:
-                    return values
-            return None
-
-        listener.spin_until(lambda: flushed() is not None, 10.0, 'the flushed end of the bag')
-        values = flushed()
+        values = wait_flushed_end(listener, (len(rec.joint_states), int(rec.wrench_stamps.size)))
         assert values is not None
         published = int(values['estimates published'])
         listener.spin_until(lambda: len(listener.got['inertia']) >= published, 5.0, 'estimates')

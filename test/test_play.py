@@ -329,16 +329,7 @@ def test_node_and_play_over_dds(listeners: list) -> None:
         _, play_err = finish(player, 5.0, 'fayet_play')
         assert player.returncode == 0, play_err
 
-        def flushed() -> dict[str, str] | None:
-            for _, msg in reversed(listener.got['diagnostics']):
-                values = status_values(msg)
-                if values is not None and int(values['flushes']) >= 1:
-                    return values
-            return None
-
-        listener.spin_until(lambda: flushed() is not None, 10.0, 'the flushed end of the bag')
-        values = flushed()
-        assert values is not None
+        values = wait_flushed_end(listener, sent_counts(play_err))
         published = int(values['estimates published'])
         listener.spin_until(
             lambda: len(listener.got['inertia']) >= published, 5.0, 'every estimate'
@@ -422,6 +413,59 @@ def _last_values(listener: Listener, since: float = 0.0) -> dict[str, str] | Non
     return None
 
 
+def flushed_end(
+    listener: Listener, sent: tuple[int, int], since: float = 0.0, flushed: bool = True
+) -> dict[str, str] | None:
+    """Diagnostics values of the node's idle flush after it took every message sent (pose,
+    wrench), or None while it has not come: the newest status (after ``since``, monotonic)
+    that counts them all and more flushes than the last status that did not. On a loaded
+    machine the player can stall for longer than flush_after, and a flush that came before
+    the last messages is not the end of the bag. ``flushed`` False: the newest status that
+    counts them all, flushed or not."""
+    before, end = 0, None
+    for arrival, msg in listener.got['diagnostics']:
+        values = status_values(msg)
+        if values is None or arrival <= since:
+            continue
+        got = (int(values['pose messages received']), int(values['wrench messages received']))
+        if got != sent:
+            before, end = int(values['flushes']), None
+        elif int(values['flushes']) > before or not flushed:
+            end = values
+    return end
+
+
+def wait_flushed_end(
+    listener: Listener,
+    sent: tuple[int, int],
+    since: float = 0.0,
+    timeout: float = 30.0,
+    flushed: bool = True,
+) -> dict[str, str]:
+    """Spin until :func:`flushed_end` comes; fail saying what the node last counted."""
+    try:
+        listener.spin_until(
+            lambda: flushed_end(listener, sent, since, flushed) is not None, timeout, 'the end'
+        )
+    except pytest.fail.Exception:
+        last = _last_values(listener, since) or {}
+        got = [last.get(f'{k} messages received') for k in ('pose', 'wrench')]
+        pytest.fail(
+            f'no status{" of an idle flush" if flushed else ""} after every message within '
+            f'{timeout:g} s: the node counts {got} (pose, wrench) of {list(sent)} sent, '
+            f'flushes {last.get("flushes")}'
+        )
+    values = flushed_end(listener, sent, since, flushed)
+    assert values is not None
+    return values
+
+
+def sent_counts(stderr: str, pose: str = '/pose', wrench: str = '/wrench') -> tuple[int, int]:
+    """(pose, wrench) messages fayet_play says it published."""
+    sent = {name: int(n) for name, n in (w.rsplit(' ', 1) for w in _per_topic(stderr))}
+    return sent[pose], sent[wrench]
+
+
 def _samples(rec: Any, lo: int, hi: int) -> Any:
     """The core's samples of the recording's messages with stamps in [lo, hi) ns, as one
     stream (pushed whole, finished)."""
@@ -480,7 +524,9 @@ def test_node_resumes_after_kill_9(tmp_path: Path, listeners: list) -> None:
         listener.spin_until(lambda: player.poll() is not None, 30.0, 'the first part played')
         _, err = finish(player, 5.0, 'fayet_play (first part)')
         assert player.returncode == 0, err
-        before_kill = _last_values(listener)
+        # the kill comes once the node has taken every message sent (on a loaded machine its
+        # callbacks may trail the player): what it loses is then the policy's, not the load's
+        before_kill = wait_flushed_end(listener, sent_counts(err), flushed=False)
         assert before_kill is not None and int(before_kill['state saves']) >= 10, before_kill
         killed_at = time.monotonic()
         first.stop(signal.SIGKILL, 'SIGKILL')
@@ -513,12 +559,7 @@ def test_node_resumes_after_kill_9(tmp_path: Path, listeners: list) -> None:
         _, play_err = finish(player, 5.0, 'fayet_play (the rest)')
         assert player.returncode == 0, play_err
 
-        def flushed() -> dict[str, str] | None:
-            values = _last_values(listener, up_at)
-            return values if values is not None and int(values['flushes']) >= 1 else None
-
-        listener.spin_until(lambda: flushed() is not None, 10.0, 'the flushed end of the bag')
-        values = flushed()
+        values = wait_flushed_end(listener, sent_counts(play_err), up_at)
         assert values is not None
         listener.spin_until(
             lambda: (

@@ -55,8 +55,11 @@ _NS = 1_000_000_000
 _AHEAD = 0.001  # s: sleep only when the next message is due later than this
 _SLICE = 0.05  # s: longest single sleep (progress and clock keep running in long gaps)
 _DEPTH = 1000  # history depth of the stream publishers
-_SETTLE = 0.5  # s after the subscribers are matched, for their side of the match (at 0.2 s
-# a node that had just started missed its first 4 + 17 messages in about 1 of 15 plays)
+# s after the subscribers are matched, for their side of the match: a best-effort reader
+# that has not yet matched the writer drops what it is sent. With 0.2 s a node that had just
+# started missed the first 4 pose + 17 wrench messages of a 3x play in about 1 of 15 tries
+# (rare enough that 0.5 s is not shown to cure it, only to cost nothing)
+_SETTLE = 0.5
 # s to stay alive after the last message: best-effort readers do not acknowledge, and
 # messages still in transit when the process ends are lost (measured: the last 1-3)
 _LINGER = 0.5

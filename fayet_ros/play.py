@@ -57,7 +57,7 @@ _SLICE = 0.05  # s: longest single sleep (progress and clock keep running in lon
 _DEPTH = 1000  # history depth of the stream publishers
 # s after the subscribers are matched, for their side of the match: a best-effort reader
 # that has not yet matched the writer drops what it is sent. With 0.2 s a node that had just
-# started missed the first 4 pose + 17 wrench messages of a 3x play in about 1 of 15 tries
+# started missed 4 pose + 17 wrench messages (of 200 + 1000) of a 3x play in about 1 of 15 tries
 # (rare enough that 0.5 s is not shown to cure it, only to cost nothing)
 _SETTLE = 0.5
 # s to stay alive after the last message: best-effort readers do not acknowledge, and

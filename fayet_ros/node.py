@@ -49,6 +49,7 @@ import contextlib
 import json
 import math
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -72,6 +73,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
@@ -91,6 +93,7 @@ _NS = 1_000_000_000
 _COALESCE = 0.01  # s to let input queue up after a wake-up, before taking it
 _DIAGNOSTICS_PERIOD = 1.0  # s of wall time between diagnostics when no window completes
 _IDLE_TICK = 0.1  # s of wall time between idle checks
+_STOP_POLL = 0.1  # s of wall time: longest wait of the spin loop (a signal ends it then)
 _CONTACT_WAIT = 5_000_000_000  # ns a wrench stamp waits for its contact wrench, at most
 _CONTACT_BURST = 50  # contact wrenches published per callback at least
 
@@ -754,35 +757,44 @@ def main(args: list[str] | None = None) -> int:
         return 2
     node: FayetNode | None = None
     executor: SingleThreadedExecutor | None = None
+    stop: list[int] = []  # the signals that came
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.append(signum)
+
+    # rclpy's own SIGINT/SIGTERM handler shuts the context down from the signal, under a
+    # callback that may still be running and before the node is destroyed: segfaults at the
+    # stop (one in destroy_subscription) were seen in 2 of some 40 runs of the tests over
+    # DDS. Here the signal only ends the spin loop (within _STOP_POLL), and the node is
+    # saved and destroyed while the context is valid, then the context shut down.
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        rclpy.init(args=argv)
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
         executor = SingleThreadedExecutor()
         try:
             node = FayetNode()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            raise
         except Exception as err:  # noqa: BLE001 - a bad parameter given on the command line
             print(f'error: {err}', file=sys.stderr)
             return 1
         executor.add_node(node)
-        executor.spin()
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=_STOP_POLL)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # Ctrl-C or SIGTERM: a normal end
-    except Exception:  # noqa: BLE001
-        if rclpy.ok():
-            raise
-        # SIGTERM shut the context down while the executor was building its wait set
-        # (rclpy raises RCLError 'context is not valid' then): a normal end too
+        pass  # a normal end
     finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=0.0)
         if node is not None:
             saved = node.save_state_on_exit()
+            if executor is not None:
+                executor.remove_node(node)
             node.destroy_node()
-            if saved is not None:  # logged after destroy_node: /rosout is shut down by now
+            if saved is not None:
                 log = node.get_logger()
                 (log.info if saved[0] else log.warning)(saved[1])
+        if executor is not None:
+            executor.shutdown(timeout_sec=0.0)
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0
 
 

@@ -35,7 +35,9 @@ Words used at this edge (the pipeline's words are defined in :mod:`fayet_ros.pip
   rejected by cause, and the node goes on (a new robot_description is taken at once)
 
 Input: both subscriptions are best-effort (which matches best-effort and reliable
-publishers) and keep the last ``queue_depth`` messages, serialized (``raw``). rclpy's
+publishers; ``qos_overrides./wrench.subscription.reliability:=reliable`` and likewise for
+the pose or joint states make them reliable at start-up) and keep the last ``queue_depth``
+messages, serialized (``raw``). rclpy's
 executor rebuilds its wait set for every message it dispatches (about 0.3 ms: with a
 callback per message, at most 3-4 thousand messages per second and half a core at 1.5 kHz);
 so a callback takes every message already queued on both subscriptions (``take_message``),
@@ -71,7 +73,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
@@ -297,6 +300,10 @@ class FayetNode(Node):
         qos_in = QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT
         )
+        # the inputs' reliability can be set at start-up as in rclcpp nodes:
+        # -p qos_overrides./wrench.subscription.reliability:=reliable (a reliable
+        # subscription does not match best-effort publishers, and has lost messages resent)
+        overridable = QoSOverridingOptions([QoSPolicyKind.RELIABILITY])
         self._pose = _Inbox('pose', 7, PoseStamped, cdr.pose_floats)
         self._wrench = _Inbox('wrench', 6, WrenchStamped, cdr.wrench_floats)
         self._drain_limit = depth
@@ -311,7 +318,12 @@ class FayetNode(Node):
                 hold=depth,
             )
             self._pose.subscription = self.create_subscription(
-                JointState, 'joint_states', self._on_pose, qos_in, raw=True
+                JointState,
+                'joint_states',
+                self._on_pose,
+                qos_in,
+                raw=True,
+                qos_overriding_options=overridable,
             )
             if self.settings.urdf_file:
                 self._log_robot(f'robot description from {self.settings.urdf_file}')
@@ -327,10 +339,20 @@ class FayetNode(Node):
                 )
         else:
             self._pose.subscription = self.create_subscription(
-                PoseStamped, 'pose', self._on_pose, qos_in, raw=True
+                PoseStamped,
+                'pose',
+                self._on_pose,
+                qos_in,
+                raw=True,
+                qos_overriding_options=overridable,
             )
         self._wrench.subscription = self.create_subscription(
-            WrenchStamped, 'wrench', self._on_wrench, qos_in, raw=True
+            WrenchStamped,
+            'wrench',
+            self._on_wrench,
+            qos_in,
+            raw=True,
+            qos_overriding_options=overridable,
         )
         # latched: a subscriber that joins late gets the latest estimate (or, after a reset,
         # the m = 0 of "no estimate"), and only that

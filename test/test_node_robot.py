@@ -46,7 +46,7 @@ from test_node import (  # noqa: E402
     ros_env,
     stamp_ns,
 )
-from test_play import Listener, finish, wait_flushed_end  # noqa: E402
+from test_play import Listener, finish, reliable_inputs, wait_flushed_end  # noqa: E402
 
 from fayet_ros import cdr, simulate_arm  # noqa: E402
 from fayet_ros.live_robot import LiveJointStates  # noqa: E402
@@ -302,6 +302,7 @@ def test_node_fed_by_fayet_play_from_joint_states(tmp_path: Path, listeners: lis
             sys.executable, '-m', 'fayet_ros.node', '--ros-args', '-r', f'__ns:={ns}',
             '-r', '/diagnostics:=diagnostics', '-p', 'flush_after:=1.0',
             '-p', 'pose_source:=joint_states',
+            *(x for p in reliable_inputs(ns, ('joint_states', 'wrench')) for x in ('-p', p)),
         ],
         env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
     )  # fmt: skip

@@ -299,6 +299,7 @@ def test_node_and_play_over_dds(listeners: list) -> None:
         [
             sys.executable, '-m', 'fayet_ros.node', '--ros-args',
             '-r', f'__ns:={ns}', '-r', '/diagnostics:=diagnostics', '-p', 'flush_after:=1.0',
+            *(x for p in reliable_inputs(ns) for x in ('-p', p)),
         ],
         env=ros_env(),
         stdout=subprocess.PIPE,
@@ -324,6 +325,14 @@ def test_node_and_play_over_dds(listeners: list) -> None:
             'fayet_node to come up',
         )
         assert node.poll() is None, 'fayet_node ended early'
+        # the QoS override took: the node's wrench subscription is reliable
+        listener.spin_until(
+            lambda: bool(listener.node.get_subscriptions_info_by_topic(f'{ns}/wrench')),
+            10.0,
+            "the node's wrench subscription",
+        )
+        (info,) = listener.node.get_subscriptions_info_by_topic(f'{ns}/wrench')
+        assert info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
         player = play(NOISY_BAG, ns, '--rate', '2', '--wait-timeout', '10')
         listener.spin_until(lambda: player.poll() is not None, 40.0, 'fayet_play to end')
         _, play_err = finish(player, 5.0, 'fayet_play')
@@ -359,6 +368,15 @@ def _per_topic(stderr: str) -> list[str]:
     """'topic count' items of fayet_play's summary line."""
     line = next(x for x in stderr.splitlines() if 'published' in x)
     return line[line.index('(') + 1 : line.rindex(')')].split(', ')
+
+
+def reliable_inputs(ns: str, topics: Iterable[str] = ('pose', 'wrench')) -> list[str]:
+    """fayet_node parameters that make its input subscriptions reliable (standard ROS 2 QoS
+    overrides). The tests that count every message use them: a best-effort subscription
+    (the default) may drop messages at the transport when the machine is loaded (seen:
+    2 pose + 9 wrench messages of 36000 in one run of the suite), a reliable one has them
+    resent."""
+    return [f'qos_overrides.{ns}/{t}.subscription.reliability:=reliable' for t in topics]
 
 
 class NodeProcess:
@@ -500,7 +518,7 @@ def test_node_resumes_after_kill_9(tmp_path: Path, listeners: list) -> None:
     listeners.append(listener)
     rate = '3'
     # the first node: no idle flush, so that the end of the first part stays unprocessed
-    first = NodeProcess(ns, f'state_file:={state}', 'flush_after:=0.0')
+    first = NodeProcess(ns, f'state_file:={state}', 'flush_after:=0.0', *reliable_inputs(ns))
     second: NodeProcess | None = None
     try:
         listener.spin_until(
@@ -533,7 +551,7 @@ def test_node_resumes_after_kill_9(tmp_path: Path, listeners: list) -> None:
         assert first.proc.returncode == -signal.SIGKILL
         assert state.exists(), 'no state file after 15 s of data'
 
-        second = NodeProcess(ns, f'state_file:={state}', 'flush_after:=1.0')
+        second = NodeProcess(ns, f'state_file:={state}', 'flush_after:=1.0', *reliable_inputs(ns))
         listener.spin_until(
             lambda: second.line('resumed') is not None or second.proc.poll() is not None,
             20.0,

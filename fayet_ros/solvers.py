@@ -325,6 +325,23 @@ def _floored(H: NDArray[np.float64]) -> NDArray[np.float64]:
     return (V * np.maximum(w, _FLOOR * w[-1])) @ V.T
 
 
+def _inside(H: NDArray[np.float64], terms: Terms) -> NDArray[np.float64]:
+    """H, moved towards the interior body of the same mass (a convex combination: still
+    ≻ 0) just enough that every ``tr(Q_k H) >= 0`` holds again where the eigenvalue floor
+    broke one (a 9 g ruler pressed against its 2 mm slab: -3.7e-15 kg m^2; the move is of
+    that order)."""
+    if terms.interior is None or not terms.Q.shape[0]:
+        return H
+    t = np.einsum('kij,ij->k', terms.Q, H)
+    if np.all(t >= 0) or not H[3, 3] > 0:
+        return H
+    P = (H[3, 3] / terms.interior[3, 3]) * terms.interior
+    t_in = np.einsum('kij,ij->k', terms.Q, P)
+    out = t < 0
+    share = min(2.0 * float(np.max(-t[out] / (t_in[out] - t[out]))), 1.0)
+    return (1.0 - share) * H + share * P
+
+
 def _interior_start(H: NDArray[np.float64]) -> NDArray[np.float64]:
     """A positive definite matrix near H: eigenvalues lifted to a small positive floor."""
     w, V = np.linalg.eigh(_sym(H))
@@ -477,7 +494,7 @@ def consistent_solve(
         # with the Bregman term alone, the path ends at mu = 0: its -w log det H is the
         # only barrier left (a light tool's exact data would feel even mu_final)
         mu = 0.0 if mu <= mu_final * scale else 0.1 * mu
-    Z = _with_H(Z, _floored(_sym(Z)))
+    Z = _with_H(Z, _inside(_floored(_sym(Z)), terms))
     J_c = sums.J(Z)
     H, H_u = _sym(Z), _sym(Z_u)
     distance = float(np.linalg.norm(H - H_u) / max(np.linalg.norm(H), 1e-300))

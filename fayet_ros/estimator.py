@@ -27,7 +27,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from fayet_ros.inertia import InertialParameters
 from fayet_ros.layout import Layout
-from fayet_ros.priors import Prior, bregman, bregman_hessian, log_wishart_normaliser
+from fayet_ros.priors import (
+    SIGMA_PRIOR_WEIGHT,
+    Prior,
+    bregman,
+    bregman_hessian,
+    log_wishart_normaliser,
+)
 from fayet_ros.solvers import (
     CGResult,
     ConstrainedResult,
@@ -550,7 +556,7 @@ class Estimator:
         """Standard deviations and excitation of the current estimate (None before a solve
         or if the mass is not > 0). With a prior body, the posterior ones (M44): the data's
         sandwich covariance (its scores at the data-only estimate) combined with the prior's
-        precision ``lam ∇²D`` at the estimate."""
+        precision ``lam ∇²D`` at the estimate, lam at most ``SIGMA_PRIOR_WEIGHT``."""
         if self.Z is None or self.parameters is None:
             return None
         r = self.prior_result
@@ -558,7 +564,8 @@ class Estimator:
             return uncertainty(
                 self.sums, self.scores, self.Z, force_weight=self.force_weight, lag=self.lag
             )
-        P = r.lam * bregman_hessian(self.H, self.layout.basis)  # type: ignore[arg-type]
+        lam = min(r.lam, SIGMA_PRIOR_WEIGHT)  # the prior trusted to ~10 % at most
+        P = lam * bregman_hessian(self.H, self.layout.basis)  # type: ignore[arg-type]
         return uncertainty(
             self.sums, self.scores, self.Z, force_weight=self.force_weight, lag=self.lag,
             prior_precision=P, scores_at=self.Z_data,

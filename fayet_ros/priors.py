@@ -38,6 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from fayet_ros.inertia import InertialParameters, check_consistency
 
 __all__ = [
+    'SIGMA_PRIOR_WEIGHT',
     'PriorError',
     'Bounds',
     'PriorBody',
@@ -51,6 +52,16 @@ __all__ = [
     'bregman_hessian',
     'log_wishart_normaliser',
 ]
+
+
+#: The largest prior weight the standard deviations credit (M44): ``1 / 0.1**2``, a prior
+#: body trusted to about 10 % (near H0, ``lam D`` is ``lam / 2`` times the squared Frobenius
+#: norm of ``H0^-1/2 (H - H0) H0^-1/2``: a relative spread of ``1 / sqrt(lam)``). Where the
+#: data are silent the evidence cannot see a prior's error and gives weights up to 1e8;
+#: a uniform-density mesh is a model of the body, not a measurement of it. The estimate
+#: keeps the evidence's weight; only its σ are so bounded (measured, bench_priors.py:
+#: ±2σ coverage 77.9 % uncapped, 96.2 % capped at 100, 88.8 % at 1000; 8 tools x 3 seeds).
+SIGMA_PRIOR_WEIGHT = 100.0
 
 
 class PriorError(ValueError):

@@ -211,8 +211,9 @@ def _body_json(H: NDArray) -> dict[str, Any]:
 
 #: How the standard deviations are made with a prior body (docs/method.md (M44))
 PRIOR_STD = (
-    'posterior: (C^-1 + lam Hess D(H || H0))^-1, C the sandwich covariance of the data (its '
-    "scores at the data-only estimate), Hess D the Bregman term's Hessian at the estimate"
+    'posterior: (C^-1 + min(lam, 100) Hess D(H || H0))^-1, C the sandwich covariance of the '
+    "data (its scores at the data-only estimate), Hess D the Bregman term's Hessian at the "
+    'estimate; the weight capped at 100: the prior trusted to about 10 % at most'
 )
 
 

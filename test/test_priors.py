@@ -30,6 +30,7 @@ from fayet_ros.priors import (
     min_volume_ellipsoid,
 )
 from fayet_ros.solvers import Terms, consistent_solve, solve
+from fayet_ros.uncertainty import uncertainty
 
 TOOLS = {t.name: t for t in simulate.TOOLS}
 FT_NOISE = simulate.Noise(force=0.2, torque=0.01)
@@ -273,6 +274,23 @@ def test_box_keeps_every_estimate_inside_and_lowers_the_error():
     assert np.median(errs['none']) > 1.4 * np.median(errs['box'])
 
 
+def test_box_holds_where_the_estimate_presses_against_a_thin_slab():
+    # the 9 g ruler's 2 mm thickness at 100 Hz, seed 2 (as bench_priors.py): the data push
+    # the mass onto the slab's faces, where H is nearly singular; the eigenvalue floor of
+    # the published H broke the slab by -3.7e-15 kg m^2 until the solve moved it back inside
+    tool = TOOLS['ruler']
+    lo, hi = tool.bounding_box
+    prior = Prior(bounds=Bounds.box(lo, hi))
+    rng = np.random.default_rng(2)
+    motion = simulate.stop_and_go(rng, rest_time=0.75)
+    rec = simulate.stop_and_go_experiment(
+        rate=100.0, gravity=GRAVITY, wrench_frame='body', noise=FT_NOISE, rng=rng,
+        body=tool.body, motion=motion,
+    )  # fmt: skip
+    e, _ = identify(rec, prior)
+    assert prior.bounds.satisfied(e.H), prior.bounds.margins(e.H)
+
+
 def test_auto_weight_falls_back_on_uninformative_data():
     # a 9 g ruler: the data say nearly nothing of the inertia; its mesh (single material) is
     # right, and the evidence gives it a large weight
@@ -284,6 +302,34 @@ def test_auto_weight_falls_back_on_uninformative_data():
     u = e.uncertainty
     assert u.regularised and u.identified['inertia']
     assert not e.data_only_uncertainty.identified['inertia']
+
+
+def test_posterior_std_cover_the_truth_where_the_evidence_trusts_the_prior_blindly():
+    # the ruler and the brush: the data say little of the inertia and the evidence gives the
+    # prior weights of 1e2-1e8; with the weight the σ credit capped (SIGMA_PRIOR_WEIGHT) the
+    # ±2σ of m, c and I_G hold the truth (measured 58 of 60); with the evidence's weight
+    # they do not (measured 38 of 60)
+    iu = np.triu_indices(3)
+    inside = {'capped': 0, 'evidence': 0}
+    n = 0
+    for name in ('ruler', 'brush'):
+        tool = TOOLS[name]
+        for seed in (1, 2, 3):
+            e, est = identify(tool_recording(tool, seed), mesh_prior(tool))
+            p, truth = e.parameters, tool.body
+            err = np.r_[p.mass - truth.mass, p.com - truth.com, (p.inertia - truth.inertia)[iu]]
+            lam = est.prior_result.lam
+            P = lam * bregman_hessian(est.H, est.layout.basis)
+            blind = uncertainty(
+                est.sums, est.scores, est.Z, force_weight=est.force_weight, lag=est.lag,
+                prior_precision=P, scores_at=est.Z_data,
+            )  # fmt: skip
+            for key, u in (('capped', e.uncertainty), ('evidence', blind)):
+                std = np.r_[u.std_mass, u.std_com, u.std_inertia[iu]]
+                inside[key] += int(np.sum(np.abs(err) <= 2 * std))
+            n += err.size
+    assert inside['capped'] >= 0.9 * n, inside
+    assert inside['evidence'] < 0.8 * n, inside
 
 
 # ---------------------------------------------------------------------------- command line

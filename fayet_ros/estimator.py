@@ -67,6 +67,7 @@ _WEIGHT_RANGE = (1e-4, 1e4)  # m: clip of the estimated force weight
 # is flat (2 lam + 5 = 5.02 degrees of freedom); above 1e8 it fixes H to about 1e-4.
 _LAM_GRID = tuple(range(-2, 9))
 _WARM_DECADES = 1
+_SEARCH_GROWTH = 1.5  # the whole grid is searched again when the data grew by this factor
 
 
 @dataclass(frozen=True)
@@ -220,6 +221,7 @@ class Estimator:
         self.Z_data: NDArray[np.float64] | None = None
         self.prior_result: PriorResult | None = None
         self._prior_of_last: Prior | None = None
+        self._searched_at = 0.0  # s of data at the last search of the whole grid of lam
         self._solved_weight = 1.0
         fw = self.settings.force_weight
         self.force_weight = 1.0 if fw is None else float(fw)
@@ -314,6 +316,13 @@ class Estimator:
         re-estimate the force weight from the residuals (re-solving while it moves by more
         than 1 %, at most 6 times) and enforce H ≻ 0; then, with a prior, solve with it
         (:meth:`_solve_prior`) in the last weighting."""
+        lo, hi = _WEIGHT_RANGE
+        if self.settings.force_weight is None and not lo < self.force_weight < hi:
+            # a weight at its clip is a false fixed point: the force residual fitted exactly
+            # (a start at rest: mass and bias explain every force sample) sends it to 1e4 m,
+            # and at 1e4 m the forces are fitted exactly again. Start from 1 m, as a cold
+            # solve does (a node whose first window was at rest stayed at 1e4 m for good)
+            self.force_weight = 1.0
         for _ in range(_WEIGHT_ROUNDS):
             s = self.force_weight
             result = self._solve_weighted(s)
@@ -433,12 +442,24 @@ class Estimator:
             value, best = at(lam, warm)
         else:
             last_lam = None if last is None else last.lam
-            cold = last_lam is None or warm is None
+            # the whole grid again once the data have grown by half since it was last
+            # searched: the evidence can have two maxima (a node that started at rest sat at
+            # lam = 1e-2 while the whole grid found 1e8 on the same sums)
+            grown = self.sums.duration >= _SEARCH_GROWTH * self._searched_at
+            cold = last_lam is None or warm is None or grown
+            if cold:
+                self._searched_at = self.sums.duration
+            lo, hi = float(_LAM_GRID[0]), float(_LAM_GRID[-1])
             centre = 0.0 if last_lam is None else round(math.log10(last_lam))
+            centre = min(max(centre, lo), hi)
             grid = (
                 [float(g) for g in _LAM_GRID]
                 if cold
-                else [centre + d for d in range(-_WARM_DECADES, _WARM_DECADES + 1)]
+                else [
+                    centre + d
+                    for d in range(-_WARM_DECADES, _WARM_DECADES + 1)
+                    if lo <= centre + d <= hi
+                ]
             )
             found: dict[float, tuple[float, ConstrainedResult]] = {}
             Z0 = warm
@@ -446,7 +467,19 @@ class Estimator:
                 found[g] = at(10.0**g, Z0)
                 Z0 = found[g][1].Z
             g_best = max(found, key=lambda g: found[g][0])
-            if g_best not in (grid[0], grid[-1]):
+            # a warm bracket whose best is at its edge goes on that way, a decade at a time,
+            # until the best is inside or at the grid's end: the cold search's answer (a
+            # bracket moved one decade per window walked for many windows, and past the grid)
+            while True:
+                if g_best == max(found) and g_best < hi:
+                    g = g_best + 1.0
+                elif g_best == min(found) and g_best > lo:
+                    g = g_best - 1.0
+                else:
+                    break
+                found[g] = at(10.0**g, found[g_best][1].Z)
+                g_best = max(found, key=lambda g: found[g][0])
+            if g_best - 1.0 in found and g_best + 1.0 in found:
                 # the vertex of the parabola through the best decade and its neighbours (the
                 # evidence is smooth in log lam), kept within them
                 f = [found[g_best + d][0] for d in (-1.0, 0.0, 1.0)]

@@ -325,6 +325,13 @@ def _floored(H: NDArray[np.float64]) -> NDArray[np.float64]:
     return (V * np.maximum(w, _FLOOR * w[-1])) @ V.T
 
 
+def _at_floor(H: NDArray[np.float64]) -> bool:
+    """Whether H's smallest eigenvalue is at the floor below which no barrier step is
+    taken (relative to its largest)."""
+    w = np.linalg.eigvalsh(H)
+    return bool(w[0] <= _FLOOR * w[-1])
+
+
 def _inside(H: NDArray[np.float64], terms: Terms) -> NDArray[np.float64]:
     """H, moved towards the interior body of the same mass (a convex combination: still
     ≻ 0) just enough that every ``tr(Q_k H) >= 0`` holds again where the eigenvalue floor
@@ -421,7 +428,10 @@ def consistent_solve(
     w = terms.weight if terms.regularised else 0.0
     H0inv = np.linalg.inv(terms.H0) if terms.regularised else np.zeros((4, 4))  # type: ignore[arg-type]
     start = None if Z0 is None else project(np.asarray(Z0, dtype=np.float64))
-    if start is None or not terms.feasible(_sym(start)):
+    if start is None or not terms.feasible(_sym(start)) or _at_floor(_sym(start)):
+        # (a start at the eigenvalue floor, e.g. the last estimate of a thin body, would
+        # stop the Newton steps before the first: a warm-started search of a prior's
+        # weight then judged every weight at that start and chose the smallest)
         start = _start(Z_u, terms, layout)
         mu = _MU_START * scale
     else:
@@ -476,6 +486,8 @@ def consistent_solve(
             newton += 1
             D = project(step.Z)
             decrement = -inner(grad, D)  # Newton decrement^2
+            if decrement <= 1e-12 * scale:
+                break  # converged: a line search could only fail on rounding (40 halvings)
             # backtracking: stay feasible, decrease F_mu (Armijo)
             F0 = F(Z, mu)
             assert F0 is not None  # Z is strictly feasible here

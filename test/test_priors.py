@@ -332,6 +332,31 @@ def test_posterior_std_cover_the_truth_where_the_evidence_trusts_the_prior_blind
     assert inside['evidence'] < 0.8 * n, inside
 
 
+def windowed(rec: simulate.Recording, prior: Prior | None, window: float = 1.0):
+    """As the node runs: 1 s windows, each solve warm-started from the last."""
+    settings = replace(OFFLINE, estimator=replace(OFFLINE.estimator, prior=prior), window=window)
+    ident = Identifier(settings)
+    ident.push(
+        PoseBatch(rec.pose_stamps, rec.positions, rec.quaternions),
+        WrenchBatch(rec.wrench_stamps, rec.forces, rec.torques),
+    )
+    return ident.flush(), ident.estimator
+
+
+def test_the_node_finds_the_weights_a_cold_solve_finds_after_a_start_at_rest():
+    # stop-and-go starts with 1 s at rest: the first window's forces are fitted exactly, the
+    # force weight went to its clip (1e4 m) and stayed there; the thin ruler's estimate at
+    # the eigenvalue floor stopped every warm Newton step, and the prior's weight walked to
+    # the bottom of its grid (1e-2, where a cold search finds 1e8)
+    tool = TOOLS['ruler']
+    rec = tool_recording(tool, 1)
+    _, cold = identify(rec, mesh_prior(tool))
+    e, warm = windowed(rec, mesh_prior(tool))
+    assert abs(np.log(warm.force_weight / cold.force_weight)) < 0.02
+    assert warm.prior_result.lam == pytest.approx(cold.prior_result.lam, rel=0.5)
+    assert inertia_error(e.parameters, tool.body) < 0.05
+
+
 # ---------------------------------------------------------------------------- command line
 @pytest.fixture(scope='module')
 def tool_bag(tmp_path_factory):

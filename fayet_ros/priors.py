@@ -60,7 +60,7 @@ __all__ = [
 #: data are silent the evidence cannot see a prior's error and gives weights up to 1e8;
 #: a uniform-density mesh is a model of the body, not a measurement of it. The estimate
 #: keeps the evidence's weight; only its σ are so bounded (measured, bench_priors.py:
-#: ±2σ coverage 77.9 % uncapped, 96.2 % capped at 100, 88.8 % at 1000; 8 tools x 3 seeds).
+#: ±2σ coverage 77.1 % uncapped, 97.1 % capped at 100, 92.5 % at 1000; 8 tools x 3 seeds).
 SIGMA_PRIOR_WEIGHT = 100.0
 
 

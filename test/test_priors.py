@@ -270,7 +270,7 @@ def test_box_keeps_every_estimate_inside_and_lowers_the_error():
             if p is not None:
                 assert p.bounds.satisfied(e.H)
                 assert not p.bounds.satisfied(e.H_data)  # the data alone leave the box
-    # measured: medians 1400 % -> 140 %; bar: 1.4x
+    # measured: medians 204 % -> 100 %; bar: 1.4x
     assert np.median(errs['none']) > 1.4 * np.median(errs['box'])
 
 
@@ -307,8 +307,8 @@ def test_auto_weight_falls_back_on_uninformative_data():
 def test_posterior_std_cover_the_truth_where_the_evidence_trusts_the_prior_blindly():
     # the ruler and the brush: the data say little of the inertia and the evidence gives the
     # prior weights of 1e2-1e8; with the weight the σ credit capped (SIGMA_PRIOR_WEIGHT) the
-    # ±2σ of m, c and I_G hold the truth (measured 58 of 60); with the evidence's weight
-    # they do not (measured 38 of 60)
+    # ±2σ of m, c and I_G hold the truth (measured 59 of 60); with the evidence's weight
+    # they do not (measured 43 of 60)
     iu = np.triu_indices(3)
     inside = {'capped': 0, 'evidence': 0}
     n = 0

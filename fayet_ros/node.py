@@ -37,11 +37,11 @@ Words used at this edge (the pipeline's words are defined in :mod:`fayet_ros.pip
 Input: both subscriptions are best-effort (which matches best-effort and reliable
 publishers; ``qos_overrides./wrench.subscription.reliability:=reliable`` and likewise for
 the pose or joint states make them reliable at start-up) and keep the last ``queue_depth``
-messages, serialized (``raw``). rclpy's
-executor rebuilds its wait set for every message it dispatches (about 0.3 ms: with a
-callback per message, at most 3-4 thousand messages per second and half a core at 1.5 kHz);
-so a callback takes every message already queued on both subscriptions (``take_message``),
-waits 10 ms for more and takes again. Measured with 1 kHz wrench + 500 Hz pose: see README.
+messages, serialized (``raw``). rclpy's executor rebuilds its wait set for every message
+it dispatches (about 0.3 ms: with a callback per message, at most 3-4 thousand messages per
+second and half a core at 1.5 kHz); so a callback takes every message already queued on both
+subscriptions (``take_message``), waits 10 ms for more and takes again. Measured with 1 kHz
+wrench + 500 Hz pose: see README.
 """
 
 from __future__ import annotations

@@ -22,7 +22,8 @@ tested in its own module:
 2. epochs (:mod:`~fayet_ros.stages.epochs`): a stream that jumps back in time starts over;
    lone far stamps are outliers
 3. reordering (:mod:`~fayet_ros.stages.reorder`): samples held for ``latency``, sorted, late
-   ones and duplicates rejected
+   ones and duplicates rejected; the gaps of each stream's stamps counted as they are
+   released (:mod:`~fayet_ros.stages.gaps`: messages that never came)
 4. the wrench spike gate (:mod:`~fayet_ros.stages.spikes`)
 5. pose runs (:mod:`~fayet_ros.stages.poses`): one or two missing poses filled, split at
    dropouts; second derivatives ``R_dd``, ``T_dd`` by a stencil that leaves out the centre
@@ -59,6 +60,7 @@ from fayet_ros.stages.align import WrenchWindows
 from fayet_ros.stages.derivatives import stencil_weights
 from fayet_ros.stages.epochs import TimeFrames
 from fayet_ros.stages.fir import LowPass, lowpass_taps
+from fayet_ros.stages.gaps import GapCounter, stream_gaps
 from fayet_ros.stages.poses import PoseRuns
 from fayet_ros.stages.records import AlignedSamples, PoseSamples, Samples, WrenchSamples
 from fayet_ros.stages.reorder import ReorderBuffer
@@ -168,13 +170,21 @@ class Preprocessor:
     :meth:`step` to get the :class:`Samples` that are ready; :meth:`finish` at the end of a
     recording flushes everything. ``rejected`` counts dropped input samples by cause,
     ``events`` the repairs (``pose_quaternion_normalised``, ``pose_interpolated``,
-    ``time_jump_back``).
+    ``time_jump_back``), ``gaps`` (``pose``, ``wrench``) the messages missing in each
+    stream's stamps; pass the counters of the stream before (``gaps``) to go on counting
+    across preprocessors.
     """
 
-    def __init__(self, settings: PreprocessSettings = PreprocessSettings()) -> None:
+    def __init__(
+        self,
+        settings: PreprocessSettings = PreprocessSettings(),
+        *,
+        gaps: dict[str, GapCounter] | None = None,
+    ) -> None:
         self.settings = settings
         self._counts = _Counts()
         self.events: Counter = Counter()
+        self.gaps = stream_gaps() if gaps is None else gaps
         rejected = self._counts.rejected
         latency_ns = int(round(settings.latency * 1e9))
         self._frames = TimeFrames(
@@ -198,6 +208,8 @@ class Preprocessor:
     def _reset_stream(self) -> None:
         for inbox in self._inbox.values():
             inbox.reset()
+        for counter in self.gaps.values():
+            counter.restart()  # a jump back is no gap
         self._gate.reset()
         self._poses.reset()
         self._windows.reset()
@@ -227,17 +239,34 @@ class Preprocessor:
 
     def push_poses(self, stamps: ArrayLike, positions: ArrayLike, quaternions: ArrayLike) -> None:
         """Pose samples: stamps (n,) int ns, positions (n, 3) [m], quaternions (n, 4) x,y,z,w."""
+        given = stamps
         n, stamps, positions, quaternions = valid_poses(
-            stamps, positions, quaternions, self._counts.rejected, self.events
+            given, positions, quaternions, self._counts.rejected, self.events
         )
         self._counts.poses += n
+        self._present('pose', given, stamps)
         self._admit('pose', stamps, positions, quaternions)
 
     def push_wrenches(self, stamps: ArrayLike, forces: ArrayLike, torques: ArrayLike) -> None:
         """Wrench samples: stamps (n,) int ns, forces (n, 3) [N], torques (n, 3) [N m] about A."""
-        n, stamps, wrench = valid_wrenches(stamps, forces, torques, self._counts.rejected)
+        given = stamps
+        n, stamps, wrench = valid_wrenches(given, forces, torques, self._counts.rejected)
         self._counts.wrenches += n
+        self._present('wrench', given, stamps)
         self._admit('wrench', stamps, wrench)
+
+    def _present(self, name: str, given: ArrayLike, kept: NDArray[np.int64]) -> None:
+        """The stamps of messages rejected for their values fill their slots: not a gap."""
+        stamps = np.asarray(given, dtype=np.int64).reshape(-1)
+        stamps = stamps[stamps > 0]  # a zero stamp says nothing of its slot
+        if stamps.size > kept.size:
+            self.gaps[name].present(np.setdiff1d(stamps, kept))
+
+    def retire(self) -> None:
+        """The stream is dropped before its end (a restart of the sums): the held samples
+        were received all the same (their stamps go to the gap counters)."""
+        for name, inbox in self._inbox.items():
+            self.gaps[name].add(inbox.stamps)
 
     def _admit(self, name: str, stamps: NDArray[np.int64], *values: NDArray) -> None:
         """Into the stream's reorder buffer, following its time frame (see ``jump``)."""
@@ -290,6 +319,8 @@ class Preprocessor:
         """Released samples through the gate, the pose runs, the windows and the filter."""
         w_stamps, (wrench,) = self._inbox['wrench'].release(flush)
         p_stamps, (positions, quaternions) = self._inbox['pose'].release(flush)
+        self.gaps['wrench'].add(w_stamps)
+        self.gaps['pose'].add(p_stamps)
         if self._t0_ns is None:
             first = [s[0] for s in (p_stamps, w_stamps) if s.size]
             if not first:

@@ -9,7 +9,8 @@ imports :mod:`.records`, :mod:`.stats` and :mod:`fayet_ros.fayet` at most, :mod:
 2. :mod:`.epochs` — each stream's time frame: a jump back in time (confirmed by agreeing
    stamps) starts a new epoch, a lone far stamp is an outlier
 3. :mod:`.reorder` — hold samples for the latency, release them sorted, reject late ones
-   and duplicates
+   and duplicates; :mod:`.gaps` — the gaps of each stream's released stamps (messages that
+   never came)
 4. :mod:`.spikes` — the wrench spike gate: a sample that departs from both sides of its
    neighbourhood is a spike, a step (an abrupt change of acceleration) is not
 5. :mod:`.poses` — pose runs: nominal interval, one or two missing poses filled, split at

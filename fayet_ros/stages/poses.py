@@ -23,13 +23,10 @@ from numpy.typing import ArrayLike
 
 from fayet_ros.stages.derivatives import kinematic_samples
 from fayet_ros.stages.records import KinematicSamples, PoseSamples, concat
-from fayet_ros.stages.stats import median
+from fayet_ros.stages.stats import INTERVALS_FOR_STEP, median
 
 __all__ = ['HOLE_MAX', 'HOLE_MIN', 'INTERVALS_FOR_STEP', 'PoseRuns', 'fill_holes']
 
-#: Intervals whose median is the nominal pose interval: enough for a median that one late
-#: or missing pose does not move, few enough to know it after 40 ms at 200 Hz.
-INTERVALS_FOR_STEP = 8
 #: An interval of 1.5 h .. 3.5 h is one or two missing poses (2 h or 3 h, with jitter of up to
 #: ±0.5 h); shorter is jitter, longer is a dropout.
 HOLE_MIN = 1.5

@@ -91,6 +91,11 @@ class ReorderBuffer:
     def __len__(self) -> int:
         return int(self._stamps.size)
 
+    @property
+    def stamps(self) -> NDArray[np.int64]:
+        """The held stamps, sorted (not released yet)."""
+        return self._stamps
+
     def reset(self) -> None:
         """Forget held samples and the release frontier (a stream that starts over)."""
         self._stamps = self._stamps[:0]

@@ -21,6 +21,11 @@ Words used here:
 - stream: what comes between two flushes. :meth:`Identifier.flush` processes the stream to
   its last sample (as at the end of a recording, or when a live input falls silent) and the
   next data start a new stream; the sums are kept.
+- gap: an interval of a stream's header stamps longer than 2.5 nominal intervals
+  (:mod:`fayet_ros.stages.gaps`); its missing messages are counted as ``pose_gap`` /
+  ``wrench_gap`` in :attr:`Identifier.rejected`, once, across windows, chunks and streams
+  (the stamps decide: a live input that falls silent and goes on where its stamps left off
+  has no gap); more than 1 % of a stream missing is worth a warning (:attr:`Gaps.warn`).
 - state file: with ``state_file`` set, the running sums are saved atomically
   (:meth:`fayet_ros.estimator.Estimator.save`) every ``state_period`` seconds of data (0:
   every window) and at each flush, together with the settings the sums depend on; a file
@@ -66,6 +71,7 @@ from fayet_ros.residuals import (
 )
 from fayet_ros.solvers import CGResult, ConstrainedResult
 from fayet_ros.stages.fir import MAX_CUTOFF_RATIO
+from fayet_ros.stages.gaps import Gaps, stream_gaps
 from fayet_ros.stages.records import concat
 from fayet_ros.uncertainty import Uncertainty, uncertainty
 
@@ -343,6 +349,10 @@ def _rate(stamps: NDArray[np.int64]) -> float:
     return (stamps.size - 1) / span if span > 0 else float('nan')
 
 
+def _ns(seconds: float) -> int:
+    return int(round(seconds * _NS))
+
+
 def _upper_median(x: NDArray[np.int64]) -> int:
     return int(np.sort(x)[x.size // 2])
 
@@ -395,6 +405,11 @@ class _Stream:
     def reset_clock(self) -> None:
         self.recent = self.recent[:0]
 
+    def shift(self, delta_ns: int) -> None:
+        """The buffered stamps moved by ``delta_ns`` (a new clock offset)."""
+        self._stamps = [s + delta_ns for s in self._stamps]
+        self.recent = self.recent + delta_ns
+
     def clear(self) -> None:
         self._stamps, self._values, self.buffered = [], [], 0
         self.reset_clock()
@@ -433,14 +448,15 @@ class Identifier:
     State in the open: ``settings``, ``preprocessor``, ``estimator``, ``estimate`` (the
     last :class:`Estimate`, None before one), ``window_info``, ``windows`` and
     ``flushes`` (since the last reset); ``rejected``, ``events``, ``received`` count input
-    samples across streams since the last reset. ``log(level, message)`` receives what is
-    worth telling a user (state file events).
+    samples across streams since the last reset, ``gaps`` the gaps of each stream's stamps.
+    ``log(level, message)`` receives what is worth telling a user (state file events).
     """
 
     def __init__(self, settings: PipelineSettings = PipelineSettings(), *, log: Log | None = None):
         self.settings = settings
         self._log = log or (lambda level, message: None)
-        self.preprocessor = Preprocessor(settings.preprocess)
+        self._gaps = stream_gaps()  # across preprocessors, until a reset
+        self.preprocessor = Preprocessor(settings.preprocess, gaps=self._gaps)
         self.estimator = Estimator(settings.estimator)
         self._pose, self._wrench = _Stream(7), _Stream(6)
         self._retired_rejected: Counter = Counter()
@@ -498,12 +514,21 @@ class Identifier:
     # ------------------------------------------------------------------ counters
     @property
     def rejected(self) -> Counter:
-        """Rejected input samples by cause since the last reset (core and adapter causes)."""
+        """Rejected input samples by cause since the last reset (core and adapter causes);
+        ``pose_gap``, ``wrench_gap``: the messages missing in the gaps of the stamps."""
         total: Counter = Counter()
         total.update(self._retired_rejected)
         total.update(self.preprocessor.rejected)
         total.update(self._adapter_rejected)
+        for name, counter in self._gaps.items():
+            if counter.missing:
+                total[f'{name}_gap'] += counter.missing
         return total
+
+    @property
+    def gaps(self) -> dict[str, Gaps]:
+        """The gaps of the ``pose`` and ``wrench`` streams' stamps since the last reset."""
+        return {name: counter.gaps for name, counter in self._gaps.items()}
 
     @property
     def events(self) -> Counter:
@@ -540,7 +565,7 @@ class Identifier:
         wrench_stamps, wrench_values = _as_arrays(wrench, 'wrench')
         if self.settings.time_offset and wrench_stamps.size:
             # on the pose clock: the stamps plus the offset (a late sensor: < 0)
-            wrench_stamps = wrench_stamps + int(round(self.settings.time_offset * _NS))
+            wrench_stamps = wrench_stamps + _ns(self.settings.time_offset)
         streams = (
             (self._pose, *_as_arrays(pose, 'pose')),
             (self._wrench, wrench_stamps, wrench_values),
@@ -591,9 +616,15 @@ class Identifier:
             if not (due or forced):
                 break
             if self._pose.buffered or self._wrench.buffered:
+                offset = self.settings.time_offset
                 estimate = self._process(flush=False)
                 if estimate is not None:
                     out.append(estimate)
+                if self.settings.time_offset != offset:  # learned: the rest goes on its clock
+                    delta = _ns(self.settings.time_offset) - _ns(offset)
+                    pending = [
+                        (s, st + delta if s is self._wrench else st, v) for s, st, v in pending
+                    ]
             known = [c for c in next_clock if c is not None]
             if back:
                 self._anchor = min(known)
@@ -994,8 +1025,10 @@ class Identifier:
             f'the wrench stamps are {1e3 * est.lag:.2f} ms late: from now on {1e3 * offset:+.2f} '
             'ms are added to them, and the sums start again',
         )
+        delta = _ns(offset) - _ns(self.settings.time_offset)
         self.settings = replace(self.settings, time_offset=offset)
         self._new_stream()
+        self._gaps['wrench'].shift(delta)  # the wrench stamps move by it from now on
         self.estimator.reset()
         self._restart_screening()
         self.estimate = None
@@ -1007,11 +1040,12 @@ class Identifier:
     def _new_stream(self) -> None:
         """A new stream: a new preprocessor (its predecessor's counts are kept)."""
         pre = self.preprocessor
+        pre.retire()
         self._retired_rejected.update(pre.rejected)
         self._retired_events.update(pre.events)
         self._retired_received[0] += pre.received[0]
         self._retired_received[1] += pre.received[1]
-        self.preprocessor = Preprocessor(self.settings.preprocess)
+        self.preprocessor = Preprocessor(self.settings.preprocess, gaps=self._gaps)
         # the next block of the uncertainty does not follow the last one (no lag-1 term)
         self.estimator.break_chain()
         self._pushed = False
@@ -1027,10 +1061,14 @@ class Identifier:
         restart = self.settings.restarts(settings)
         if settings.state_file != self.settings.state_file:
             raise ValueError('Expected the same state_file: it cannot change while running.')
+        delta = _ns(settings.time_offset) - _ns(self.settings.time_offset)
         self.settings = settings
         self.monitor.detect_change = settings.on_change != 'off'
         if restart:
             self._new_stream()
+            # what is buffered and counted from now on is on the new clock
+            self._wrench.shift(delta)
+            self._gaps['wrench'].shift(delta)
             self.estimator = Estimator(settings.estimator)
             self._restart_screening()
             self.estimate = None
@@ -1050,6 +1088,7 @@ class Identifier:
         message = f'cleared {sums.count} samples ({sums.duration:.1f} s of data) and the estimate'
         self._pose.clear()
         self._wrench.clear()
+        self._gaps = stream_gaps()
         self._new_stream()
         self.estimator.reset()
         self._restart_screening()

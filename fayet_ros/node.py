@@ -19,7 +19,8 @@ Words used at this edge (the pipeline's words are defined in :mod:`fayet_ros.pip
   every estimate (the physically consistent least-squares solution, identified or not)
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): one status ``fayet_node:
   identification`` (:func:`fayet_ros.report.node_status`): WARN while parts are withheld (it
-  says which and why), with poor excitation, or when the state file cannot be relied on
+  says which and why), with poor excitation, while more than 1 % of an input's messages are
+  missing (gaps in its stamps), or when the state file cannot be relied on
 - ``~/reset`` (std_srvs/Trigger): forget all data, the estimate and the state file (a new
   payload)
 - idle flush: when no message has arrived for ``flush_after`` seconds (wall time), the

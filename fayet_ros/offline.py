@@ -47,6 +47,7 @@ from fayet_ros.pipeline import (
     Segment,
     WrenchBatch,
 )
+from fayet_ros.stages.gaps import Gaps
 from fayet_ros.transforms import WrenchTransform
 
 if TYPE_CHECKING:  # the simulator imports scipy: not on the offline path
@@ -131,7 +132,8 @@ class Identification:
     by cause; ``messages``: (pose, wrench) messages read; ``history``: the estimate of each
     window (with a window); ``truth``: the bag's ``/ground_truth/inertia``, if any;
     ``warnings``: lines for the user (e.g. a frame that does not match the convention);
-    ``estimator``: the :class:`~fayet_ros.estimator.Estimator` holding the running sums.
+    ``estimator``: the :class:`~fayet_ros.estimator.Estimator` holding the running sums;
+    ``gaps``: the gaps of the ``pose`` and ``wrench`` streams' header stamps.
     """
 
     estimate: Estimate | None
@@ -154,6 +156,7 @@ class Identification:
     # the payload's segments between changes (on_change reset): the closed ones, then the
     # last, whose estimate is ``estimate``
     segments: list[Segment] = field(default_factory=list)
+    gaps: dict[str, Gaps] = field(default_factory=dict)
 
     @property
     def parameters(self) -> InertialParameters | None:
@@ -337,6 +340,8 @@ def _identify_pass(
         truth = _truth(opened)
     if settings.window is not None and final is not None:
         history.append(final)
+    gaps = identifier.gaps
+    warnings += [g.describe(name) for name, g in gaps.items() if g.warn]
     sums = identifier.estimator.sums
     return Identification(
         estimate=final,
@@ -355,6 +360,7 @@ def _identify_pass(
         salvaged=salvaged,
         estimator=identifier.estimator,
         segments=_segments(identifier, final),
+        gaps=gaps,
     )
 
 
@@ -673,6 +679,8 @@ def _identify_robot(
         if settings.window is not None:
             history.append(final)
     warnings = [f'robot description: {note}' for note in info.notes if 'mimic' in note]
+    gaps = identifier.gaps
+    warnings += [g.describe(name) for name, g in gaps.items() if g.warn]
     sums = identifier.estimator.sums
     return Identification(
         estimate=final,
@@ -691,6 +699,7 @@ def _identify_robot(
         wrench_frame_id=info.sensor_frame,
         estimator=identifier.estimator,
         segments=_segments(identifier, final),
+        gaps=gaps,
     )
 
 

@@ -23,6 +23,7 @@ from fayet_ros.inertia import InertialParameters, check_consistency
 from fayet_ros.pipeline import PARTS, Estimate, Identifier, PipelineSettings
 from fayet_ros.priors import Prior
 from fayet_ros.residuals import Fit
+from fayet_ros.stages.gaps import Gaps
 from fayet_ros.uncertainty import Uncertainty
 
 if TYPE_CHECKING:  # the offline module reads bags (rosbags): not needed by the node
@@ -151,6 +152,25 @@ def fit_json(fit: Fit | None) -> dict[str, Any] | None:
         'pose_noise_share': fit.pose_noise_share,
         'causes': list(fit.causes),
     }
+
+
+def gaps_json(gaps: dict[str, Gaps]) -> dict[str, dict[str, Any]]:
+    """JSON ``gaps``: per stream (pose, wrench) the gaps of its header stamps: ``count``,
+    ``missing`` messages, ``seconds`` without data, ``fraction`` of the ``expected``
+    messages missing, the nominal ``interval`` [s] (null until known), and ``warning``, the
+    line printed when more than 1 % is missing (null otherwise)."""
+    return {
+        name: {**dataclasses.asdict(g), 'warning': g.describe(name) if g.warn else None}
+        for name, g in gaps.items()
+    }
+
+
+def _gaps_line(gaps: dict[str, Gaps]) -> str:
+    return '; '.join(
+        f'{name} {g.count} ({g.missing} missing of {g.expected}, {100 * g.fraction:.2f} %, '
+        f'{g.seconds:.3f} s)'
+        for name, g in gaps.items()
+    )
 
 
 def segments_json(res: Identification) -> list[dict[str, Any]]:
@@ -299,6 +319,7 @@ def identification_json(res: Identification) -> dict[str, Any]:
         'wrench_topic': res.wrench_topic,
         'messages': {'pose': res.messages[0], 'wrench': res.messages[1]},
         'events': res.events,
+        'gaps': gaps_json(res.gaps),
         'settings': settings_json(res.settings),
         'prior': prior_json(est, res.settings.estimator.prior) if est is not None else None,
     })  # fmt: skip
@@ -361,6 +382,8 @@ def identification_table(res: Identification) -> str:
         f'samples       {res.samples} used over {res.duration:.2f} s, '
         f'{sum(rejected.values())} rejected{causes}',
     ]
+    if any(g.count for g in res.gaps.values()):
+        lines.append(f'gaps          {_gaps_line(res.gaps)}')
     if est is not None:
         lines.append(
             f'solver        {est.result.iterations} CG iterations, residual RMS '
@@ -614,8 +637,9 @@ def node_status(
     joint states without a joint of the chain) ('' = none); ``inputs``: more values about the
     inputs (the robot's: pose source, frames, robot description).
     ERROR with such an error; WARN while any part of the estimate is withheld, with poor
-    excitation, or when the state file cannot be relied on; never ERROR for problems of the
-    data (they are counted by cause, and the node goes on)."""
+    excitation, when more than 1 % of a stream's messages are missing (gaps in its stamps),
+    or when the state file cannot be relied on; never ERROR for problems of the data (they
+    are counted by cause, and the node goes on)."""
     ident, est = identifier, identifier.estimate
     sums, w = ident.estimator.sums, ident.window_info
     settings = ident.settings
@@ -640,6 +664,16 @@ def node_status(
     values += [(f'rejected: {cause}', str(n)) for cause, n in sorted(rejected.items())]
     events = dict.fromkeys(KNOWN_EVENTS, 0) | dict(ident.events)  # the known ones always
     values += [(f'event: {name}', str(events[name])) for name in sorted(events)]
+    gaps = ident.gaps
+    for name, g in gaps.items():
+        values += [
+            (f'{name} gaps', str(g.count)),
+            (f'{name} missing', str(g.missing)),
+            (f'{name} missing (s)', f'{g.seconds:.3f}'),
+            (f'{name} missing (%)', f'{100 * g.fraction:.3f}'),
+        ]
+        if g.warn:
+            problems.append(g.describe(name))
     values.append(('window processing time (ms)', f'{w.processing_ms:.3f}'))
     values += [
         ('state file', ident.state_path or 'off'),

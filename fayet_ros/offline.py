@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +47,7 @@ from fayet_ros.pipeline import (
     Segment,
     WrenchBatch,
 )
+from fayet_ros.residuals import Fit, earth_gravity, format_vector, gravity_candidates
 from fayet_ros.transforms import WrenchTransform
 
 if TYPE_CHECKING:  # the simulator imports scipy: not on the offline path
@@ -131,7 +132,9 @@ class Identification:
     by cause; ``messages``: (pose, wrench) messages read; ``history``: the estimate of each
     window (with a window); ``truth``: the bag's ``/ground_truth/inertia``, if any;
     ``warnings``: lines for the user (e.g. a frame that does not match the convention);
-    ``estimator``: the :class:`~fayet_ros.estimator.Estimator` holding the running sums.
+    ``estimator``: the :class:`~fayet_ros.estimator.Estimator` holding the running sums;
+    ``measured_gravity``: the gravity the mean measured force points against (W, of the
+    magnitude set; None: no wrench met a pose).
     """
 
     estimate: Estimate | None
@@ -154,6 +157,7 @@ class Identification:
     # the payload's segments between changes (on_change reset): the closed ones, then the
     # last, whose estimate is ``estimate``
     segments: list[Segment] = field(default_factory=list)
+    measured_gravity: NDArray[np.float64] | None = None
 
     @property
     def parameters(self) -> InertialParameters | None:
@@ -235,9 +239,18 @@ def identify_bag(
             res = _identify_pass(path, corrected, pose_topic, wrench_topic, robot, progress)
             res.passes = 2
     fit = res.estimate.fit if res.estimate is not None else None
-    if fit is not None and not fit.ok and robot is None and set(fit.causes) <= {'contact'}:
-        _diagnose_frame(res, path, pose_topic, wrench_topic)
+    if fit is not None and not fit.ok and _unexplained(fit, settings):
+        _diagnose(res, path, settings, pose_topic, wrench_topic, robot)
     return res
+
+
+def _unexplained(fit: Fit, settings: PipelineSettings) -> bool:
+    """Whether no cause the sums can test explains a misfit (contacts aside; gravity only
+    as the suspect of its direction, whose magnitude is the Earth's)."""
+    causes = set(fit.causes) - {'contact'}
+    if earth_gravity(settings.preprocess.gravity):
+        causes -= {'gravity'}
+    return not causes
 
 
 # The wrench's axes a user most often gets wrong, tried when the fit fails for no reason
@@ -249,43 +262,101 @@ _TURNS = (
     ('turned 180 deg about z', np.diag([-1.0, -1.0, 1.0])),
     ('upside down (180 deg about x)', np.diag([1.0, -1.0, -1.0])),
 )
+# The measured gravity this far [deg] from the one set: its candidates are tried first
+_GRAVITY_FIRST = 5.0
 
 
-def _diagnose_frame(
-    res: Identification, path: str, pose_topic: str | None, wrench_topic: str | None
+class _Trial(NamedTuple):
+    """A reading of the bag to try: the cause it names, its settings, the wrench's axes
+    turned (None: as recorded) and the line that names it, given the fit's ratio."""
+
+    cause: str
+    settings: PipelineSettings
+    turn: NDArray | None
+    says: Callable[[float], str]
+
+
+def _diagnose(
+    res: Identification,
+    path: str,
+    settings: PipelineSettings,
+    pose_topic: str | None,
+    wrench_topic: str | None,
+    robot: RobotInput | None,
 ) -> None:
-    """The fit failed and the sums name no cause: read the bag again with the wrench in
-    the other frame (world <-> body) and with the sensor's axes turned the usual ways; the
-    first that fits is named in the fit's warnings (docs/method.md §3.16). Only on a
-    failed fit, so a good recording never pays for it."""
+    """The fit failed and the sums name no cause: read the bag again with the wrench in the
+    other frame (world <-> body), with the sensor's axes turned the usual ways (poses from a
+    PoseStamped topic), and with gravity along the candidates of
+    :func:`~fayet_ros.residuals.gravity_candidates`; the first that fits is named in the
+    fit's warnings (docs/method.md §3.16; a suspect of gravity it settles is dropped). The
+    trials start from the settings given (an offset learnt from a misfit is no guide). Only
+    on a failed fit, so a good recording never pays for it."""
     est = res.estimate
     assert est is not None and est.fit is not None
-    base = replace(res.settings, time_offset=res.settings.time_offset, window=None)
+    base = replace(settings, window=None)
     pre = base.preprocess
-    other = 'world' if pre.wrench_frame == 'body' else 'body'
-    trials: list[tuple[str, PipelineSettings, NDArray | None]] = [(
-        f'with the wrench in {other} axes (--wrench-frame {other})',
-        replace(base, preprocess=replace(pre, wrench_frame=other),
-                estimator=replace(base.estimator, bias=other == 'body')),
-        None,
-    )]  # fmt: skip
-    if pre.wrench_frame == 'body':
-        trials += [(f"with the sensor's axes {name}", base, R) for name, R in _TURNS]
     head = f'the fit is {est.fit.residual_ratio:.0f}x the noise'
-    for what, settings, R in trials:
+    frames: list[_Trial] = []
+    if robot is None:
+        other = 'world' if pre.wrench_frame == 'body' else 'body'
+        frames.append(_frame_trial(
+            f'with the wrench in {other} axes (--wrench-frame {other})',
+            replace(base, preprocess=replace(pre, wrench_frame=other),
+                    estimator=replace(base.estimator, bias=other == 'body')),
+            None, head,
+        ))  # fmt: skip
+        if pre.wrench_frame == 'body':
+            frames += [
+                _frame_trial(f"with the sensor's axes {name}", base, R, head) for name, R in _TURNS
+            ]
+    frame = f' {res.source.base_frame}' if res.source.base_frame else ''
+    where = f' (in the base frame{frame}; node parameter gravity)'
+    gravities = [
+        _gravity_trial(g, base, head, where)
+        for g in gravity_candidates(pre.gravity, res.measured_gravity)
+    ]
+    measured = res.measured_gravity
+    g_set = np.asarray(pre.gravity)
+    cos = -1.0 if measured is None else float(measured @ g_set) / float(g_set @ g_set)
+    first = cos < np.cos(np.radians(_GRAVITY_FIRST))
+    for trial in [*gravities, *frames] if first else [*frames, *gravities]:
         try:
-            trial = _identify_pass(path, settings, pose_topic, res.wrench_topic, None, None, R)
+            again = _identify_pass(
+                path, trial.settings, pose_topic, res.wrench_topic, robot, None, trial.turn
+            )
         except (RecordingError, bag.BagError, ValueError):
             continue
-        f = trial.estimate.fit if trial.estimate is not None else None
+        f = again.estimate.fit if again.estimate is not None else None
         if f is not None and f.ok:
-            est_fit = est.fit.with_warning(
-                'frame',
-                f'{head}; {what} it fits ({f.residual_ratio:.1f}x): the wrench is not in B '
-                "(check --wrench-frame, --body-frame and the sensor's mounting)",
+            named = est.fit.without('gravity').with_warning(
+                trial.cause, trial.says(f.residual_ratio)
             )
-            res.estimate = replace(est, fit=est_fit)
+            res.estimate = replace(est, fit=named)
             return
+
+
+def _frame_trial(what: str, settings: PipelineSettings, turn: NDArray | None, head: str) -> _Trial:
+    return _Trial(
+        'frame', settings, turn,
+        lambda ratio: (
+            f'{head}; {what} it fits ({ratio:.1f}x): the wrench is not in B '
+            "(check --wrench-frame, --body-frame and the sensor's mounting)"
+        ),
+    )  # fmt: skip
+
+
+def _gravity_trial(
+    gravity: NDArray[np.float64], settings: PipelineSettings, head: str, where: str
+) -> _Trial:
+    pre = settings.preprocess
+    g = (float(gravity[0]), float(gravity[1]), float(gravity[2]))
+    return _Trial(
+        'gravity', replace(settings, preprocess=replace(pre, gravity=g)), None,
+        lambda ratio: (
+            f'{head}; gravity: the data fit --gravity {format_vector(g)} (residual ratio '
+            f'{ratio:.2f}), not the {format_vector(pre.gravity)} set{where}'
+        ),
+    )  # fmt: skip
 
 
 def _identify_pass(
@@ -355,6 +426,7 @@ def _identify_pass(
         salvaged=salvaged,
         estimator=identifier.estimator,
         segments=_segments(identifier, final),
+        measured_gravity=identifier.measured_gravity(),
     )
 
 
@@ -691,6 +763,7 @@ def _identify_robot(
         wrench_frame_id=info.sensor_frame,
         estimator=identifier.estimator,
         segments=_segments(identifier, final),
+        measured_gravity=identifier.measured_gravity(),
     )
 
 

@@ -54,6 +54,7 @@ from fayet_ros.kinematics import Preprocessor, PreprocessSettings, Samples
 from fayet_ros.residuals import (
     MAX_RUN,
     Fit,
+    ForceMean,
     NoiseMeter,
     ResidualMonitor,
     ResidualNoise,
@@ -466,6 +467,7 @@ class Identifier:
         self._last_invalidation = ''
         # the fit, contacts and payload changes (fayet_ros.residuals)
         self.noise = NoiseMeter()
+        self.force_mean = ForceMean()  # where gravity points, by the measured force
         self.monitor = ResidualMonitor(detect_change=settings.on_change != 'off')
         self._reference_ns: int | None = None  # stamp of the newest sample at the reference
         self.segments: list[Segment] = []  # closed by payload changes
@@ -622,6 +624,10 @@ class Identifier:
         self._check_rate(pose_stamps, wrench_stamps.size)
         self.noise.add_poses(pose_stamps, pose_values)
         self.noise.add_wrenches(wrench_stamps, wrench_values)
+        self.force_mean.add(
+            pose_stamps, pose_values, wrench_stamps, wrench_values,
+            world=self.settings.preprocess.wrench_frame == 'world',
+        )  # fmt: skip
         pre = self.preprocessor
         pre.push_poses(pose_stamps, pose_values[:, :3], pose_values[:, 3:])
         pre.push_wrenches(wrench_stamps, wrench_values[:, :3], wrench_values[:, 3:])
@@ -792,6 +798,8 @@ class Identifier:
             cutoff=pre.cutoff,
             auto_sign=self.settings.auto_sign,
             wrench_sign=pre.wrench_sign,
+            measured_gravity=self.measured_gravity(),
+            sign_reversed=self._sign < 0,
         )
         if not fit.ok and self.changes and self.settings.on_change == 'warn':
             at = ', '.join(f'{t * 1e-9:.2f}' for t in self.changes)
@@ -804,6 +812,14 @@ class Identifier:
         if not fit.ok and contacts:
             fit = fit.with_warning('contact', f'{contacts} samples were screened out as contacts')
         return fit
+
+    def measured_gravity(self) -> NDArray[np.float64] | None:
+        """The gravity (of the magnitude set) that the mean measured force points against,
+        with the wrench's sign as set (``preprocess.wrench_sign``, whatever ``auto_sign``
+        decided: under a wrong gravity it decides wrongly) (:class:`~fayet_ros.residuals.
+        ForceMean`); None before a wrench met a pose."""
+        pre = self.settings.preprocess
+        return self.force_mean.gravity(float(np.linalg.norm(pre.gravity)), pre.wrench_sign)
 
     def _commit_accepted(self) -> None:
         """The screened samples into the sums, in one update (fewer, larger pieces)."""
@@ -1032,6 +1048,7 @@ class Identifier:
         if restart:
             self._new_stream()
             self.estimator = Estimator(settings.estimator)
+            self.force_mean = ForceMean()
             self._restart_screening()
             self.estimate = None
             self._sample_ns = None
@@ -1052,6 +1069,7 @@ class Identifier:
         self._wrench.clear()
         self._new_stream()
         self.estimator.reset()
+        self.force_mean = ForceMean()
         self._restart_screening()
         self.segments, self.changes = [], []
         self.estimate = None

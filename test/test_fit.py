@@ -102,6 +102,87 @@ def test_zero_gravity_is_named(tmp_path, noisy):
     assert '|g| = 0.00' in stderr
 
 
+# A z-down base frame and a robot on a wall: the gravity people set wrongly
+# (the arm's: two reads of its joint states through the kinematics, ~10 s)
+WRONG_GRAVITY = [
+    pytest.param(
+        bag, options, gravity, id=f'{bag}-{"_".join(gravity)}',
+        marks=[pytest.mark.slow] if options else [],
+    )
+    for bag, options in (
+        ('payload_noisy', ()), ('arm_noisy', ('--joint-states', '/joint_states'))
+    )
+    for gravity in (('0', '0', '9.81'), ('9.81', '0', '0'))
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(('name', 'options', 'gravity'), WRONG_GRAVITY)
+def test_a_gravity_flipped_or_turned_is_named(name, options, gravity):
+    # the status of a misfit is not asserted (an exit status of its own is on its way)
+    out = run_cli('fayet_identify', str(BAGS / name), '--json', '--gravity', *gravity, *options)
+    assert 'error:' not in out.stderr, out.stderr
+    res = json.loads(out.stdout)
+    _misfit(res, 'gravity')
+    named = [
+        w for w in res['fit']['warnings']
+        if 'gravity: the data fit --gravity 0 0 -9.81 (residual ratio' in w
+        and f'not the {" ".join(gravity)} set' in w
+    ]  # fmt: skip
+    assert len(named) == 1, res['fit']['warnings']
+    ratio = float(named[0].split('(residual ratio ')[1].split(')')[0])
+    assert ratio < 3.0  # what "fits" means (FIT_RATIO)
+    assert f'warning: {named[0]}' in out.stderr
+    assert 'no usual cause does' not in out.stderr
+
+
+@pytest.mark.slow
+def test_a_tilted_base_frame_is_named_by_the_measured_force(tmp_path):
+    # the base frame 16 deg off level: no axis fits, the mean measured force's direction does
+    g = np.array([0.25, -0.15, -1.0])
+    g *= 9.81 / np.linalg.norm(g)
+    rec = simulate.payload_experiment(
+        duration=20.0, gravity=g, noise=NOISY, rng=np.random.default_rng(11)
+    )
+    out = run_cli('fayet_identify', _bag(tmp_path, rec), '--json')
+    res = json.loads(out.stdout)
+    _misfit(res, 'gravity')
+    (line,) = [w for w in res['fit']['warnings'] if 'gravity: the data fit --gravity' in w]
+    named = np.array([float(x) for x in line.split('--gravity ')[1].split(' (')[0].split()])
+    # four digits printed: within 0.05 % of the truth
+    np.testing.assert_allclose(named, g, rtol=0, atol=5e-4 * 9.81)
+    # typed back, it fits
+    out = run_cli('fayet_identify', _bag(tmp_path, rec, 'again'), '--json', '--gravity',
+                  *(str(x) for x in named))  # fmt: skip
+    again = json.loads(out.stdout)
+    assert out.returncode == 0 and again['fit']['ok'], again['fit']
+    assert errors_of(again)['mass'] < 1e-3
+
+
+@pytest.mark.slow
+def test_the_measured_gravity_of_good_recordings_is_the_one_set():
+    # what orders the candidates and makes the node's suspect: near the gravity set on the
+    # zeroed payloads, a little off with the arm's sensor offset (docs/method.md §3.16)
+    from fayet_ros.offline import RobotInput, identify_bag
+
+    for name, robot, wrench_frame, limit in (
+        ('payload_noisy', None, 'body', 0.05),
+        ('payload_world_noisy', None, 'world', 0.05),
+        ('arm_noisy', RobotInput(joint_states='/joint_states'), 'body', 2.0),
+    ):
+        pre = replace(OFFLINE.preprocess, wrench_frame=wrench_frame)
+        settings = replace(
+            OFFLINE,
+            preprocess=pre,
+            estimator=replace(OFFLINE.estimator, bias=wrench_frame == 'body'),
+        )
+        res = identify_bag(str(BAGS / name), settings, robot=robot)
+        g = res.measured_gravity
+        assert g is not None and np.linalg.norm(g) == pytest.approx(9.81)
+        angle = np.degrees(np.arccos(np.clip(g @ GRAVITY / 9.81**2, -1, 1)))
+        assert angle < limit, (name, angle)
+        assert res.estimate.fit.ok and 'gravity' not in res.estimate.fit.causes
+
+
 def test_no_lowpass_on_noisy_data_is_named(tmp_path, noisy):
     out, _ = _identify(_bag(tmp_path, noisy), '--cutoff', '0')
     _misfit(out, 'cutoff')

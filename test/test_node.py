@@ -567,6 +567,33 @@ def test_accepted_parameters_apply(harness: Harness, noisy: Recording) -> None:
     assert harness.node.identifier.estimator.parameters is not None
 
 
+@pytest.mark.slow
+def test_a_wrong_gravity_is_named_live(harness: Harness, noisy: Recording) -> None:
+    # the node keeps no samples to try candidates on: the mean measured force names the
+    # suspect (a z-down base frame, then a robot on a wall)
+    for gravity, start in (([0.0, 0.0, 9.81], 0.0), ([9.81, 0.0, 0.0], 8.0)):
+        (result,) = harness.set_parameters(gravity=gravity)
+        assert result.successful, result.reason
+        harness.feed(noisy, start=start, stop=start + 8.0)
+        status = harness.node.status()
+        v = {kv.key: kv.value for kv in status.values}
+        assert v['fit'] == 'FAILS' and status.level == DiagnosticStatus.WARN
+        assert 'does not fit' in status.message and ': gravity)' in status.message
+        # either reading: the force points away from the gravity set, or it agrees only
+        # with the wrench's sign reversed (auto_sign, misled by the wrong gravity)
+        line = v['fit warnings']
+        set_ = ' '.join(f'{g:g}' for g in gravity)
+        assert '; gravity: ' in line and f'the {set_} set' in line, line
+        assert 'gravity 0 0 -9.81' in line, line
+        assert harness.estimates == [] or all(m.inertia.m == 0 for m in harness.estimates)
+    # the right one: no suspect
+    (result,) = harness.set_parameters(gravity=[0.0, 0.0, -9.81])
+    assert result.successful, result.reason
+    harness.feed(noisy, start=16.0, stop=30.0)
+    v = {kv.key: kv.value for kv in harness.node.status().values}
+    assert v['fit'] == 'ok' and v['fit warnings'] == 'none', v['fit warnings']
+
+
 def test_windows_follow_the_data_not_the_node_clock(noisy: Recording) -> None:
     # use_sim_time with no /clock at all: the node clock stands at 0, and the windows,
     # which count header-stamp time, go on

@@ -608,12 +608,9 @@ class FayetNode(Node):
         self._matrix_pub.publish(matrix)
         self._matrices += 1
         if estimate.bias is not None:
-            # in the recorded wrench's own frame and axes (the sensor's), also when the
-            # wrench was moved into another body frame
-            force, torque = estimate.bias
+            # in the recorded wrench's own frame and axes, as the diagnostics (report.Frames)
             moved = self.robot.wrench if self.robot is not None else None
-            if moved is not None:
-                force, torque = moved.back(force, torque)
+            force, torque = report.in_wrench_frame(estimate.bias, moved)
             bias = WrenchStamped()
             bias.header.stamp = _time_msg(estimate.stamp)
             bias.header.frame_id = self._wrench_frame or self.body_frame
@@ -629,6 +626,7 @@ class FayetNode(Node):
 
     def status(self) -> DiagnosticStatus:
         """The diagnostic status of the identification (also published on /diagnostics)."""
+        moved = self.robot.wrench if self.robot is not None else None
         status = report.node_status(
             self.identifier,
             counts={
@@ -642,6 +640,7 @@ class FayetNode(Node):
             silent={i.kind: i.silence for i in (self._pose, self._wrench)},
             error=self._error or (self.robot.error if self.robot is not None else ''),
             inputs=self.robot.values() if self.robot is not None else (),
+            frames=report.Frames(self.body_frame, self._wrench_frame or self.body_frame, moved),
         )
         return DiagnosticStatus(
             level=_LEVELS[status.level],

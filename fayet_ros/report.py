@@ -23,6 +23,7 @@ from fayet_ros.inertia import InertialParameters, check_consistency
 from fayet_ros.pipeline import PARTS, Estimate, Identifier, PipelineSettings
 from fayet_ros.priors import Prior
 from fayet_ros.residuals import Fit
+from fayet_ros.transforms import WrenchTransform
 from fayet_ros.uncertainty import Uncertainty
 
 if TYPE_CHECKING:  # the offline module reads bags (rosbags): not needed by the node
@@ -36,6 +37,8 @@ __all__ = [
     'identification_table',
     'plot',
     'Status',
+    'Frames',
+    'in_wrench_frame',
     'node_status',
 ]
 
@@ -566,8 +569,49 @@ class Status:
     values: list[tuple[str, str]]
 
 
-def _vector(v: Sequence[float] | NDArray) -> str:
-    return '[' + ', '.join(f'{float(x):.6g}' for x in v) + ']'
+def _vector(v: Sequence[float] | NDArray, digits: int = 6) -> str:
+    return '[' + ', '.join(f'{float(x):.{digits}g}' for x in v) + ']'
+
+
+@dataclass(frozen=True)
+class Frames:
+    """The frames of the node's vectors, each that of the topic that carries it: ``body`` B
+    (the COM and inertia, as ``inertia``), ``wrench`` the recorded wrench's frame_id (its bias,
+    as ``~/bias``: in B axes when it is B, in W axes for a world-frame wrench);
+    ``wrench_transform`` ``X_B_S`` when the wrench was moved from that frame S into B (None:
+    it is in B already, or in W)."""
+
+    body: str
+    wrench: str
+    wrench_transform: WrenchTransform | None = None
+
+
+def in_wrench_frame(
+    wrench: tuple[NDArray[np.float64], NDArray[np.float64]], transform: WrenchTransform | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A wrench (force, torque) in B (e.g. the bias estimated there), in the recorded
+    wrench's own frame (``transform`` ``X_B_S``; None: the same frame)."""
+    if transform is None or transform.identity:
+        return wrench
+    return transform.back(*wrench)
+
+
+def _bias_std_in_wrench_frame(
+    u: Uncertainty, transform: WrenchTransform | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """The bias's standard deviations (force, torque) in the recorded wrench's frame: the
+    covariance of (b_F, b_M) in B carried by the linear map of :meth:`WrenchTransform.back`
+    (the torque's takes the force's share through the lever arm)."""
+    if u.std_bias_force is None or u.std_bias_torque is None:
+        return None
+    if transform is None or transform.identity:
+        return u.std_bias_force, u.std_bias_torque
+    cov = u.cov[10:16, 10:16]  # (b_F, b_M) coordinates of the layout
+    # back() of each unit vector of (b_F, b_M): the columns of the map
+    columns = [np.concatenate(transform.back(e[:3], e[3:])) for e in np.eye(6)]
+    A = np.stack(columns, axis=1)
+    std = np.sqrt(np.maximum(np.diag(A @ cov @ A.T), 0.0))
+    return std[:3], std[3:]
 
 
 def not_identified(estimate: Estimate | None, block: float, min_blocks: int) -> str:
@@ -604,6 +648,7 @@ def node_status(
     silent: dict[str, tuple[str, str, float]],
     error: str = '',
     inputs: Sequence[tuple[str, str]] = (),
+    frames: Frames = Frames('body', 'body'),
 ) -> Status:
     """The node's diagnostic status of the identification.
 
@@ -612,13 +657,15 @@ def node_status(
     since its last message; ``error``: a settings error the data showed, or why no pose can be
     made from the robot's input (a robot description that does not parse, a frame not in it,
     joint states without a joint of the chain) ('' = none); ``inputs``: more values about the
-    inputs (the robot's: pose source, frames, robot description).
+    inputs (the robot's: pose source, frames, robot description); ``frames``: what each
+    vector is in (:class:`Frames`), named beside it.
     ERROR with such an error; WARN while any part of the estimate is withheld, with poor
     excitation, or when the state file cannot be relied on; never ERROR for problems of the
     data (they are counted by cause, and the node goes on)."""
     ident, est = identifier, identifier.estimate
     sums, w = ident.estimator.sums, ident.window_info
     settings = ident.settings
+    in_body, in_wrench = frames.body, frames.wrench or frames.body
     problems = []
     values: list[tuple[str, str]] = [
         ('samples used', str(sums.count)),
@@ -691,29 +738,33 @@ def node_status(
                 f'{constrained.distance if constrained else 0.0:.3e}',
             ),
             ('mass (kg)', f'{params.mass:.6g}'),
-            ('com (m)', _vector(params.com)),
+            ('com (m)', f'{_vector(params.com)} in {in_body}'),
         ]
         if est.bias is not None:
+            force, torque = in_wrench_frame(est.bias, frames.wrench_transform)
             values += [
-                ('bias force (N)', _vector(est.bias[0])),
-                ('bias torque (N m)', _vector(est.bias[1])),
+                ('bias force (N)', f'{_vector(force)} in {in_wrench}'),
+                ('bias torque (N m)', f'{_vector(torque)} in {in_wrench}'),
             ]
-            if (
-                u is not None
-                and u.known
-                and u.std_bias_force is not None
-                and u.std_bias_torque is not None
-            ):
+            std_bias = (
+                _bias_std_in_wrench_frame(u, frames.wrench_transform)
+                if u is not None and u.known
+                else None
+            )
+            if std_bias is not None:
                 values += [
-                    ('bias force std (N)', _vector(u.std_bias_force)),
-                    ('bias torque std (N m)', _vector(u.std_bias_torque)),
+                    ('bias force std (N)', f'{_vector(std_bias[0])} in {in_wrench}'),
+                    ('bias torque std (N m)', f'{_vector(std_bias[1])} in {in_wrench}'),
                 ]
         if u is not None:
             values += [
                 ('mass std (kg)', f'{u.std_mass:.3g}'),
-                ('com std (m)', '[' + ', '.join(f'{x:.3g}' for x in u.std_com) + ']'),
+                ('com std (m)', f'{_vector(u.std_com, 3)} in {in_body}'),
                 ('inertia std max (kg m^2)', f'{float(u.std_inertia.max()):.3g}'),
-                ('unexcited directions', '; '.join(u.unexcited) or 'none'),
+                (
+                    'unexcited directions',
+                    f'{"; ".join(u.unexcited)} (in {in_body})' if u.unexcited else 'none',
+                ),
                 ('uncertainty blocks', str(u.blocks)),
             ]
             values += [(f'identified: {p}', str(bool(est.identified[p]))) for p in PARTS]
@@ -739,7 +790,7 @@ def node_status(
             problems.append(f'poor excitation (condition number {condition:.3g})')
         c = params.com
         summary = (
-            f'm {params.mass:.5g} kg, com [{c[0]:.4f}, {c[1]:.4f}, {c[2]:.4f}] m '
+            f'm {params.mass:.5g} kg, com [{c[0]:.4f}, {c[1]:.4f}, {c[2]:.4f}] m in {in_body} '
             f'from {sums.duration:.1f} s of data'
         )
     if ident.state_problem:

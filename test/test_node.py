@@ -102,6 +102,13 @@ def stamp_ns(msg: Any) -> int:
     return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
 
 
+def vector_value(value: str) -> tuple[NDArray[np.float64], str]:
+    """A vector of the diagnostics, ``[x, y, z] in FRAME``: (the vector, the frame)."""
+    numbers, found, frame = value.partition('] in ')
+    assert found and numbers.startswith('['), f'not a vector with its frame: {value!r}'
+    return np.array([float(x) for x in numbers[1:].split(',')]), frame
+
+
 def status_values(msg: DiagnosticArray) -> dict[str, str] | None:
     for status in msg.status:
         if status.name == STATUS_NAME:
@@ -425,7 +432,9 @@ def test_diagnostics_report_the_identification(replay: Replay) -> None:
     assert v['unexcited directions'] == 'none'
     assert int(v['uncertainty blocks']) >= 25
     assert 0 < float(v['mass std (kg)']) < 0.002 * 2.0
-    assert 0 < max(float(x) for x in v['com std (m)'].strip('[]').split(',')) < 1e-3
+    com_std, frame = vector_value(v['com std (m)'])
+    assert 0 < com_std.max() < 1e-3 and frame == 'body'
+    assert vector_value(v['com (m)'])[1] == 'body' and 'm in body from' in status.message
     assert 0 < float(v['inertia std max (kg m^2)']) < 1e-4
     assert 0.01 < float(v['force weight (m)']) < 1.0  # sigma_torque / sigma_force ~ 0.05 m
     assert v['constraint H > 0 active'] == 'False'
@@ -648,7 +657,8 @@ def test_slow_motion_withholds_the_inertia(harness: Harness) -> None:
     # what is identified is there to read, with its standard deviation
     mass, std = float(v['mass (kg)']), float(v['mass std (kg)'])
     assert abs(mass - rec.truth.mass) <= max(4 * std, 1e-4 * rec.truth.mass), (mass, std)
-    com = np.array([float(x) for x in v['com (m)'].strip('[]').split(',')])
+    com, frame = vector_value(v['com (m)'])
+    assert frame == 'body'
     assert np.linalg.norm(com - rec.truth.com) <= 1e-3
     assert float(v['inertia std max (kg m^2)']) > 1e-4  # the reason: large
     # the published pseudo-inertia is physically consistent (H > 0) nonetheless

@@ -9,11 +9,14 @@ DDS, the robot description latched as robot_state_publisher offers it.
   issue's bars on the last estimate (mass 0.2 %, COM 1 mm, inertia 2 %), >= 1 estimate per
   second of data once identified
 - the cost of the joint-state path at 500 Hz in the node's batches (< 5 % of a core)
+- the diagnostics give each vector in the frame of the topic that carries it, and name it:
+  with B = tool0, the bias in ft_sensor (as ~/bias and fayet_identify), the COM in tool0
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+import json
 import os
 from pathlib import Path
 import signal
@@ -37,6 +40,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
+from support import run_cli  # noqa: E402
 from test_node import (  # noqa: E402
     NS,
     REPO,
@@ -45,6 +49,7 @@ from test_node import (  # noqa: E402
     parameters_of,
     ros_env,
     stamp_ns,
+    vector_value,
 )
 from test_play import Listener, finish, reliable_inputs, wait_flushed_end  # noqa: E402
 
@@ -254,6 +259,54 @@ def test_a_missing_urdf_file_and_a_missing_joint(harness_factory, tmp_path):
     assert int(_values(status)['rejected: joint_state_missing_joint']) == 250
     h.feed(rec, 0.5, start=0.5)  # whole messages again: the error clears
     assert h.status().level != DiagnosticStatus.ERROR
+
+
+@pytest.mark.slow
+def test_diagnostics_give_each_vector_in_the_frame_of_its_topic(harness_factory, tmp_path):
+    # B = tool0 while the sensor's frame is ft_sensor (38 mm and a turn away): the node
+    # estimates in tool0; the bias is the sensor's, on ~/bias in ft_sensor; the COM is the
+    # payload's in B, as on `inertia`
+    rec = arm(1, 20.0)
+    write_arm_recording(rec, str(tmp_path / 'arm'))
+    h = harness_factory(body_frame='tool0', flush_after=0.3)
+    bias: list[WrenchStamped] = []
+    h.client.create_subscription(WrenchStamped, 'fayet_node/bias', bias.append, ESTIMATES)
+    h.describe(URDF)
+    h.spin_until(lambda: h.node.robot.ready, 10.0, 'the robot description')
+    h.feed(rec, 20.0)
+    h.spin_until(lambda: h.node.identifier.flushes >= 1, 10.0, 'the idle flush')
+    estimate = h.node.identifier.estimate
+    assert estimate is not None and estimate.withheld == ()
+    h.spin_until(
+        lambda: bool(bias) and stamp_ns(bias[-1]) == estimate.stamp, 5.0, 'the final ~/bias'
+    )
+    values = _values(h.status())
+    force, frame_f = vector_value(values['bias force (N)'])
+    torque, frame_t = vector_value(values['bias torque (N m)'])
+    assert frame_f == frame_t == simulate_arm.SENSOR == bias[-1].header.frame_id
+    f, t = bias[-1].wrench.force, bias[-1].wrench.torque
+    # the diagnostics print 6 digits
+    np.testing.assert_allclose(force, [f.x, f.y, f.z], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(torque, [t.x, t.y, t.z], rtol=1e-5, atol=1e-6)
+    # the sensor's own offset, as simulated (the noise aside)
+    np.testing.assert_allclose(force, simulate_arm.ARM_SENSOR.bias_force, atol=0.05)
+    np.testing.assert_allclose(torque, simulate_arm.ARM_SENSOR.bias_torque, atol=0.005)
+    out = run_cli(
+        'fayet_identify', str(tmp_path / 'arm'), '--joint-states', '/joint_states',
+        '--body-frame', 'tool0', '--json',
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    offline = json.loads(out.stdout)
+    # the node's windows and warm solves against one cold solve (test_node.py: 1e-6 in H)
+    np.testing.assert_allclose(force, offline['bias']['force'], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(torque, offline['bias']['torque'], rtol=1e-5, atol=1e-6)
+    # every vector names its frame: the COM and its spread in B, as `inertia`
+    com, frame = vector_value(values['com (m)'])
+    assert frame == 'tool0' and vector_value(values['com std (m)'])[1] == 'tool0'
+    np.testing.assert_allclose(com, offline['com'], rtol=1e-5, atol=1e-6)
+    for key in ('bias force std (N)', 'bias torque std (N m)'):
+        assert vector_value(values[key])[1] == simulate_arm.SENSOR, key
+    assert 'm in tool0 from' in h.status().message
 
 
 def test_joint_state_path_costs_under_5_percent_of_a_core_at_500_hz():

@@ -269,8 +269,8 @@ class ForceMean:
     def gravity(self, magnitude: float, sign: float) -> NDArray[np.float64] | None:
         """The gravity [m/s^2] of ``magnitude`` that the mean force points against, for the
         wrench taken with ``sign`` (+1: what acts on the body, -1: the reaction); None
-        before any wrench was counted or for a mean force of zero."""
-        if self.count == 0:
+        before any wrench was counted, for a magnitude or a mean force of zero."""
+        if self.count == 0 or not magnitude > 0:
             return None
         mean = sign * self._sum / self.count
         norm = float(np.linalg.norm(mean))

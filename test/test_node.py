@@ -102,6 +102,13 @@ def stamp_ns(msg: Any) -> int:
     return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
 
 
+def vector_value(value: str) -> tuple[NDArray[np.float64], str]:
+    """A vector of the diagnostics, ``[x, y, z] in FRAME``: (the vector, the frame)."""
+    numbers, found, frame = value.partition('] in ')
+    assert found and numbers.startswith('['), f'not a vector with its frame: {value!r}'
+    return np.array([float(x) for x in numbers[1:].split(',')]), frame
+
+
 def status_values(msg: DiagnosticArray) -> dict[str, str] | None:
     for status in msg.status:
         if status.name == STATUS_NAME:
@@ -425,7 +432,9 @@ def test_diagnostics_report_the_identification(replay: Replay) -> None:
     assert v['unexcited directions'] == 'none'
     assert int(v['uncertainty blocks']) >= 25
     assert 0 < float(v['mass std (kg)']) < 0.002 * 2.0
-    assert 0 < max(float(x) for x in v['com std (m)'].strip('[]').split(',')) < 1e-3
+    com_std, frame = vector_value(v['com std (m)'])
+    assert 0 < com_std.max() < 1e-3 and frame == 'body'
+    assert vector_value(v['com (m)'])[1] == 'body' and 'm in body from' in status.message
     assert 0 < float(v['inertia std max (kg m^2)']) < 1e-4
     assert 0.01 < float(v['force weight (m)']) < 1.0  # sigma_torque / sigma_force ~ 0.05 m
     assert v['constraint H > 0 active'] == 'False'
@@ -567,6 +576,33 @@ def test_accepted_parameters_apply(harness: Harness, noisy: Recording) -> None:
     assert harness.node.identifier.estimator.parameters is not None
 
 
+@pytest.mark.slow
+def test_a_wrong_gravity_is_named_live(harness: Harness, noisy: Recording) -> None:
+    # the node keeps no samples to try candidates on: the mean measured force names the
+    # suspect (a z-down base frame, then a robot on a wall)
+    for gravity, start in (([0.0, 0.0, 9.81], 0.0), ([9.81, 0.0, 0.0], 8.0)):
+        (result,) = harness.set_parameters(gravity=gravity)
+        assert result.successful, result.reason
+        harness.feed(noisy, start=start, stop=start + 8.0)
+        status = harness.node.status()
+        v = {kv.key: kv.value for kv in status.values}
+        assert v['fit'] == 'FAILS' and status.level == DiagnosticStatus.WARN
+        assert 'does not fit' in status.message and ': gravity)' in status.message
+        # either reading: the force points away from the gravity set, or it agrees only
+        # with the wrench's sign reversed (auto_sign, misled by the wrong gravity)
+        line = v['fit warnings']
+        set_ = ' '.join(f'{g:g}' for g in gravity)
+        assert '; gravity: ' in line and f'the {set_} set' in line, line
+        assert 'gravity 0 0 -9.81' in line, line
+        assert harness.estimates == [] or all(m.inertia.m == 0 for m in harness.estimates)
+    # the right one: no suspect
+    (result,) = harness.set_parameters(gravity=[0.0, 0.0, -9.81])
+    assert result.successful, result.reason
+    harness.feed(noisy, start=16.0, stop=30.0)
+    v = {kv.key: kv.value for kv in harness.node.status().values}
+    assert v['fit'] == 'ok' and v['fit warnings'] == 'none', v['fit warnings']
+
+
 def test_windows_follow_the_data_not_the_node_clock(noisy: Recording) -> None:
     # use_sim_time with no /clock at all: the node clock stands at 0, and the windows,
     # which count header-stamp time, go on
@@ -621,7 +657,8 @@ def test_slow_motion_withholds_the_inertia(harness: Harness) -> None:
     # what is identified is there to read, with its standard deviation
     mass, std = float(v['mass (kg)']), float(v['mass std (kg)'])
     assert abs(mass - rec.truth.mass) <= max(4 * std, 1e-4 * rec.truth.mass), (mass, std)
-    com = np.array([float(x) for x in v['com (m)'].strip('[]').split(',')])
+    com, frame = vector_value(v['com (m)'])
+    assert frame == 'body'
     assert np.linalg.norm(com - rec.truth.com) <= 1e-3
     assert float(v['inertia std max (kg m^2)']) > 1e-4  # the reason: large
     # the published pseudo-inertia is physically consistent (H > 0) nonetheless

@@ -397,7 +397,12 @@ class FayetNode(Node):
             self._publish(resumed)
 
     def _log(self, level: str, message: str) -> None:
-        (self.get_logger().warning if level == 'warning' else self.get_logger().info)(message)
+        # one call site per severity: rclpy binds a call site to its first severity and
+        # raises at another (in a callback, that ended the node)
+        if level == 'warning':
+            self.get_logger().warning(message)
+        else:
+            self.get_logger().info(message)
 
     def _log_robot(self, line: str) -> None:
         """Log a line about the robot input, and its error if there is one."""
@@ -690,9 +695,10 @@ class FayetNode(Node):
     def _on_save(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """Write the current estimate as URDF, ros2_control YAML and JSON."""
         response.success, response.message = self.save_estimate()
-        (self.get_logger().info if response.success else self.get_logger().warning)(
-            f'save: {response.message}'
-        )
+        if response.success:  # (one call site per severity: see _log)
+            self.get_logger().info(f'save: {response.message}')
+        else:
+            self.get_logger().warning(f'save: {response.message}')
         return response
 
     def save_estimate(self) -> tuple[bool, str]:
@@ -810,8 +816,10 @@ def main(args: list[str] | None = None) -> int:
                 executor.remove_node(node)
             node.destroy_node()
             if saved is not None:
-                log = node.get_logger()
-                (log.info if saved[0] else log.warning)(saved[1])
+                if saved[0]:
+                    node.get_logger().info(saved[1])
+                else:
+                    node.get_logger().warning(saved[1])
         if executor is not None:
             executor.shutdown(timeout_sec=0.0)
         rclpy.try_shutdown()

@@ -1,0 +1,257 @@
+"""fayet_node's services over DDS: ``~/save`` and ``~/reset`` called from this process on a
+node in a process of its own, in the orders people call them, and every branch of ``~/save``.
+
+The node must answer every call and stay alive: rclpy's logger binds one call site to one
+severity, and a site reached at INFO and then at WARN raised in the service callback, which
+ended the node.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+from pathlib import Path
+import signal
+import time
+from typing import Any
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', '57')
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import InertiaStamped  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from support import NOISY  # noqa: E402
+from test_node import (  # noqa: E402
+    NOISY_BAG,
+    REPO,
+    assert_meets_bar,
+    load_bag,
+    new_namespace,
+    status_values,
+)
+from test_play import (  # noqa: E402
+    LATCHED,
+    Listener,
+    NodeProcess,
+    finish,
+    play,
+    reliable_inputs,
+)
+
+from fayet_ros import simulate  # noqa: E402
+from fayet_ros.inertia import InertialParameters  # noqa: E402
+from fayet_ros.offline import write_recording  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+CALL_TIMEOUT = 30.0  # s for one service call: generous (a loaded machine), an outcome bound
+
+
+class Client:
+    """This process's side: a listener of ``inertia`` and ``diagnostics`` in namespace ns
+    and the node's two Trigger services."""
+
+    def __init__(self, ns: str, listeners: list[Listener]) -> None:
+        self.listener = Listener(
+            ns,
+            {
+                'inertia': (InertiaStamped, LATCHED),
+                'diagnostics': (DiagnosticArray, QoSProfile(depth=100)),
+            },
+        )
+        listeners.append(self.listener)
+        node = self.listener.node
+        self.clients = {
+            name: node.create_client(Trigger, f'fayet_node/{name}') for name in ('save', 'reset')
+        }
+
+    def wait_ready(self, node: NodeProcess) -> None:
+        self.listener.spin_until(
+            lambda: (
+                all(c.service_is_ready() for c in self.clients.values())
+                or node.proc.poll() is not None
+            ),
+            30.0,
+            "fayet_node's services",
+        )
+        assert node.proc.poll() is None, node.output()
+
+    def call(self, name: str, node: NodeProcess) -> Any:
+        """Call ~/name; fail if the node does not answer or is no longer running."""
+        future = self.clients[name].call_async(Trigger.Request())
+        try:
+            self.listener.spin_until(
+                lambda: future.done() or node.proc.poll() is not None,
+                CALL_TIMEOUT,
+                f'the answer of ~/{name}',
+            )
+        except pytest.fail.Exception:
+            pytest.fail(f'~/{name} got no answer within {CALL_TIMEOUT:g} s:\n{node.output()}')
+        if not future.done():
+            node.proc.wait(timeout=5.0)
+            pytest.fail(f'fayet_node ended during ~/{name}:\n{node.output()}')
+        return future.result()
+
+    def play(self, bag: Path, ns: str, *args: str) -> Any:
+        """Start fayet_play: a bag's pose and wrench into the node at 3x real time."""
+        return play(bag, ns, '--rate', '3', '--topics', '/pose', '/wrench',
+                    '--wait-timeout', '15', *args)  # fmt: skip
+
+    def played(self, player: Any, since: float) -> dict[str, str]:
+        """Wait for the player's end, then for the node to be idle after its flush: the
+        estimate of all it took."""
+        self.listener.spin_until(lambda: player.poll() is not None, 120.0, 'fayet_play')
+        _, err = finish(player, 5.0, 'fayet_play')
+        assert player.returncode == 0, err
+        self.listener.spin_until(lambda: self.quiet(since) is not None, 60.0, 'an idle node')
+        values = self.quiet(since)
+        assert values is not None
+        return values
+
+    def quiet(self, since: float, span: float = 2.5) -> dict[str, str] | None:
+        """The newest diagnostics values (arrived after ``since``) once the node has taken no
+        message and made no flush for ``span`` s of statuses (more than its flush_after, 1 s:
+        the idle flush is done), with a flush since its last reset; else None. (Counting
+        what fayet_play sent would wait for messages a loaded machine can lose.)"""
+        tail: list[tuple[float, tuple[str, ...]]] = []
+        last: dict[str, str] | None = None
+        for arrival, msg in self.listener.got['diagnostics']:
+            values = status_values(msg)
+            if values is None or arrival <= since:
+                continue
+            key = tuple(values[k] for k in _QUIET)
+            if not tail or tail[-1][1] != key:
+                tail = []
+            tail.append((arrival, key))
+            last = values
+        if last is None or int(last['flushes']) < 1 or tail[-1][0] - tail[0][0] < span:
+            return None
+        return last
+
+
+_QUIET = ('pose messages received', 'wrench messages received', 'flushes')
+
+
+def _assert_refused(response: Any, *words: str) -> None:
+    assert not response.success, response.message
+    assert all(w in response.message for w in words), response.message
+
+
+def _assert_saved(response: Any, prefix: Path) -> dict[str, Any]:
+    assert response.success, response.message
+    assert str(prefix) in response.message, response.message
+    for suffix in ('.urdf', '.yaml', '.json'):
+        assert prefix.with_suffix(suffix).is_file(), response.message
+    return json.loads(prefix.with_suffix('.json').read_text())
+
+
+@pytest.fixture
+def listeners() -> Any:
+    made: list[Listener] = []
+    yield made
+    for listener in made:
+        listener.close()
+
+
+@pytest.fixture(scope='module')
+def switch_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, InertialParameters]:
+    """32 s of the noisy payload, +0.5 kg grasped at 14 s (the simulator's switch)."""
+    second = simulate.payload_body_plus()
+    rec = simulate.payload_experiment(
+        duration=32.0, gravity=[0.0, 0.0, -9.81], noise=NOISY,
+        rng=np.random.default_rng(8), switch=(14.0, second),
+    )  # fmt: skip
+    path = tmp_path_factory.mktemp('switch') / 'switch'
+    write_recording(rec, str(path))
+    return path, second
+
+
+@pytest.mark.slow
+def test_every_service_in_every_order(
+    tmp_path: Path, listeners: list, switch_bag: tuple[Path, InertialParameters]
+) -> None:
+    """save refused then accepted, save/save/reset/save, reset twice (with and without data),
+    save over and over while the payload changes: every call answered, the node alive."""
+    noisy = load_bag(NOISY_BAG)
+    prefix = tmp_path / 'payload'
+    ns = new_namespace()
+    node = NodeProcess(ns, f'save_path:={prefix}', 'flush_after:=1.0', *reliable_inputs(ns))
+    client = Client(ns, listeners)
+    try:
+        client.wait_ready(node)
+        _assert_refused(client.call('save', node), 'no estimate')
+        for _ in range(2):  # reset twice, before any data
+            assert client.call('reset', node).success
+        _assert_refused(client.call('save', node), 'no estimate')
+        client.played(client.play(NOISY_BAG, ns, '--duration', '16'), time.monotonic())
+        saved = _assert_saved(client.call('save', node), prefix)  # refused, then accepted
+        assert_meets_bar(InertialParameters.from_pseudo_inertia(np.array(
+            saved['pseudo_inertia'])), noisy.truth, 'saved')  # fmt: skip
+        _assert_saved(client.call('save', node), prefix)  # save, save
+        assert client.call('reset', node).success  # reset
+        _assert_refused(client.call('save', node), 'no estimate')  # save
+        for _ in range(2):  # reset twice, after data
+            assert client.call('reset', node).success
+        # save again and again while the payload changes under the node
+        bag, second = switch_bag
+        since = time.monotonic()
+        player = client.play(bag, ns)
+        answers = []
+        while player.poll() is None:
+            answers.append(client.call('save', node))
+            client.listener.executor.spin_once(timeout_sec=0.25)
+        client.played(player, since)
+        assert len(answers) >= 10, f'{len(answers)} calls while the bag played'
+        for r in answers:
+            assert r.success or 'no estimate' in r.message or 'not identified' in r.message, (
+                r.message
+            )
+        saved = _assert_saved(client.call('save', node), prefix)
+        assert_meets_bar(InertialParameters.from_pseudo_inertia(np.array(
+            saved['pseudo_inertia'])), second, 'saved after the change')  # fmt: skip
+        assert node.proc.poll() is None, node.output()
+    finally:
+        code = node.stop(signal.SIGINT, 'SIGINT')
+    out = node.output()
+    assert code == 0 and 'Traceback' not in out, out
+
+
+def _two_severity_sites(source: str) -> list[int]:
+    """Lines of logger calls whose severity is chosen at run time: a call of a conditional
+    expression (``(log.info if ok else log.warning)(...)``), of a lookup (``levels[x](...)``),
+    of ``getattr(logger, name)``, or ``.log(message, severity)`` with a computed severity."""
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.Call):
+            continue
+        f = node.func
+        chosen = isinstance(f, (ast.IfExp, ast.BoolOp, ast.Subscript))
+        chosen |= (
+            isinstance(f, ast.Call)
+            and isinstance(f.func, ast.Name)
+            and f.func.id == 'getattr'
+            and not isinstance(f.args[1], ast.Constant)
+        )
+        chosen |= (
+            isinstance(f, ast.Attribute)
+            and f.attr == 'log'
+            and len(node.args) > 1
+            and not isinstance(node.args[1], ast.Attribute)
+        )
+        if chosen and 'log' in ast.unparse(f).lower():
+            lines.append(node.lineno)
+    return lines
+
+
+def test_no_logger_call_site_takes_two_severities() -> None:
+    # the guard of the crash above for every rclpy process of the package
+    for module in ('node', 'play', 'demo'):
+        source = (REPO / 'fayet_ros' / f'{module}.py').read_text()
+        assert _two_severity_sites(source) == [], f'fayet_ros/{module}.py'
+    # (what it finds)
+    assert _two_severity_sites('(log.info if ok else log.warning)(m)\n') == [1]

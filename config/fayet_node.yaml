@@ -55,12 +55,12 @@
     # The box the mass lies in, body frame [m]: xmin, ymin, zmin, xmax, ymax, zmax; six zeros =
     # none. Changes restart nothing but the solve. [6 numbers, min < max on each axis, or all 0]
     bounding_box: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    # A mesh or point cloud (PLY/STL/OBJ, body frame, m) the mass lies in; '' = none. Changes
-    # restart nothing but the solve.
+    # A mesh or point cloud (PLY/STL/OBJ, body frame, m) the mass lies in; '' = none. Read at
+    # start-up (read-only: no file is read at the word of the network).
     shape_file: ''
     # A prior body: a closed mesh at uniform density (scaled to the identified mass), a URDF
-    # <inertial> (FILE.urdf or FILE.urdf#LINK) or an earlier run's JSON; '' = none. Changes
-    # restart nothing but the solve.
+    # <inertial> (FILE.urdf or FILE.urdf#LINK) or an earlier run's JSON; '' = none. Read at
+    # start-up (read-only).
     prior_file: ''
     # The prior body's weight relative to the data's noise: a number > 0, or 'auto' (chosen from
     # the data by the evidence). Applies live. ['auto' or a number > 0]
@@ -75,8 +75,11 @@
     # 'joint_states']
     pose_source: 'pose'
     # With pose_source 'joint_states': the robot's URDF file; '' = the URDF on robot_description
-    # (std_msgs/String, transient local, as robot_state_publisher offers it).
+    # (std_msgs/String, transient local, as robot_state_publisher offers it). Read-only.
     urdf_file: ''
+    # A robot_description larger than this (bytes, serialized: the URDF and 9) is refused
+    # unread. Read-only.
+    max_description_size: 2000000
     # With pose_source 'joint_states': the world frame W (a link of the URDF, fixed in the
     # world); '' = the URDF's root link. A change restarts the sums.
     base_frame: ''
@@ -87,15 +90,23 @@
     # excitation).
     max_condition: 1000.0
     # Path of the file the running sums are saved to and resumed from; '' = none. The folder
-    # must exist.
+    # must exist. Read-only.
     state_file: ''
     # Seconds of data between two saves of the state file, to the nearest window (a kill -9
     # loses at most this plus the latency); 0 = every window. Applies live.
     state_period: 0.0
-    # Where ~/save writes the estimate: <save_path>.urdf, .yaml (ros2_control) and .json; '' =
-    # beside state_file (its name without .npz).
+    # The folder ~/save writes into; '' = the folder of save_path when that is absolute, else of
+    # state_file, else $ROS_HOME/fayet_ros ($ROS_HOME default ~/.ros). Read-only.
+    output_dir: ''
+    # Where ~/save writes the estimate: <save_path>.urdf, .yaml (ros2_control) and .json, in
+    # output_dir (relative: to it); '' = <output_dir>/<state_file's name without .npz>, or
+    # without a state file <output_dir>/<node name>. A path outside output_dir (symlinks
+    # resolved) is refused.
     save_path: ''
     # The <link> name of the URDF that ~/save writes.
     link_name: 'payload'
-    # Subscription queue depth (messages) of pose and wrench.
+    # Subscription queue depth (messages) of pose and wrench. Read-only.
     queue_depth: 5000
+    # A pose, wrench or joint state message larger than this (bytes, serialized) is dropped
+    # undecoded and counted (rejected: *_too_large). Read-only.
+    max_message_size: 65536

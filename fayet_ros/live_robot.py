@@ -15,11 +15,20 @@ made, messages are rejected at once (``joint_state_no_robot_model``, ``joint_sta
 Bad input never raises: ``error`` says in one line why no pose can be made (a description
 that does not parse, a frame that is not in it, joint states without a joint of the chain)
 and the node reports it (a diagnostics ERROR) while rejected messages are counted by cause.
+
+Descriptions from the network are bounded (:meth:`LiveJointStates.receive_description`): one
+above ``description_limit`` bytes (serialized) is refused unread; one equal to the last is
+ignored; the others are decoded, parsed and their tree checked by :class:`DescriptionParser`
+on a thread of its own (a URDF of a few MB takes seconds), newest first: one still waiting
+when a newer comes, or parsed when a newer waits, is dropped (``superseded``). The result is
+taken on the caller's thread (:meth:`LiveJointStates.take_parsed`), where the chain is made.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+import threading
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,9 +39,92 @@ from fayet_ros.robot import JointStatePoses, RobotError, RobotModel
 from fayet_ros.transforms import WrenchTransform
 from fayet_ros.urdf import load_urdf, parse_urdf
 
-__all__ = ['LiveJointStates']
+__all__ = ['LiveJointStates', 'DescriptionParser', 'Parsed']
 
 _EMPTY = PoseBatch(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 4)))
+_SOURCE = 'robot_description'
+
+
+class Parsed(NamedTuple):
+    """A parsed description: the model, or why there is none ('' = a model)."""
+
+    model: RobotModel | None
+    error: str
+
+
+def parse_description(text: str) -> Parsed:
+    try:
+        return Parsed(parse_urdf(text, source=_SOURCE), '')
+    except RobotError as err:
+        return Parsed(None, str(err))
+
+
+class DescriptionParser:
+    """Serialized descriptions decoded (``decode``: bytes -> text; any exception is a refusal)
+    and parsed on a thread of its own, newest first (module docstring). ``notify`` is called
+    from that thread when a result can be taken (thread-safe: a guard condition's trigger)."""
+
+    def __init__(self, *, decode: Callable[[bytes], str], notify: Callable[[], None]) -> None:
+        self._decode, self._notify = decode, notify
+        self._lock = threading.Condition()
+        self._pending: bytes | None = None
+        self._result: Parsed | None = None
+        self._closed = False
+        self.busy = False  # a description is being parsed
+        self.superseded = 0
+        self._thread = threading.Thread(target=self._run, name=_SOURCE, daemon=True)
+        self._thread.start()
+
+    def submit(self, raw: bytes) -> None:
+        """Parse this one next (one still waiting is dropped)."""
+        with self._lock:
+            if self._pending is not None:
+                self.superseded += 1
+            self._pending = raw
+            self._lock.notify()
+
+    @property
+    def working(self) -> bool:
+        """A description is being parsed or waits to be."""
+        with self._lock:
+            return self.busy or self._pending is not None
+
+    def take(self) -> Parsed | None:
+        """The newest result, once (None: none since the last call)."""
+        with self._lock:
+            result, self._result = self._result, None
+            return result
+
+    def close(self) -> None:
+        """Stop the thread (a parse under way is left to end on its own)."""
+        with self._lock:
+            self._closed = True
+            self._lock.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._lock:
+                while self._pending is None and not self._closed:
+                    self._lock.wait()
+                if self._closed or self._pending is None:
+                    return
+                raw, self._pending = self._pending, None
+                self.busy = True
+            try:
+                parsed = parse_description(self._decode(raw))
+            except Exception as err:  # noqa: BLE001 - not a std_msgs/String: refused
+                parsed = Parsed(None, f'{_SOURCE} is not a std_msgs/String: {err}')
+            with self._lock:
+                self.busy = False
+                if self._closed:
+                    return
+                if self._pending is not None:  # a newer one waits: this one is stale
+                    self.superseded += 1
+                    continue
+                if self._result is not None:
+                    self.superseded += 1
+                self._result = parsed
+            self._notify()
 
 
 class LiveJointStates:
@@ -40,9 +132,23 @@ class LiveJointStates:
     taken by :meth:`take_rejected`; ``description``: where the model came from."""
 
     def __init__(
-        self, *, urdf_file: str = '', base_frame: str = '', body_frame: str = '', hold: int
+        self,
+        *,
+        urdf_file: str = '',
+        base_frame: str = '',
+        body_frame: str = '',
+        hold: int,
+        description_limit: int = 0,
+        decode: Callable[[bytes], str] | None = None,
+        notify: Callable[[], None] = lambda: None,
     ) -> None:
         self.base_frame, self.body_frame, self.hold = base_frame, body_frame, hold
+        self.description_limit = description_limit
+        self._decode, self._notify = decode, notify
+        self.parser: DescriptionParser | None = None  # made at the first description
+        self._last_raw = b''
+        self.descriptions = {'received': 0, 'too large': 0, 'unchanged': 0}
+        self.refusal = ''  # the last description refused unread, and why
         self.model: RobotModel | None = None
         self.poses: JointStatePoses | None = None
         self.sensor: str | None = None
@@ -90,18 +196,55 @@ class LiveJointStates:
             ('sensor frame', self.sensor if self.sensor is not None else '(no wrench yet)'),
             ('chain joints', ', '.join(p.chain.actuated) if p else ''),
             ('joint states held', str(self._held_count)),
+            *((f'robot descriptions {k}', str(n)) for k, n in self.descriptions.items()),
+            ('robot descriptions superseded', str(self.parser.superseded if self.parser else 0)),
+            ('robot description parsing', str(bool(self.parser and self.parser.working))),
+            ('robot description refused', self.refusal or 'none'),
         ]
 
     # ------------------------------------------------------------------ inputs
     def set_description(self, text: str) -> str:
-        """A new robot description (URDF text); a line for the log."""
-        try:
-            model = parse_urdf(text, source='robot_description')
-        except RobotError as err:
-            self.model_error = str(err)
-            return f'robot description refused: {err}'
+        """A new robot description (URDF text), parsed here; a line for the log."""
+        return self._apply(parse_description(text))
+
+    def receive_description(self, raw: bytes) -> str | None:
+        """A serialized description from the network: refused unread when it is larger than
+        ``description_limit`` (a line for the log), else parsed on the parser's thread (None;
+        :meth:`take_parsed` gives the result)."""
+        self.descriptions['received'] += 1
+        if self.description_limit and len(raw) > self.description_limit:
+            self.descriptions['too large'] += 1
+            self.refusal = (
+                f'{len(raw)} bytes, above max_description_size ({self.description_limit} bytes)'
+            )
+            return f'robot description refused: {self.refusal}'
+        if raw == self._last_raw:
+            self.descriptions['unchanged'] += 1
+            return None
+        self._last_raw = raw
+        if self.parser is None:
+            assert self._decode is not None, 'receive_description needs decode'
+            self.parser = DescriptionParser(decode=self._decode, notify=self._notify)
+        self.parser.submit(raw)
+        return None
+
+    def take_parsed(self) -> str | None:
+        """Put a description the parser finished into use; a line for the log (None: none)."""
+        parsed = self.parser.take() if self.parser is not None else None
+        return None if parsed is None else self._apply(parsed)
+
+    def close(self) -> None:
+        """Stop the parser's thread."""
+        if self.parser is not None:
+            self.parser.close()
+
+    def _apply(self, parsed: Parsed) -> str:
+        model = parsed.model
+        if model is None:
+            self.model_error = parsed.error
+            return f'robot description refused: {parsed.error}'
         self.model_error = ''
-        self._use(model, 'robot_description')
+        self._use(model, _SOURCE)
         joints = len(model.joints)
         return f'robot description {model.name!r}: {len(model.links)} links, {joints} joints'
 

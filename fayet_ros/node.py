@@ -47,13 +47,10 @@ wrench + 500 Hz pose: see README.
 from __future__ import annotations
 
 from collections.abc import Callable
-import contextlib
 import json
 import math
-import os
 import signal
 import sys
-import tempfile
 import time
 from typing import Any
 
@@ -81,7 +78,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
-from fayet_ros import cdr, report
+from fayet_ros import cdr, report, saving
 from fayet_ros.live_robot import LiveJointStates
 from fayet_ros.parameters import PARAMETERS, Param, settings_from
 from fayet_ros.pipeline import Estimate, Identifier, PoseBatch, SettingsError, WrenchBatch
@@ -166,20 +163,6 @@ def decode_stamped(
     return stamps, values, undecodable
 
 
-def _write_atomically(path: str, text: str) -> None:
-    """A reader sees the old file or the new one, never half of one."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix='.fayet_save_', dir=folder)
-    try:
-        with os.fdopen(fd, 'w') as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def _time_msg(stamp_ns: int) -> Time:
     sec, nsec = divmod(int(stamp_ns), _NS)
     return Time(sec=int(sec), nanosec=int(nsec))
@@ -188,19 +171,29 @@ def _time_msg(stamp_ns: int) -> Time:
 class _Inbox:
     """Serialized messages of one input topic, taken from the subscription in bulk."""
 
-    def __init__(self, kind: str, nfloat: int, msg_type: type, values_of: Callable) -> None:
-        self.kind = kind  # 'pose' or 'wrench': prefix of the rejection causes
+    def __init__(
+        self, kind: str, nfloat: int, msg_type: type, values_of: Callable, limit: int
+    ) -> None:
+        self.kind = kind  # 'pose', 'wrench' or 'joint_state': prefix of the rejection causes
         self.nfloat = nfloat
         self.msg_type = msg_type
         self.values_of = values_of
+        self.limit = limit  # bytes: a larger message is dropped undecoded
         self.raws: list[bytes] = []
-        self.received = 0  # messages taken since the node started (or the last reset)
+        self.too_large = 0  # dropped, not yet counted by the pipeline
+        self.received = 0  # messages taken since the node started
         self.subscription: Any = None
         self.last = time.monotonic()  # when a message last came (wall clock)
 
+    def _keep(self, raw: bytes) -> None:
+        if len(raw) > self.limit:
+            self.too_large += 1
+        else:
+            self.raws.append(raw)
+
     def add(self, raw: bytes) -> None:
         """Store one message (the one the executor took)."""
-        self.raws.append(raw)
+        self._keep(raw)
         self.received += 1
         self.last = time.monotonic()
 
@@ -219,7 +212,7 @@ class _Inbox:
                 taken = handle.take_message(self.msg_type, True)
                 if taken is None:
                     break
-                self.raws.append(taken[0])
+                self._keep(taken[0])
                 count += 1
         self.received += count
         if count:
@@ -288,6 +281,7 @@ class FayetNode(Node):
         for name, (default, descriptor) in PARAMETERS.items():
             self.declare_parameter(name, default, _descriptor(descriptor))
         pipeline, self.settings = settings_from(self._values())
+        limit = self.settings.max_message_size
         self.identifier = Identifier(pipeline, log=self._log)
         self._published = 0  # estimates published on `inertia` since reset
         self._matrices = 0  # estimates published on ~/pseudo_inertia since reset
@@ -304,18 +298,23 @@ class FayetNode(Node):
         # -p qos_overrides./wrench.subscription.reliability:=reliable (a reliable
         # subscription does not match best-effort publishers, and has lost messages resent)
         overridable = QoSOverridingOptions([QoSPolicyKind.RELIABILITY])
-        self._pose = _Inbox('pose', 7, PoseStamped, cdr.pose_floats)
-        self._wrench = _Inbox('wrench', 6, WrenchStamped, cdr.wrench_floats)
+        self._pose = _Inbox('pose', 7, PoseStamped, cdr.pose_floats, limit)
+        self._wrench = _Inbox('wrench', 6, WrenchStamped, cdr.wrench_floats, limit)
         self._drain_limit = depth
         self.robot: LiveJointStates | None = None
         if self.settings.pose_source == 'joint_states':
             # the pose inbox takes JointState messages; they are decoded by layout
-            self._pose = _Inbox('joint_state', 0, JointState, list)
+            self._pose = _Inbox('joint_state', 0, JointState, list, limit)
+            # descriptions are parsed on a thread of their own; it wakes the executor here
+            parsed = self.create_guard_condition(self._on_parsed)
             self.robot = LiveJointStates(
                 urdf_file=self.settings.urdf_file,
                 base_frame=self.settings.base_frame,
                 body_frame=self.settings.body_frame,
                 hold=depth,
+                description_limit=self.settings.max_description_size,
+                decode=lambda raw: deserialize_message(raw, String).data,
+                notify=parsed.trigger,
             )
             self._pose.subscription = self.create_subscription(
                 JointState,
@@ -335,7 +334,7 @@ class FayetNode(Node):
                     durability=DurabilityPolicy.TRANSIENT_LOCAL,
                 )
                 self.create_subscription(
-                    String, 'robot_description', self._on_description, latched_in
+                    String, 'robot_description', self._on_description, latched_in, raw=True
                 )
         else:
             self._pose.subscription = self.create_subscription(
@@ -421,14 +420,28 @@ class FayetNode(Node):
             return self.robot.body
         return self._wrench_frame or _BODY
 
-    def _on_description(self, msg: String) -> None:
+    def _on_description(self, raw: bytes) -> None:
         assert self.robot is not None
-        line = self.robot.set_description(msg.data)
+        refused = self.robot.receive_description(raw)
+        if refused is not None:
+            self.get_logger().error(refused)
+            self._publish_diagnostics()
+
+    def _on_parsed(self) -> None:
+        assert self.robot is not None
+        line = self.robot.take_parsed()
+        if line is None:
+            return
         if self.robot.model_error:
             self.get_logger().error(line)
         else:
             self._log_robot(line)
         self._publish_diagnostics()
+
+    def destroy_node(self) -> None:
+        if self.robot is not None:
+            self.robot.close()
+        super().destroy_node()
 
     # ------------------------------------------------------------------ parameters
     def _values(self, changes: list[Parameter] | None = None) -> dict[str, Any]:
@@ -440,7 +453,7 @@ class FayetNode(Node):
 
     def _on_set_parameters(self, changes: list[Parameter]) -> SetParametersResult:
         try:
-            pipeline, _ = settings_from(self._values(changes))
+            pipeline, _ = settings_from(self._values(changes), output_dir=self.settings.output_dir)
             rate = self.identifier.pose_rate
             if rate is not None and pipeline.preprocess.cutoff > MAX_CUTOFF_RATIO * rate:
                 raise ValueError(
@@ -453,7 +466,7 @@ class FayetNode(Node):
 
     def _on_parameters_set(self, changes: list[Parameter]) -> None:
         before = self.settings
-        pipeline, self.settings = settings_from(self._values())
+        pipeline, self.settings = settings_from(self._values(), output_dir=before.output_dir)
         names = ', '.join(sorted(p.name for p in changes))
         if self.identifier.configure(pipeline):
             self.get_logger().info(f'{names} changed: sums, estimate and state file restarted')
@@ -489,6 +502,9 @@ class FayetNode(Node):
         for i in inboxes:
             i.drain(self._drain_limit)
         self._last_message = time.monotonic()
+        for i in inboxes:
+            self.identifier.count_rejected(f'{i.kind}_too_large', i.too_large)
+            i.too_large = 0
         ws, wv, bad, frame_id = self._wrench.decode_wrenches()
         self.identifier.count_rejected('wrench_undecodable', bad)
         if frame_id is not None and self._wrench_frame is None:
@@ -646,7 +662,10 @@ class FayetNode(Node):
             max_condition=self.settings.max_condition,
             silent={i.kind: i.silence for i in (self._pose, self._wrench)},
             error=self._error or (self.robot.error if self.robot is not None else ''),
-            inputs=self.robot.values() if self.robot is not None else (),
+            inputs=[
+                *(self.robot.values() if self.robot is not None else ()),
+                ('output dir', self.settings.output_dir),
+            ],
         )
         return DiagnosticStatus(
             level=_LEVELS[status.level],
@@ -702,47 +721,46 @@ class FayetNode(Node):
         return response
 
     def save_estimate(self) -> tuple[bool, str]:
-        """(saved, what was written or why not): ``<save_path>.urdf``, ``.yaml``, ``.json``
-        of the current estimate (``save_path`` '' = the state file's path without .npz)."""
-        prefix = self.settings.save_path
-        if not prefix and self.identifier.state_path:
-            prefix = os.path.splitext(self.identifier.state_path)[0]
-        if not prefix:
-            return False, 'no save_path and no state_file: nowhere to write'
+        """(saved, what was written or why not): ``<prefix>.urdf``, ``.yaml``, ``.json`` of
+        the current estimate, the prefix in ``output_dir`` (:func:`fayet_ros.saving.save_prefix`:
+        ``save_path``, or named after the state file or this node)."""
         estimate = self.identifier.estimate
         if estimate is None or estimate.parameters is None:
             return False, f'no estimate to save ({self.identifier.no_estimate})'
         if estimate.withheld:
             return False, f'not identified yet ({", ".join(estimate.withheld)}): nothing saved'
-        settings = self.identifier.settings
+        settings, robot = self.identifier.settings, self.robot
         texts = {
             '.urdf': report.urdf_link(estimate.parameters, self.settings.link_name) + '\n',
             '.yaml': report.gravity_compensation_yaml(
                 estimate,
                 sensor_frame=self._wrench_frame or self.body_frame,
-                world_frame=(
-                    self.robot.poses.chain.base
-                    if self.robot is not None and self.robot.poses is not None
-                    else 'world'
-                ),
+                world_frame=robot.poses.chain.base if robot and robot.poses else 'world',
                 gravity=settings.preprocess.gravity,
-                sensor_in_body=(
-                    self.robot.wrench.X
-                    if self.robot is not None and self.robot.wrench is not None
-                    else None
-                ),
+                sensor_in_body=robot.wrench.X if robot and robot.wrench else None,
             ),
             '.json': json.dumps(
                 {**report.estimate_json(estimate), 'settings': report.settings_json(settings)}
             )
             + '\n',
         }
+        output_dir = self.settings.output_dir
+        name = self.get_fully_qualified_name().strip('/').replace('/', '_')
+        prefix = f'{output_dir}/{name}'
         try:
-            for suffix, text in texts.items():
-                _write_atomically(prefix + suffix, text)
+            prefix = saving.save_prefix(
+                self.settings.save_path,
+                output_dir=output_dir,
+                state_file=self.identifier.state_path or '',
+                node_name=name,
+            )
+            written = saving.write_files(prefix, texts, output_dir=output_dir)
+        except saving.SaveError as err:
+            return False, f'nothing saved: {err}'
         except OSError as err:
-            return False, f'cannot write {prefix}.*: {err}'
-        return True, f'wrote {prefix}.urdf, {prefix}.yaml and {prefix}.json'
+            where = f' ({err.filename})' if err.filename else ''
+            return False, f'cannot write {prefix}.*: {err.strerror or err}{where}'
+        return True, f'wrote {", ".join(written[:-1])} and {written[-1]}'
 
     def save_state_on_exit(self) -> tuple[bool, str] | None:
         """A clean shutdown: what is buffered goes into the sums and the state file is saved

@@ -13,6 +13,7 @@ from fayet_ros.estimator import EstimatorSettings
 from fayet_ros.kinematics import PreprocessSettings
 from fayet_ros.pipeline import PipelineSettings, estimate_bias
 from fayet_ros.prior_files import build_prior
+from fayet_ros.saving import confine, resolve_output_dir
 
 __all__ = ['Param', 'POSE_SOURCES', 'PARAMETERS', 'NodeSettings', 'settings_from']
 
@@ -49,8 +50,12 @@ class NodeSettings:
     - ``flush_after``: idle time [s, wall clock] after which the stream end is flushed;
       0 = never
     - ``max_condition``: condition number of the normal matrix above which diagnostics warn
-    - ``save_path``: where ``~/save`` writes (''= beside the state file); ``link_name``: the
-      URDF link it writes
+    - ``output_dir``: the folder ``~/save`` writes into, absolute, fixed at start-up
+      (:func:`fayet_ros.saving.resolve_output_dir`); ``save_path``: where in it (a prefix;
+      '' = named after the state file or the node: :func:`fayet_ros.saving.save_prefix`);
+      ``link_name``: the URDF link it writes
+    - ``max_description_size``: bytes of a serialized robot_description above which it is
+      refused unread; ``max_message_size``: likewise for a pose, wrench or joint state message
     """
 
     body_frame: str = ''
@@ -60,7 +65,10 @@ class NodeSettings:
     urdf_file: str = ''
     base_frame: str = ''
     save_path: str = ''
+    output_dir: str = ''
     link_name: str = 'payload'
+    max_description_size: int = 2_000_000
+    max_message_size: int = 65_536
 
     def __post_init__(self) -> None:
         if self.pose_source not in POSE_SOURCES:
@@ -77,6 +85,8 @@ class NodeSettings:
             raise ValueError(f'Expected flush_after >= 0 s, got {self.flush_after}.')
         if not self.max_condition >= 1:
             raise ValueError(f'Expected max_condition >= 1, got {self.max_condition}.')
+        if self.save_path:
+            confine(self.save_path, self.output_dir)  # SaveError: not in output_dir
 
 
 #: Where the node takes the body pose from.
@@ -223,7 +233,8 @@ PARAMETERS: dict[str, tuple[Any, Param]] = {
         '',
         Param(
             "A mesh or point cloud (PLY/STL/OBJ, body frame, m) the mass lies in; '' = none. "
-            'Changes restart nothing but the solve.',
+            'Read at start-up (read-only: no file is read at the word of the network).',
+            read_only=True,
         ),
     ),
     'prior_file': (
@@ -231,7 +242,8 @@ PARAMETERS: dict[str, tuple[Any, Param]] = {
         Param(
             'A prior body: a closed mesh at uniform density (scaled to the identified mass), '
             "a URDF <inertial> (FILE.urdf or FILE.urdf#LINK) or an earlier run's JSON; '' = "
-            'none. Changes restart nothing but the solve.',
+            'none. Read at start-up (read-only).',
+            read_only=True,
         ),
     ),
     'prior_weight': (
@@ -265,7 +277,16 @@ PARAMETERS: dict[str, tuple[Any, Param]] = {
         Param(
             "With pose_source 'joint_states': the robot's URDF file; '' = the URDF on "
             'robot_description (std_msgs/String, transient local, as robot_state_publisher '
-            'offers it).',
+            'offers it). Read-only.',
+            read_only=True,
+        ),
+    ),
+    'max_description_size': (
+        NodeSettings.max_description_size,
+        Param(
+            'A robot_description larger than this (bytes, serialized: the URDF and 9) is '
+            'refused unread. Read-only.',
+            int_range=(1_000, 1_000_000_000, 1),
             read_only=True,
         ),
     ),
@@ -296,7 +317,7 @@ PARAMETERS: dict[str, tuple[Any, Param]] = {
         _PIPELINE.state_file,
         Param(
             "Path of the file the running sums are saved to and resumed from; '' = none. "
-            'The folder must exist.',
+            'The folder must exist. Read-only.',
             read_only=True,
         ),
     ),
@@ -308,11 +329,22 @@ PARAMETERS: dict[str, tuple[Any, Param]] = {
             float_range=(0.0, 1e6),
         ),
     ),
+    'output_dir': (
+        '',
+        Param(
+            "The folder ~/save writes into; '' = the folder of save_path when that is "
+            'absolute, else of state_file, else $ROS_HOME/fayet_ros ($ROS_HOME default '
+            '~/.ros). Read-only.',
+            read_only=True,
+        ),
+    ),
     'save_path': (
         '',
         Param(
             'Where ~/save writes the estimate: <save_path>.urdf, .yaml (ros2_control) and '
-            ".json; '' = beside state_file (its name without .npz).",
+            ".json, in output_dir (relative: to it); '' = <output_dir>/<state_file's name "
+            'without .npz>, or without a state file <output_dir>/<node name>. A path outside '
+            'output_dir (symlinks resolved) is refused.',
         ),
     ),
     'link_name': (
@@ -322,8 +354,17 @@ PARAMETERS: dict[str, tuple[Any, Param]] = {
     'queue_depth': (
         5000,
         Param(
-            'Subscription queue depth (messages) of pose and wrench.',
+            'Subscription queue depth (messages) of pose and wrench. Read-only.',
             int_range=(10, 1_000_000, 1),
+            read_only=True,
+        ),
+    ),
+    'max_message_size': (
+        NodeSettings.max_message_size,
+        Param(
+            'A pose, wrench or joint state message larger than this (bytes, serialized) is '
+            'dropped undecoded and counted (rejected: *_too_large). Read-only.',
+            int_range=(256, 1_000_000_000, 1),
             read_only=True,
         ),
     ),
@@ -360,9 +401,12 @@ def _offset(value: Any) -> tuple[bool, float]:
     return False, float(value)
 
 
-def settings_from(values: dict[str, Any]) -> tuple[PipelineSettings, NodeSettings]:
+def settings_from(
+    values: dict[str, Any], *, output_dir: str | None = None
+) -> tuple[PipelineSettings, NodeSettings]:
     """The pipeline's and the node's settings from parameter values; ValueError (or
-    TypeError) says what is wrong."""
+    TypeError) says what is wrong. ``output_dir``: the folder fixed at start-up (None: at
+    start-up, resolved from the values)."""
     gravity = values['gravity']
     if isinstance(gravity, (str, bytes)) or not all(
         isinstance(g, (int, float)) and not isinstance(g, bool) for g in gravity
@@ -416,6 +460,15 @@ def settings_from(values: dict[str, Any]) -> tuple[PipelineSettings, NodeSetting
         flush_after=_number(values, 'flush_after'),
         max_condition=_number(values, 'max_condition'),
         save_path=str(values['save_path']),
+        output_dir=output_dir
+        if output_dir is not None
+        else resolve_output_dir(
+            str(values['output_dir']),
+            save_path=str(values['save_path']),
+            state_file=str(values['state_file']),
+        ),
         link_name=str(values['link_name']) or 'payload',
+        max_description_size=int(values['max_description_size']),
+        max_message_size=int(values['max_message_size']),
     )
     return pipeline, node

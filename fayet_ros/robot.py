@@ -142,8 +142,19 @@ class RobotModel:
                 f'{", ".join(roots) if roots else "none (a loop)"}'
             )
         self.root = roots[0]
-        for link in self.links:  # every link reaches the root (no loop hangs off the tree)
-            self._path_to_root(link)
+        # every link reaches the root (no loop hangs off the tree); each link is walked once,
+        # so that a deep chain (a hostile description) costs O(links), not O(links^2)
+        reaches = {self.root}
+        for link in self.links:
+            path: list[str] = []
+            on_path: set[str] = set()
+            while link not in reaches:
+                path.append(link)
+                on_path.add(link)
+                link = self._parent_joint[link].parent
+                if link in on_path:
+                    raise RobotError(f'robot {self.name!r}: the joints form a loop at {link!r}')
+            reaches.update(path)
         for joint in self.joints.values():
             if joint.mimic is not None:
                 leader = self.joints.get(joint.mimic[0])

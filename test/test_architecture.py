@@ -22,7 +22,7 @@ LAYERS = {
              'transforms', 'robot', 'tf', 'simulate_arm'],
     'pipeline': ['pipeline'],
     'io': ['damage', 'bag_fast', 'salvage', 'bag_source', 'bag', 'bag_robot', 'urdf',
-           'offline', 'prior_files', 'live_robot', 'parameters'],
+           'offline', 'prior_files', 'live_robot', 'saving', 'parameters'],
     'report': ['report'],
     'adapters': ['console', 'cli', 'node', 'play', 'demo', 'fleet'],
 }  # fmt: skip

@@ -13,6 +13,7 @@ import json
 import os
 from pathlib import Path
 import signal
+import stat
 import time
 from typing import Any
 
@@ -29,9 +30,14 @@ from support import NOISY  # noqa: E402
 from test_node import (  # noqa: E402
     NOISY_BAG,
     REPO,
+    BagRecording,
+    Harness,
+    Recording,
     assert_meets_bar,
     load_bag,
     new_namespace,
+    parameters_of,
+    recording_of,
     status_values,
 )
 from test_play import (  # noqa: E402
@@ -255,3 +261,130 @@ def test_no_logger_call_site_takes_two_severities() -> None:
         assert _two_severity_sites(source) == [], f'fayet_ros/{module}.py'
     # (what it finds)
     assert _two_severity_sites('(log.info if ok else log.warning)(m)\n') == [1]
+
+
+# ---------------------------------------------------------------------------- ~/save branches
+
+
+def _save(h: Harness) -> Any:
+    client = h.client.create_client(Trigger, 'fayet_node/save')
+    h.spin_until(client.service_is_ready, 10.0, '~/save')
+    return h.call(client, Trigger.Request(), '~/save')
+
+
+@pytest.fixture(scope='module')
+def noisy() -> Recording:
+    return load_bag(NOISY_BAG)
+
+
+def test_save_with_no_path_writes_under_ros_home(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, noisy: Recording
+) -> None:
+    monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
+    h = Harness(flush_after=0.3)
+    try:
+        h.feed(noisy, stop=16.0)
+        h.wait_for_flush()
+        response = _save(h)
+        estimate = h.node.identifier.estimate
+        assert estimate is not None and estimate.parameters is not None
+    finally:
+        h.close()
+    # named after the node (its namespace and name), in output_dir's default
+    name = h.namespace.strip('/').replace('/', '_') + '_fayet_node'
+    prefix = tmp_path / 'ros_home' / 'fayet_ros' / name
+    saved = _assert_saved(response, prefix)
+    assert saved['mass'] == pytest.approx(estimate.parameters.mass, rel=1e-12)
+    for suffix in ('.urdf', '.yaml', '.json'):
+        mode = stat.S_IMODE(prefix.with_suffix(suffix).stat().st_mode)
+        assert mode == 0o644 & ~_umask(), f'{suffix}: mode {mode:o}'
+    assert not [p for p in prefix.parent.iterdir() if p.name.startswith('.')], 'a temp file left'
+    assert_meets_bar(parameters_of(h.estimates[-1]), noisy.truth, 'saved')
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _files(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.rglob('*')) if folder.exists() else []
+
+
+@pytest.fixture(scope='module')
+def fit_fails(noisy: Recording) -> Recording:
+    """The noisy payload bag: identified with gravity upside down, it fails the fit."""
+    return noisy
+
+
+@pytest.fixture(scope='module')
+def slow_motion() -> Recording:
+    """Slow, gravity-dominated motion (test_node.py): mass and COM identified, not inertia."""
+    slow = simulate.SumOfSines.robot_excitation(
+        np.random.default_rng(4), base_frequency=0.004, position_amplitude=0.01
+    )
+    return BagRecording.of(recording_of(slow, duration=20.0, seed=5))
+
+
+@pytest.mark.parametrize(
+    'case, parameters, stop, withheld',
+    [
+        ('fit_fails', {'gravity': [0.0, 0.0, 9.81]}, 16.0, 'mass, com, inertia'),
+        ('slow_motion', {}, 30.0, 'inertia'),
+    ],
+)
+def test_save_refuses_what_is_withheld_and_inertia_is_not_published(
+    request: pytest.FixtureRequest,
+    tmp_path: Path,
+    case: str,
+    parameters: dict[str, Any],
+    stop: float,
+    withheld: str,
+) -> None:
+    rec = request.getfixturevalue(case)
+    h = Harness(flush_after=0.3, output_dir=str(tmp_path), **parameters)
+    try:
+        h.feed(rec, stop=stop)
+        values = h.wait_for_flush()
+        response = _save(h)
+        assert len(h.matrices) >= 5, 'no estimates at all'
+    finally:
+        h.close()
+    # the estimate is made every window, but `inertia` never carries it
+    assert all(m.inertia.m == 0.0 for m in h.estimates), [m.inertia.m for m in h.estimates]
+    assert values['estimates published'] == '0' and values['withheld'] == withheld
+    if case == 'fit_fails':
+        assert values['fit'] != 'ok', values['fit']
+    _assert_refused(response, f'not identified yet ({withheld}): nothing saved')
+    assert _files(tmp_path) == []
+
+
+def test_a_write_error_is_a_clear_failure_and_the_node_goes_on(
+    tmp_path: Path, noisy: Recording
+) -> None:
+    blocker = tmp_path / 'not_a_folder'
+    blocker.write_text('a file where output_dir should be')
+    h = Harness(flush_after=0.3, output_dir=str(blocker))
+    try:
+        h.feed(noisy, stop=16.0)
+        h.wait_for_flush()
+        for _ in range(2):  # the same failure twice: answered both times
+            _assert_refused(_save(h), 'cannot write', str(blocker), 'not a folder')
+    finally:
+        h.close()
+    assert blocker.read_text() == 'a file where output_dir should be'
+    # a prefix whose file is a folder: the rename fails, nothing is left behind
+    (tmp_path / 'out' / 'payload.urdf').mkdir(parents=True)
+    h = Harness(flush_after=0.3, output_dir=str(tmp_path / 'out'), save_path='payload')
+    try:
+        h.feed(noisy, stop=16.0)
+        h.wait_for_flush()
+        _assert_refused(_save(h), 'cannot write', 'payload')
+        assert _files(tmp_path / 'out') == ['payload.urdf'], 'a temporary file left'
+        # the node goes on: more data, and a save elsewhere in output_dir works
+        assert h.set_parameters(save_path='tool')[0].successful
+        h.feed(noisy, start=16.0, stop=20.0)
+        _assert_saved(_save(h), tmp_path / 'out' / 'tool')
+    finally:
+        h.close()

@@ -147,7 +147,7 @@ class LiveJointStates:
         self._decode, self._notify = decode, notify
         self.parser: DescriptionParser | None = None  # made at the first description
         self._last_raw = b''
-        self.descriptions = {'received': 0, 'too large': 0, 'unchanged': 0}
+        self.descriptions = {'received': 0, 'too large': 0, 'unchanged': 0, 'used': 0}
         self.refusal = ''  # the last description refused unread, and why
         self.model: RobotModel | None = None
         self.poses: JointStatePoses | None = None
@@ -231,7 +231,10 @@ class LiveJointStates:
     def take_parsed(self) -> str | None:
         """Put a description the parser finished into use; a line for the log (None: none)."""
         parsed = self.parser.take() if self.parser is not None else None
-        return None if parsed is None else self._apply(parsed)
+        if parsed is None:
+            return None
+        self.descriptions['used'] += 1  # (a refusal by the parser too: it is the newest)
+        return self._apply(parsed)
 
     def close(self) -> None:
         """Stop the parser's thread."""

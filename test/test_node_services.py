@@ -119,6 +119,14 @@ class Client:
         assert values is not None
         return values
 
+    def latest(self) -> dict[str, str] | None:
+        """The newest diagnostics values of the node (None before any)."""
+        for msg in reversed(self.listener.messages('diagnostics')):
+            values = status_values(msg)
+            if values is not None:
+                return values
+        return None
+
     def quiet(self, since: float, span: float = 2.5) -> dict[str, str] | None:
         """The newest diagnostics values (arrived after ``since``) once the node has taken no
         message and made no flush for ``span`` s of statuses (more than its flush_after, 1 s:

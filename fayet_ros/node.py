@@ -21,7 +21,8 @@ Words used at this edge (the pipeline's words are defined in :mod:`fayet_ros.pip
   identification`` (:func:`fayet_ros.report.node_status`): WARN while parts are withheld (it
   says which and why), with poor excitation, or when the state file cannot be relied on
 - ``~/reset`` (std_srvs/Trigger): forget all data, the estimate and the state file (a new
-  payload)
+  payload); ``~/save`` (std_srvs/Trigger): write the estimate's files, only in
+  ``output_dir`` (fixed at start-up, :mod:`fayet_ros.saving`)
 - idle flush: when no message has arrived for ``flush_after`` seconds (wall time), the
   stream is processed to its last sample (as offline) and the next data start a new stream
 - poses from a robot (``pose_source: joint_states``): instead of ``pose``, the node
@@ -32,12 +33,14 @@ Words used at this edge (the pipeline's words are defined in :mod:`fayet_ros.pip
   (:class:`fayet_ros.live_robot.LiveJointStates`), and the wrench is moved from the sensor's
   frame into B when they differ. A URDF that does not parse, a frame not in it or joint
   states lacking a joint of the chain: a diagnostics ERROR saying so, the messages counted as
-  rejected by cause, and the node goes on (a new robot_description is taken at once)
+  rejected by cause, and the node goes on (a new robot_description is parsed on a thread of
+  its own and taken when parsed; one above ``max_description_size`` is refused unread)
 
 Input: both subscriptions are best-effort (which matches best-effort and reliable
 publishers; ``qos_overrides./wrench.subscription.reliability:=reliable`` and likewise for
 the pose or joint states make them reliable at start-up) and keep the last ``queue_depth``
-messages, serialized (``raw``). rclpy's executor rebuilds its wait set for every message
+messages, serialized (``raw``; one above ``max_message_size`` is dropped undecoded and
+counted, ``*_too_large``). rclpy's executor rebuilds its wait set for every message
 it dispatches (about 0.3 ms: with a callback per message, at most 3-4 thousand messages per
 second and half a core at 1.5 kHz); so a callback takes every message already queued on both
 subscriptions (``take_message``), waits 10 ms for more and takes again. Measured with 1 kHz
@@ -47,7 +50,6 @@ wrench + 500 Hz pose: see README.
 from __future__ import annotations
 
 from collections.abc import Callable
-import json
 import math
 import signal
 import sys
@@ -729,21 +731,15 @@ class FayetNode(Node):
             return False, f'no estimate to save ({self.identifier.no_estimate})'
         if estimate.withheld:
             return False, f'not identified yet ({", ".join(estimate.withheld)}): nothing saved'
-        settings, robot = self.identifier.settings, self.robot
-        texts = {
-            '.urdf': report.urdf_link(estimate.parameters, self.settings.link_name) + '\n',
-            '.yaml': report.gravity_compensation_yaml(
-                estimate,
-                sensor_frame=self._wrench_frame or self.body_frame,
-                world_frame=robot.poses.chain.base if robot and robot.poses else 'world',
-                gravity=settings.preprocess.gravity,
-                sensor_in_body=robot.wrench.X if robot and robot.wrench else None,
-            ),
-            '.json': json.dumps(
-                {**report.estimate_json(estimate), 'settings': report.settings_json(settings)}
-            )
-            + '\n',
-        }
+        robot = self.robot
+        texts = report.saved_texts(
+            estimate,
+            self.identifier.settings,
+            link_name=self.settings.link_name,
+            sensor_frame=self._wrench_frame or self.body_frame,
+            world_frame=robot.poses.chain.base if robot and robot.poses else 'world',
+            sensor_in_body=robot.wrench.X if robot and robot.wrench else None,
+        )
         output_dir = self.settings.output_dir
         name = self.get_fully_qualified_name().strip('/').replace('/', '_')
         prefix = f'{output_dir}/{name}'

@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 import dataclasses
 from dataclasses import dataclass
+import json
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -37,6 +38,7 @@ __all__ = [
     'plot',
     'Status',
     'node_status',
+    'saved_texts',
 ]
 
 # Repairs of the input listed in the node's diagnostics even when 0
@@ -835,3 +837,31 @@ def gravity_compensation_yaml(
         '# sensor_offset is what the sensor reads with no load: subtract it first.\n'
     )
     return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+
+
+def saved_texts(
+    est: Estimate,
+    settings: PipelineSettings,
+    *,
+    link_name: str,
+    sensor_frame: str,
+    world_frame: str,
+    sensor_in_body: NDArray | None = None,
+) -> dict[str, str]:
+    """The files of the node's ``~/save`` by suffix: ``.urdf`` (:func:`urdf_link`),
+    ``.yaml`` (:func:`gravity_compensation_yaml`) and ``.json`` (the estimate and the
+    settings)."""
+    if est.parameters is None:
+        raise ValueError('no estimate with a positive mass to write')
+    as_json = {**estimate_json(est), 'settings': settings_json(settings)}
+    return {
+        '.urdf': urdf_link(est.parameters, link_name) + '\n',
+        '.yaml': gravity_compensation_yaml(
+            est,
+            sensor_frame=sensor_frame,
+            world_frame=world_frame,
+            gravity=settings.preprocess.gravity,
+            sensor_in_body=sensor_in_body,
+        ),
+        '.json': json.dumps(as_json) + '\n',
+    }

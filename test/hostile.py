@@ -1,8 +1,8 @@
 """Another participant on fayet_node's domain (run by test_node_security.py as a process of
 its own): ``python test/hostile.py NAMESPACE``. Once the node's subscriptions match (it says
 ``matched``), it sends what each line on stdin asks for and says ``sent WHAT``:
-``oversized0`` / ``oversized1``: a robot description above max_description_size (15 MB of
-600 000 links as in issue 21; one just above the limit); ``absurd``: three JointStates of 10^6
+``oversized0`` / ``oversized1``: a robot description above max_description_size (13 MB of
+600 000 links, as issue 21's; one just above the limit); ``absurd``: three JointStates of 10^6
 names and three wrenches with a 1 MB frame_id; ``flood``: eight valid 1 MB descriptions back
 to back (the arm's chain in a robot of 1 500 more links, named hostile_0 .. hostile_7)."""
 
@@ -31,7 +31,7 @@ ACKED = Duration(seconds=120)
 
 
 def oversized() -> list[str]:
-    """15 MB of 600 000 links (as in issue 21), and one just above the limit."""
+    """13 MB of 600 000 links (as issue 21's 15 MB), and one just above the limit."""
     links = ''.join(f'<link name="l{i}"/>' for i in range(600_000))
     limit = PARAMETERS['max_description_size'][0]
     return [

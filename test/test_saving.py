@@ -255,7 +255,12 @@ def test_the_largest_descriptions(capsys: pytest.CaptureFixture[str]) -> None:
     max_description_size."""
     limit = PARAMETERS['max_description_size'][0]
     arm, big = len(URDF.encode()), len(big_urdf(500).encode())
+    started = time.perf_counter()
     assert parse_urdf(big_urdf(500)).links[-1] == 'extra_499'
+    seconds = time.perf_counter() - started
     assert arm < big < limit / 2
     with capsys.disabled():
-        print(f'\nbundled arm URDF {arm} bytes; 500 more links {big} bytes; limit {limit}')
+        print(
+            f'\nbundled arm URDF {arm} bytes; 500 more links {big} bytes, parsed in '
+            f'{seconds:.2f} s; limit {limit} bytes'
+        )

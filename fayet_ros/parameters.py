@@ -85,7 +85,7 @@ class NodeSettings:
             raise ValueError(f'Expected flush_after >= 0 s, got {self.flush_after}.')
         if not self.max_condition >= 1:
             raise ValueError(f'Expected max_condition >= 1, got {self.max_condition}.')
-        if self.save_path:
+        if self.save_path and self.output_dir:
             confine(self.save_path, self.output_dir)  # SaveError: not in output_dir
 
 

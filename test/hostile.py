@@ -21,22 +21,20 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from test_saving import big_urdf  # noqa: E402
 
-from fayet_ros.parameters import PARAMETERS  # noqa: E402
-
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
 ACKED = Duration(seconds=120)
+LIMIT = 2_000_000  # fayet_node's default max_description_size (test_node_security checks it)
 
 
 def oversized() -> list[str]:
     """13 MB of 600 000 links (as issue 21's 15 MB), and one just above the limit."""
     links = ''.join(f'<link name="l{i}"/>' for i in range(600_000))
-    limit = PARAMETERS['max_description_size'][0]
     return [
         big_urdf(0).replace('</robot>', links + '</robot>'),
-        big_urdf(0).replace('</robot>', ' ' * limit + '</robot>'),
+        big_urdf(0).replace('</robot>', ' ' * LIMIT + '</robot>'),
     ]
 
 

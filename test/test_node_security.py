@@ -18,6 +18,7 @@ import xml.etree.ElementTree as ET
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '57')
 
+from hostile import LIMIT as hostile_limit  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
@@ -257,6 +258,7 @@ def test_hostile_input_while_identifying(listeners: list) -> None:
     )
     assert requests >= 20, requests
     assert code == 0 and 'Traceback' not in out, out
+    assert PARAMETERS['max_description_size'][0] == hostile_limit
     # one log line per refusal, each saying why
     refused = [line for line in out.splitlines() if 'robot description refused' in line]
     assert len(refused) == 2, refused

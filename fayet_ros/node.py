@@ -693,7 +693,11 @@ class FayetNode(Node):
             and now - self._last_message >= flush_after
             and self.identifier.needs_flush
         ):
-            estimate = self.identifier.flush()
+            try:
+                estimate = self.identifier.flush()
+            except SettingsError as err:  # as in _on_input: counted, said, the node goes on
+                self._settings_error(str(err))
+                return
             if estimate is not None:
                 self._publish(estimate)
             self._publish_diagnostics()

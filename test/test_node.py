@@ -1058,6 +1058,23 @@ def test_a_cutoff_too_high_from_the_start_is_an_error_with_the_reason(noisy: Rec
         h.close()
 
 
+def test_a_cutoff_too_high_found_by_the_idle_flush_is_an_error_not_a_crash(
+    noisy: Recording,
+) -> None:
+    # less data than a window: the first processing is the idle flush's, where the pose rate
+    # becomes known and the cutoff is refused (it raised out of the executor's timer)
+    h = Harness(flush_after=0.3, cutoff=600.0, window=10.0)
+    try:
+        h.feed(noisy, stop=2.0)
+        h.spin_until(
+            lambda: h.last_status().level == DiagnosticStatus.ERROR, 5.0, 'an ERROR status'
+        )
+        assert 'cutoff 600 Hz' in h.last_status().message, h.last_status().message
+        assert h.node.identifier.estimator.sums.count == 0
+    finally:
+        h.close()
+
+
 @pytest.mark.slow
 def test_static_poses_identify_mass_com_and_offset_and_withhold_the_inertia(
     harness: Harness,

@@ -50,6 +50,7 @@ from fayet_ros.pipeline import (
 from fayet_ros.residuals import Fit, earth_gravity, format_vector, gravity_candidates
 from fayet_ros.stages.gaps import Gaps
 from fayet_ros.transforms import WrenchTransform
+from fayet_ros.uncertainty import bias_std_in
 
 if TYPE_CHECKING:  # the simulator imports scipy: not on the offline path
     from fayet_ros.bag_robot import RobotChunk
@@ -671,10 +672,15 @@ def _moved(wrench: bag.WrenchArrays, transform: WrenchTransform | None) -> Wrenc
 
 
 def _in_sensor_axes(estimate: Estimate, transform: WrenchTransform | None) -> Estimate:
-    """The estimate with its bias (estimated in B) back in the sensor's axes."""
+    """The estimate with its bias (estimated in B) and the bias's standard deviations back in
+    the sensor's axes."""
     if estimate.bias is None or transform is None or transform.identity:
         return estimate
-    return replace(estimate, bias=transform.back(*estimate.bias))
+    u = estimate.uncertainty
+    std = None if u is None else bias_std_in(u, transform)
+    if u is not None and std is not None:
+        u = replace(u, std_bias_force=std[0], std_bias_torque=std[1])
+    return replace(estimate, bias=transform.back(*estimate.bias), uncertainty=u)
 
 
 def _identify_robot(

@@ -26,7 +26,7 @@ from fayet_ros.priors import Prior
 from fayet_ros.residuals import Fit
 from fayet_ros.stages.gaps import Gaps
 from fayet_ros.transforms import WrenchTransform
-from fayet_ros.uncertainty import Uncertainty
+from fayet_ros.uncertainty import Uncertainty, bias_std_in
 
 if TYPE_CHECKING:  # the offline module reads bags (rosbags): not needed by the node
     from fayet_ros.offline import Identification
@@ -621,24 +621,6 @@ def in_wrench_frame(
     return transform.back(*wrench)
 
 
-def _bias_std_in_wrench_frame(
-    u: Uncertainty, transform: WrenchTransform | None
-) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-    """The bias's standard deviations (force, torque) in the recorded wrench's frame: the
-    covariance of (b_F, b_M) in B carried by the linear map of :meth:`WrenchTransform.back`
-    (the torque's takes the force's share through the lever arm)."""
-    if u.std_bias_force is None or u.std_bias_torque is None:
-        return None
-    if transform is None or transform.identity:
-        return u.std_bias_force, u.std_bias_torque
-    cov = u.cov[10:16, 10:16]  # (b_F, b_M) coordinates of the layout
-    # back() of each unit vector of (b_F, b_M): the columns of the map
-    columns = [np.concatenate(transform.back(e[:3], e[3:])) for e in np.eye(6)]
-    A = np.stack(columns, axis=1)
-    std = np.sqrt(np.maximum(np.diag(A @ cov @ A.T), 0.0))
-    return std[:3], std[3:]
-
-
 def not_identified(estimate: Estimate | None, block: float, min_blocks: int) -> str:
     """Why parts of the estimate are withheld, for the status message."""
     withheld = ', '.join(estimate.withheld if estimate else PARTS)
@@ -783,9 +765,7 @@ def node_status(
                 ('bias torque (N m)', f'{_vector(torque)} in {in_wrench}'),
             ]
             std_bias = (
-                _bias_std_in_wrench_frame(u, frames.wrench_transform)
-                if u is not None and u.known
-                else None
+                bias_std_in(u, frames.wrench_transform) if u is not None and u.known else None
             )
             if std_bias is not None:
                 values += [

@@ -35,8 +35,9 @@ from numpy.typing import NDArray
 from fayet_ros.inertia import InertialParameters
 from fayet_ros.layout import INERTIAL, Layout, unvech
 from fayet_ros.sums import FayetSums, normal_equations_of, rhs_of
+from fayet_ros.transforms import WrenchTransform
 
-__all__ = ['ScoreSums', 'Uncertainty', 'uncertainty', 'weighted_normal_equations']
+__all__ = ['ScoreSums', 'Uncertainty', 'bias_std_in', 'uncertainty', 'weighted_normal_equations']
 
 # Directions whose eigenvalue in the unit-diagonal normal matrix is below this, relative to
 # the largest, are reported as not excited
@@ -237,6 +238,24 @@ class Uncertainty:
     def known(self) -> bool:
         """Whether there were enough blocks for a covariance (else every std is infinite)."""
         return bool(np.isfinite(self.std_mass))
+
+
+def bias_std_in(
+    u: Uncertainty, transform: WrenchTransform | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """The bias's standard deviations (force, torque) in the recorded wrench's frame: the
+    covariance of (b_F, b_M) in B carried by the linear map of :meth:`WrenchTransform.back`
+    (the torque's takes the force's share through the lever arm)."""
+    if u.std_bias_force is None or u.std_bias_torque is None:
+        return None
+    if transform is None or transform.identity:
+        return u.std_bias_force, u.std_bias_torque
+    cov = u.cov[10:16, 10:16]  # (b_F, b_M) coordinates of the layout
+    # back() of each unit vector of (b_F, b_M): the columns of the map
+    columns = [np.concatenate(transform.back(e[:3], e[3:])) for e in np.eye(6)]
+    A = np.stack(columns, axis=1)
+    std = np.sqrt(np.maximum(np.diag(A @ cov @ A.T), 0.0))
+    return std[:3], std[3:]
 
 
 def weighted_normal_equations(

@@ -104,6 +104,15 @@ def test_another_body_frame_moves_the_wrench_and_keeps_the_bias_in_the_sensor_ax
     moved = same.parameters.transformed(X[:3, :3], X[:3, 3])
     assert errors(res.parameters, moved)['inertia'] < 0.01
     np.testing.assert_allclose(res.estimate.bias[0], same.estimate.bias[0], atol=0.02)
+    # its standard deviations too are in the sensor's axes, like the bias they belong to:
+    # the covariance of (b_F, b_M) in tool0 carried to S, F_S = R^T F, M_S = R^T (M - p x F)
+    u = res.estimate.uncertainty
+    R, p = X[:3, :3], X[:3, 3]
+    p_x = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+    A = np.block([[R.T, np.zeros((3, 3))], [-R.T @ p_x, R.T]])
+    std = np.sqrt(np.diag(A @ u.cov[10:16, 10:16] @ A.T))
+    np.testing.assert_allclose(u.std_bias_force, std[:3], rtol=1e-9)
+    np.testing.assert_allclose(u.std_bias_torque, std[3:], rtol=1e-9)
 
 
 def test_the_command_line_with_joint_states_and_tf(tmp_path):

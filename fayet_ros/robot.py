@@ -15,6 +15,9 @@ Symbols (SI units; transforms as in :mod:`fayet_ros.transforms`):
   link's frame is the joint frame moved by the joint's position ``q`` [rad or m]:
   ``X_parent_child(q) = origin · M(q)``, with ``M(q) = [[exp(q axis×), 0], [0, 1]]``
   (revolute, continuous), ``[[E, q axis], [0, 1]]`` (prismatic), the identity (fixed)
+- limits (URDF ``<limit>``, optional): ``lower``, ``upper`` [rad or m] (None for a continuous
+  joint), ``velocity`` [rad/s or m/s], ``effort``; kept for motion design, not used by the
+  forward kinematics
 - mimic joint: ``q = multiplier · q_leader + offset`` (URDF ``<mimic>``), as
   robot_state_publisher computes it (a mimic joint's own value in a message is ignored)
 - ``q`` (n, k): positions of the chain's k actuated joints, one row per sample
@@ -42,6 +45,7 @@ __all__ = [
     'JOINT_TYPES',
     'MOVING_TYPES',
     'RobotError',
+    'JointLimit',
     'Joint',
     'RobotModel',
     'Chain',
@@ -60,9 +64,20 @@ class RobotError(Exception):
     """A robot description or joint state that cannot give the pose asked for."""
 
 
+@dataclass(frozen=True)
+class JointLimit:
+    """A joint's URDF ``<limit>`` (module docstring); None where the URDF gives none."""
+
+    lower: float | None = None
+    upper: float | None = None
+    velocity: float | None = None
+    effort: float | None = None
+
+
 @dataclass(frozen=True, eq=False)
 class Joint:
-    """One joint of the tree (module docstring): ``mimic`` = (leader, multiplier, offset)."""
+    """One joint of the tree (module docstring): ``mimic`` = (leader, multiplier, offset),
+    ``limit`` its URDF limits (None: no ``<limit>`` element)."""
 
     name: str
     type: str
@@ -71,6 +86,7 @@ class Joint:
     origin: NDArray[np.float64]
     axis: NDArray[np.float64]
     mimic: tuple[str, float, float] | None = None
+    limit: JointLimit | None = None
 
     def __post_init__(self) -> None:
         if self.type not in JOINT_TYPES:

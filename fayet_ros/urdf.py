@@ -2,8 +2,8 @@
 
 Parsed by ``urdf_parser_py`` (the ROS project's URDF parser, ros/urdf_parser_py, on the
 standard library's ElementTree): only the kinematics are kept (links, and for each joint its
-type, parent and child link, ``<origin xyz rpy>``, ``<axis xyz>`` and ``<mimic>``); meshes,
-inertials and limits are not needed for forward kinematics. What the parser reports as it
+type, parent and child link, ``<origin xyz rpy>``, ``<axis xyz>``, ``<mimic>``, and
+``<limit>`` for motion design); meshes and inertials are not needed. What the parser reports as it
 goes (unknown elements, ...) is collected in the model's ``notes`` instead of being printed.
 
 URDF defaults (the URDF specification): origin xyz 0 0 0 and rpy 0 0 0, axis 1 0 0, mimic
@@ -20,7 +20,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from fayet_ros.robot import Joint, RobotError, RobotModel
+from fayet_ros.robot import Joint, JointLimit, RobotError, RobotModel
 from fayet_ros.transforms import homogeneous, rpy_to_matrix
 
 __all__ = ['parse_urdf', 'load_urdf']
@@ -50,6 +50,24 @@ def _vector(value: Any, default: tuple[float, float, float], what: str) -> np.nd
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise RobotError(f'{what}: expected 3 finite numbers, got {value!r}')
     return v
+
+
+def _limit(value: Any, what: str) -> JointLimit | None:
+    """The ``<limit>`` of a joint, each attribute a finite number or None."""
+    if value is None:
+        return None
+    numbers: dict[str, float | None] = {}
+    for key in ('lower', 'upper', 'velocity', 'effort'):
+        v = getattr(value, key, None)
+        if v is not None:
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise RobotError(f'{what} limit {key}: expected a number, got {v!r}') from None
+            if not np.isfinite(v):
+                raise RobotError(f'{what} limit {key}: expected a finite number, got {v}')
+        numbers[key] = v
+    return JointLimit(**numbers)
 
 
 def parse_urdf(text: str, *, source: str = 'the robot description') -> RobotModel:
@@ -90,6 +108,7 @@ def parse_urdf(text: str, *, source: str = 'the robot description') -> RobotMode
             origin=homogeneous(rpy_to_matrix(rpy), xyz),
             axis=axis,
             mimic=mimic,
+            limit=_limit(getattr(j, 'limit', None), what),
         )
     model = RobotModel(name, joints, links, notes)
     for joint in model.mimic_joints:

@@ -49,6 +49,7 @@ setup(
             'fayet_play = fayet_ros.console:play',
             'fayet_node = fayet_ros.console:node',
             'fayet_fleet = fayet_ros.console:fleet',
+            'fayet_excite = fayet_ros.console:excite',
         ],
     },
 )

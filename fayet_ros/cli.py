@@ -563,7 +563,37 @@ def simulate_parser() -> argparse.ArgumentParser:
         help='record /tf and /tf_static (as robot_state_publisher makes them) instead of '
         '/joint_states',
     )
+    arm.add_argument(
+        '--trajectory',
+        metavar='FILE.csv',
+        help="the joints' motion from a trajectory file (fayet_excite --out FILE.csv: a "
+        'header t then the joint names, positions in rad), interpolated by a cubic spline at '
+        'rest at both ends, instead of the Fourier excitation; the recording lasts as long '
+        'as the file (or --duration, if shorter)',
+    )
     return p
+
+
+def _trajectory(path: str, duration: float | None) -> tuple[Any, float]:
+    """The arm's motion from a trajectory file (--trajectory) and the recording's length."""
+    from fayet_ros import simulate_arm
+    from fayet_ros.excite.trajectory import TrajectoryError, read_csv
+
+    try:
+        t, names, q = read_csv(path)
+    except TrajectoryError as err:
+        raise CliError(str(err)) from None
+    missing = [n for n in simulate_arm.JOINT_NAMES if n not in names]
+    if missing or len(names) != len(simulate_arm.JOINT_NAMES):
+        raise CliError(
+            f'{path}: expected the columns {", ".join(simulate_arm.JOINT_NAMES)} (the arm\'s '
+            f'joints), got {", ".join(names)}'
+        )
+    order = [names.index(n) for n in simulate_arm.JOINT_NAMES]
+    length = float(t[-1])
+    if duration is not None and duration > length:
+        raise CliError(f'--duration {duration:g} s is longer than {path} ({length:g} s)')
+    return simulate_arm.SplineTrajectory(t, q[:, order]), length if duration is None else duration
 
 
 def _payload(args: argparse.Namespace) -> InertialParameters | None:
@@ -660,7 +690,11 @@ def _simulate_arm(args: argparse.Namespace, rng: np.random.Generator, sensor: An
         raise CliError('noise levels must be >= 0')
     if args.switch_at is not None or args.switch_mass is not None:
         raise CliError('--switch-at and --switch-mass are options of --scenario payload')
-    duration = args.duration or 40.0
+    trajectory = None
+    if args.trajectory is not None:
+        trajectory, duration = _trajectory(args.trajectory, args.duration)
+    else:
+        duration = args.duration or 40.0
     contacts = _contacts(args, duration)
     rec = simulate_arm.arm_experiment(
         duration=duration,
@@ -672,6 +706,7 @@ def _simulate_arm(args: argparse.Namespace, rng: np.random.Generator, sensor: An
         sensor=sensor,
         rng=rng,
         body=_payload(args),
+        trajectory=trajectory,
         contacts=contacts,
     )
     write_arm_recording(rec, args.out, tf=args.tf, storage=args.storage)
@@ -702,8 +737,11 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
             raise CliError('noise levels must be >= 0')
         rng = np.random.default_rng(args.seed)
         gravity = _gravity(args.gravity)
-        if args.scenario != 'arm' and (args.joint_rate is not None or args.noise_joint or args.tf):
-            raise CliError('--joint-rate, --noise-joint and --tf are options of --scenario arm')
+        arm_only = (args.joint_rate is not None, args.noise_joint, args.tf, args.trajectory)
+        if args.scenario != 'arm' and any(arm_only):
+            raise CliError(
+                '--joint-rate, --noise-joint, --tf and --trajectory are options of --scenario arm'
+            )
         zero = (0.0, 0.0, 0.0)
         sensor = simulate.Sensor(
             bias_force=tuple(args.bias_force or zero),

@@ -1,9 +1,10 @@
 """The console scripts' entry points: each adapter imported only when its script runs, and a
 dependency that is not installed said in one line, not as a traceback.
 
-``pip install .`` installs what ``fayet_identify`` and ``fayet_simulate`` need; matplotlib
-(``--plot``), trimesh (``--shape``, mesh priors), ROS 2 (``fayet_node``, ``fayet_play``) and
-dask, pyarrow, tqdm (``fayet_fleet``) are extras. The adapters import ROS at module level
+``pip install .`` installs what ``fayet_identify``, ``fayet_simulate`` and ``fayet_excite``
+need; matplotlib (``--plot``), trimesh (``--shape``, mesh priors), ROS 2 (``fayet_node``,
+``fayet_play``, ``fayet_excite --publish``) and dask, pyarrow, tqdm (``fayet_fleet``) are
+extras. The adapters import ROS at module level
 (rclpy's message classes are needed to define the node), so the guard has to sit outside
 them, here.
 """
@@ -14,7 +15,7 @@ from collections.abc import Callable
 import importlib
 import sys
 
-__all__ = ['identify', 'simulate', 'play', 'node', 'fleet', 'missing_dependency']
+__all__ = ['identify', 'simulate', 'play', 'node', 'fleet', 'excite', 'missing_dependency']
 
 ROS_HINT = (
     "ROS 2 Jazzy's rclpy and message packages: pip install 'fayet_ros[ros]' (the PyPI "
@@ -40,6 +41,8 @@ ROS_MODULES = {
     'geometry_msgs',
     'std_msgs',
     'sensor_msgs',
+    'trajectory_msgs',
+    'visualization_msgs',
     'diagnostic_msgs',
     'std_srvs',
     'rcl_interfaces',
@@ -91,3 +94,7 @@ def node() -> int:
 
 def fleet() -> int:
     return _run('fayet_fleet', 'fayet_ros.fleet', 'main')
+
+
+def excite() -> int:
+    return _run('fayet_excite', 'fayet_ros.excite.cli', 'main')

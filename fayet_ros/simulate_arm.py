@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -58,6 +59,8 @@ __all__ = [
     'SENSOR',
     'ArmSetup',
     'FourierTrajectory',
+    'JointMotion',
+    'SplineTrajectory',
     'ArmRecording',
     'ArmNoise',
     'ARM_NOISY',
@@ -288,6 +291,49 @@ class FourierTrajectory:
         return q, qd, qdd
 
 
+class JointMotion(Protocol):
+    """A joint motion: ``sample(t) -> (q, qd, qdd)``, each (n, 6), at times ``t`` (n,) [s]."""
+
+    def sample(
+        self, t: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]: ...
+
+
+class SplineTrajectory:
+    """Joint positions given at times (a trajectory file), interpolated by a cubic spline per
+    joint with zero velocity at both ends (the motion starts and ends at rest); velocities
+    and accelerations are the spline's derivatives. Before the first time and after the last
+    the joints rest where they are."""
+
+    def __init__(self, t: ArrayLike, positions: ArrayLike) -> None:
+        from scipy.interpolate import CubicSpline  # the simulator's own dependency
+
+        t = np.asarray(t, dtype=np.float64)
+        q = np.asarray(positions, dtype=np.float64)
+        if t.ndim != 1 or q.shape != (t.size, 6) or t.size < 4 or not np.all(np.diff(t) > 0):
+            raise ValueError(
+                f'Expected rising times (n,) and positions (n, 6), n >= 4, got {t.shape}, '
+                f'{q.shape}.'
+            )
+        self.t0, self.t1 = float(t[0]), float(t[-1])
+        self._spline = CubicSpline(t, q, axis=0, bc_type='clamped')
+
+    @property
+    def duration(self) -> float:
+        return self.t1 - self.t0
+
+    def sample(
+        self, t: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        t = np.asarray(t, dtype=np.float64)
+        inside = ((t >= self.t0) & (t <= self.t1))[:, None]
+        tc = np.clip(t, self.t0, self.t1)
+        q = self._spline(tc)
+        qd = np.where(inside, self._spline(tc, 1), 0.0)
+        qdd = np.where(inside, self._spline(tc, 2), 0.0)
+        return q, qd, qdd
+
+
 @dataclass(frozen=True)
 class ArmNoise:
     """Measurement noise: joint positions σ [rad], wrench σ [N], [N m], and the resolution of
@@ -364,13 +410,15 @@ def arm_experiment(
     rng: np.random.Generator,
     setup: ArmSetup = ArmSetup(),
     body: InertialParameters | None = None,
-    trajectory: FourierTrajectory | None = None,
+    trajectory: JointMotion | None = None,
     contacts: Sequence[Contact] = (),
 ) -> ArmRecording:
     """The arm under a seeded Fourier excitation: joint states at ``joint_rate``, the wrench
     at ``wrench_rate`` (its sampling grid ``wrench_offset`` [s] after the joints') as
     ``sensor`` reports it (its header stamps ``sensor.stamp_offset`` [s] after its sampling
-    times). ``contacts`` (:class:`fayet_ros.simulate.Contact`, in S axes, times from the first
+    times). ``trajectory``: the joints' motion (default: a seeded
+    :class:`FourierTrajectory`; a :class:`SplineTrajectory` of a trajectory file).
+    ``contacts`` (:class:`fayet_ros.simulate.Contact`, in S axes, times from the first
     wrench sample) are added to the wrench on the payload before the sensor's sign and offset,
     as :func:`fayet_ros.simulate.with_contacts` does."""
     for name, value in (('duration', duration), ('joint_rate', joint_rate),
@@ -379,7 +427,7 @@ def arm_experiment(
             raise ValueError(f'Expected {name} > 0, got {value}.')
     body = arm_payload() if body is None else body
     sensor = Sensor() if sensor is None else sensor
-    traj = FourierTrajectory.random(rng) if trajectory is None else trajectory
+    traj: JointMotion = FourierTrajectory.random(rng) if trajectory is None else trajectory
     t_joint = np.arange(int(np.floor(duration * joint_rate)) + 1) / joint_rate
     n_w = int(np.floor((duration - wrench_offset) * wrench_rate)) + 1
     t_wrench = wrench_offset + np.arange(n_w) / wrench_rate

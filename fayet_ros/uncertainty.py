@@ -36,7 +36,13 @@ from fayet_ros.inertia import InertialParameters
 from fayet_ros.layout import INERTIAL, Layout, unvech
 from fayet_ros.sums import FayetSums, normal_equations_of, rhs_of
 
-__all__ = ['ScoreSums', 'Uncertainty', 'uncertainty', 'weighted_normal_equations']
+__all__ = [
+    'ScoreSums',
+    'Uncertainty',
+    'uncertainty',
+    'weighted_normal_equations',
+    'derived_jacobian',
+]
 
 # Directions whose eigenvalue in the unit-diagonal normal matrix is below this, relative to
 # the largest, are reported as not excited
@@ -257,6 +263,19 @@ def _derived(x: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.concatenate([[p.mass], p.com, p.inertia[np.triu_indices(3)]])
 
 
+def derived_jacobian(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``d(m, c, upper triangle of I_G) / dx`` (10, n) at coordinates x (n,) of a layout, by
+    central differences (the map is smooth where m > 0); zero columns for the bias."""
+    xh = x[:10]
+    h = 1e-7 * np.maximum(np.abs(xh), np.abs(xh).max() * 1e-6)
+    Jac = np.zeros((10, x.shape[0]))
+    for i in range(10):
+        e = np.zeros(x.shape[0])
+        e[i] = h[i]
+        Jac[:, i] = (_derived(x + e) - _derived(x - e)) / (2 * h[i])
+    return Jac
+
+
 def _posterior(cov: NDArray[np.float64], P: NDArray[np.float64]) -> NDArray[np.float64]:
     """``(cov^-1 + P)^-1`` for a positive semi-definite P, by Woodbury with ``P = U U^T``:
     ``cov - cov U (E + U^T cov U)^-1 U^T cov`` (no inverse of cov, which may be huge along
@@ -322,14 +341,7 @@ def uncertainty(
             cov = _posterior(cov, prior_precision)
     else:
         cov = np.full((layout.n, layout.n), np.inf)
-    # derived parameters by a numerical Jacobian (the map is smooth where m > 0)
-    xh = x[:10]
-    h = 1e-7 * np.maximum(np.abs(xh), np.abs(xh).max() * 1e-6)
-    Jac = np.zeros((10, layout.n))
-    for i in range(10):
-        e = np.zeros(layout.n)
-        e[i] = h[i]
-        Jac[:, i] = (_derived(x + e) - _derived(x - e)) / (2 * h[i])
+    Jac = derived_jacobian(x)
     var = np.maximum(np.diag(Jac @ cov @ Jac.T), 0.0) if enough else np.full(10, np.inf)
     std = np.sqrt(var)
     std_I = np.zeros((3, 3))

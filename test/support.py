@@ -154,6 +154,7 @@ _ENTRIES = {
     'fayet_simulate': 'fayet_ros.cli:simulate_main',
     'fayet_play': 'fayet_ros.play:main',
     'fayet_node': 'fayet_ros.node:main',
+    'fayet_excite': 'fayet_ros.excite.cli:main',
 }
 
 

@@ -14,17 +14,20 @@ from support import BAGS
 PACKAGE = Path(__file__).resolve().parents[1] / 'fayet_ros'
 
 # docs/architecture.md: each module's layer; a module imports only from its own layer or
-# below (the adapters never import each other, except the demo starting the others and the
-# fleet taking fayet_identify's pipeline options from the cli)
+# below (the adapters never import each other, except the demo starting the others, the
+# fleet taking fayet_identify's pipeline options from the cli, and fayet_excite its parser);
+# a subpackage's modules are in the subpackage's layer unless named on their own
 LAYERS = {
     'core': ['layout', 'inertia', 'fayet', 'rotations', 'sums', 'priors', 'solvers',
              'uncertainty', 'estimator', 'residuals', 'stages', 'kinematics', 'cdr', 'simulate',
-             'transforms', 'robot', 'tf', 'simulate_arm'],
+             'transforms', 'robot', 'tf', 'simulate_arm', 'excite', 'excite.motion',
+             'excite.fourier', 'excite.design', 'excite.static', 'excite.markers'],
     'pipeline': ['pipeline'],
     'io': ['damage', 'bag_fast', 'salvage', 'bag_source', 'bag', 'bag_robot', 'urdf',
-           'offline', 'prior_files', 'live_robot', 'parameters'],
+           'offline', 'prior_files', 'live_robot', 'parameters', 'excite.trajectory'],
     'report': ['report'],
-    'adapters': ['console', 'cli', 'node', 'play', 'demo', 'fleet'],
+    'adapters': ['console', 'cli', 'node', 'play', 'demo', 'fleet', 'excite.cli',
+                 'excite.publish'],
 }  # fmt: skip
 RANK = {module: rank for rank, names in enumerate(LAYERS.values()) for module in names}
 ROS = (
@@ -43,6 +46,10 @@ ROS = (
 
 # the fleet's engine, tables and progress bar: nothing else may load them
 FLEET_ONLY = ('dask', 'distributed', 'pyarrow', 'tqdm')
+# the only ROS in fayet_excite: the --publish module, which its command line imports for
+# --publish alone
+EXCITE_ROS = 'excite.publish'
+ROS_MESSAGES = ('trajectory_msgs', 'visualization_msgs')
 
 
 def _modules() -> list[str]:
@@ -58,8 +65,8 @@ def _modules() -> list[str]:
 
 
 def _layer(module: str) -> int:
-    """A subpackage's modules are in the subpackage's layer."""
-    return RANK[module.split('.')[0]]
+    """A module's own layer, else its subpackage's."""
+    return RANK[module] if module in RANK else RANK[module.split('.')[0]]
 
 
 def _imports(module: str) -> set[str]:
@@ -94,8 +101,8 @@ def _internal(module: str) -> set[str]:
 
 
 def test_every_module_has_a_layer():
-    tops = {m.split('.')[0] for m in _modules()}
-    assert tops == set(RANK), tops ^ set(RANK)
+    named = {m if m in RANK else m.split('.')[0] for m in _modules()}
+    assert named == set(RANK), named ^ set(RANK)
 
 
 def test_the_import_graph_is_acyclic_and_layered():
@@ -147,6 +154,23 @@ def _modules_after(code: str) -> set[str]:
 def test_core_module_loads_no_ros(module):
     mods = _modules_after(f'import fayet_ros.{module}')
     assert not {m for m in mods if m.split('.')[0] in ROS}
+
+
+@pytest.mark.parametrize('module', [m for m in _modules() if m.startswith('excite')])
+def test_excite_imports_rclpy_in_its_publish_module_alone(module):
+    ros = {n for n in _imports(module) if n.split('.')[0] in ROS + ROS_MESSAGES}
+    if module == EXCITE_ROS:
+        assert {'rclpy', 'trajectory_msgs.msg', 'sensor_msgs.msg'} <= ros
+    else:
+        assert not ros, f'{module} imports {ros}'
+
+
+def test_fayet_excite_designs_without_ros():
+    # the whole command line up to the files, without --publish: no rclpy nor messages loaded
+    # (rosbags is: --robot-description reads a bag)
+    mods = _modules_after('import fayet_ros.excite.cli')
+    rclpy = set(ROS + ROS_MESSAGES) - {'rosbags'}
+    assert not {m for m in mods if m.split('.')[0] in rclpy}
 
 
 def test_an_offline_run_stays_lean():

@@ -86,9 +86,10 @@ CRITERIA = ('inertia', 'd-optimal')
 N_UNKNOWNS = WITH_BIAS.n + 1
 # Frobenius weights of the upper triangle of I_G (xx, xy, xz, yy, yz, zz)
 _FROBENIUS = np.array([1.0, 2.0, 2.0, 1.0, 2.0, 1.0])
-# The smooth maximum's sharpness, per unit of the limit (an overestimate of at most
-# log(grid points) / 300 of the limit, usually far less)
-_SHARPNESS = 300.0
+# The smooth maximum's sharpness, per unit of the limit: it overestimates the maximum by
+# log(samples near the peak) / 60 of the limit, which the polish gives back; sharper ones
+# (300) stall SLSQP, softer ones (15, 30) design worse motions (measured on the bundled arm)
+_SHARPNESS = 60.0
 
 
 #: Samples of a motion: q, qd, qdd, qddd (n, k each)
@@ -470,17 +471,19 @@ def check_limits(
 # ------------------------------------------------------------------------------- design
 @dataclass(frozen=True)
 class DesignSettings:
-    """``duration`` [s]; harmonics of 1/duration up to ``max_frequency`` [Hz]; the
-    information on a grid of ``information_rate`` [Hz], the limits on one of ``check_rate``;
-    ``criterion`` (``CRITERIA``); SLSQP's ``iterations``; ``seed`` of the first guess."""
+    """``duration`` [s]; the harmonics of 1/duration from ``min_frequency`` to
+    ``max_frequency`` [Hz] (below the pipeline's 4 Hz low-pass, which then passes the motion
+    whole); the information on a grid of ``information_rate`` [Hz] (the trapezoid rule of a
+    periodic integrand), the limits on one of ``check_rate``; ``criterion`` (``CRITERIA``);
+    SLSQP's ``iterations``; ``seed`` and number of ``tries`` of the first guess."""
 
     duration: float = 30.0
-    min_frequency: float = 0.2
+    min_frequency: float = 0.1
     max_frequency: float = 0.6
     information_rate: float = 3.0
     check_rate: float = 20.0
     criterion: str = 'inertia'
-    iterations: int = 150
+    iterations: int = 250
     seed: int = 1
     tries: int = 8
 
@@ -610,41 +613,38 @@ class _Problem:
     def _constraints(self, z: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
         th = self.theta(z)
         y = np.einsum('dmp,kp->dmk', self.Phic, th)  # q - start, qd, qdd
-        beta = _SHARPNESS
+        k, P = th.shape
         values, grads = [], []
-        P = th.shape[1]
 
-        def add(F: NDArray, dF: NDArray) -> None:
-            # 1 - smax(F) per joint; dF (m, P) the derivative of F per unit of θ_i
-            s, wts = _smax(F, beta)
-            for i in range(self.k):
-                g = np.zeros((self.k, P))
-                g[i] = -(wts[:, i] @ dF[:, i]) * self.scale[i]
-                values.append(1.0 - s[i])
-                grads.append(g.ravel())
+        def add(F: NDArray, wrt: NDArray, per: NDArray) -> None:
+            # 1 - smax(F_i) for each joint i, F_i = ±y_i / limit_i; its gradient in θ_i is
+            # -Σ_m weight_m dF_im/dθ_i = -(weights^T Φ) / limit_i (signs folded into Φ)
+            s, wts = _smax(F, _SHARPNESS)
+            g = -(wts.T @ wrt) * (self.scale / per)[:, None]  # (k, P)
+            block = np.zeros((k, k, P))
+            block[np.arange(k), np.arange(k)] = g
+            values.append(1.0 - s)
+            grads.append(block.reshape(k, k * P))
 
-        eps = 1e-9
-        up = np.maximum(self.up, eps)
-        down = np.maximum(self.down, eps)
+        up = np.maximum(self.up, 1e-9)
+        down = np.maximum(self.down, 1e-9)
         Phi0 = self.Phic[0]
-        add(y[0] / up, np.stack([Phi0 / u for u in up], axis=1))
-        add(-y[0] / down, np.stack([-Phi0 / d for d in down], axis=1))
+        add(y[0] / up, Phi0, up)
+        add(-y[0] / down, -Phi0, down)
         for d, lim in ((1, self.limits.velocity), (2, self.limits.acceleration)):
-            F = np.concatenate([y[d] / lim, -y[d] / lim])
-            Phi = self.Phic[d]
-            dF = np.stack([np.concatenate([Phi / v, -Phi / v]) for v in lim], axis=1)
-            add(F, dF)
+            both = np.concatenate([self.Phic[d], -self.Phic[d]])
+            add(np.concatenate([y[d], -y[d]]) / lim, both, lim)
         if self.limits.min_height is not None:
             q = y[0] + self.start
             bm = body_motion(self.chain, q, y[1], y[2])
             # (h_min - z) / 0.1 m <= 0 at every instant: 1 - smax(1 + (h_min - z) / 0.1)
             F = (1.0 + (self.limits.min_height - bm.T[:, 2]) / 0.1)[:, None]
-            s, wts = _smax(F, beta)
+            s, wts = _smax(F, _SHARPNESS)
             dz = bm.jacobian[:, 5, :]  # dz/dq (m, k)
-            g = -np.einsum('m,mk,mp->kp', wts[:, 0], -dz / 0.1, Phi0) * self.scale[:, None]
-            values.append(1.0 - s[0])
-            grads.append(g.ravel())
-        return np.array(values), np.array(grads)
+            g = np.einsum('m,mk,mp->kp', wts[:, 0], dz / 0.1, Phi0) * self.scale[:, None]
+            values.append(1.0 - s)
+            grads.append(g.reshape(1, k * P))
+        return np.concatenate(values), np.concatenate(grads)
 
 
 def _filled(problem: _Problem, theta: NDArray[np.float64]) -> NDArray[np.float64] | None:
@@ -770,8 +770,8 @@ def design_motion(
         }],  # fmt: skip
         options={'maxiter': settings.iterations, 'ftol': 1e-7},
     )
-    z = res.x if problem.constraints(res.x)[0].min() >= -1e-6 else z0
-    motion, check = _polish(chain, problem.motion(z), limits, check_rate)
+    # the polish scales an iterate that SLSQP left outside the limits back into them
+    motion, check = _polish(chain, problem.motion(res.x), limits, check_rate)
     pred_samples = _samples(motion, settings.duration, max(settings.information_rate, 50.0))
     info = information(chain, pred_samples[0], pred_samples[1], body, noise, g)
     crit = _criterion(settings.criterion, body)(info)[0]

@@ -11,7 +11,7 @@ export ROS_DOMAIN_ID ?= 42
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export PYTHONUNBUFFERED := 1
 
-.PHONY: venv test demo demo-arm bags bench lint format typecheck check clean FORCE
+.PHONY: venv test demo demo-arm demo-excite bags bench lint format typecheck check clean FORCE
 
 # The package is installed editable in setuptools' "strict" mode: a plain path entry to a tree
 # of links to the sources (build/__editable__.*), no import hook (60 ms of start-up) and no
@@ -50,6 +50,19 @@ demo: $(LINKED)
 # the node takes its poses from the joint states and the URDF of a robot stack's recording
 demo-arm: $(LINKED)
 	$(PY) -m fayet_ros.demo bags/arm_noisy --rate 2
+
+# design -> simulate -> identify on the bundled arm: the motion fayet_excite designs for it
+# (30 s, the bundled recording's start, within 0.6 rad of it, at half the URDF's speeds, the
+# sensor 15 cm above the table), recorded as the arm would record it, then identified
+EXCITE := build/demo-excite
+demo-excite: $(LINKED)
+	@mkdir -p $(EXCITE) && rm -rf $(EXCITE)/bag
+	$(VENV)/bin/fayet_excite --robot-description bags/arm_noisy --body-frame ft_sensor \
+	  --start 0 -1.7 1.6 -1.5 -1.4 0 --range 0.6 --min-height 0.9 --payload 1.5 0 0 0.05 \
+	  --out $(EXCITE)/motion.csv --out $(EXCITE)/motion.yaml
+	$(VENV)/bin/fayet_simulate $(EXCITE)/bag --scenario arm --trajectory $(EXCITE)/motion.csv \
+	  --noisy --bias-force 1.2 -0.7 2.5 --bias-torque 0.05 -0.08 0.03
+	$(VENV)/bin/fayet_identify $(EXCITE)/bag --joint-states /joint_states
 
 bags: $(LINKED)
 	$(PY) scripts/make_bags.py bags

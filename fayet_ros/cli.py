@@ -586,7 +586,7 @@ def _trajectory(path: str, duration: float | None) -> tuple[Any, float]:
     missing = [n for n in simulate_arm.JOINT_NAMES if n not in names]
     if missing or len(names) != len(simulate_arm.JOINT_NAMES):
         raise CliError(
-            f'{path}: expected the columns {", ".join(simulate_arm.JOINT_NAMES)} (the arm\'s '
+            f"{path}: expected the columns {', '.join(simulate_arm.JOINT_NAMES)} (the arm's "
             f'joints), got {", ".join(names)}'
         )
     order = [names.index(n) for n in simulate_arm.JOINT_NAMES]

@@ -17,6 +17,9 @@ Words used at this edge (the pipeline's words are defined in :mod:`fayet_ros.pip
   topic is latched); a field is never filled with NaN, zeros or noise
 - ``~/pseudo_inertia`` (std_msgs/Float64MultiArray): the Fayet matrix H, 4x4 row-major, of
   every estimate (the physically consistent least-squares solution, identified or not)
+- ``~/markers`` (visualization_msgs/MarkerArray, latched, frame of ``inertia``): every
+  estimate as RViz shapes (:mod:`fayet_ros.excite.markers`: the COM, the equivalent uniform
+  box, the COM's ±2σ ellipsoid, coloured by what is identified); DELETE when withdrawn
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): one status ``fayet_node:
   identification`` (:func:`fayet_ros.report.node_status`): WARN while parts are withheld (it
   says which and why), with poor excitation, or when the state file cannot be relied on
@@ -78,10 +81,12 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, String
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
 
 from fayet_ros import cdr, report
+from fayet_ros.excite.markers import Shape, estimate_shapes, shapes
 from fayet_ros.live_robot import LiveJointStates
 from fayet_ros.parameters import PARAMETERS, Param, settings_from
 from fayet_ros.pipeline import Estimate, Identifier, PoseBatch, SettingsError, WrenchBatch
@@ -178,6 +183,22 @@ def _write_atomically(path: str, text: str) -> None:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def _markers(drawn: list[Shape], header: Header) -> MarkerArray:
+    """``~/markers``: one Marker per shape (:mod:`fayet_ros.excite.markers`)."""
+    out = MarkerArray()
+    for s in drawn:
+        m = Marker(header=header, ns=s.ns, id=s.id, frame_locked=True)
+        m.type = Marker.CUBE if s.kind == 'cube' else Marker.SPHERE
+        m.action = Marker.ADD if s.visible else Marker.DELETE
+        p, o, c = m.pose.position, m.pose.orientation, m.color
+        p.x, p.y, p.z = (float(v) for v in s.position)
+        o.x, o.y, o.z, o.w = (float(v) for v in s.orientation)
+        m.scale.x, m.scale.y, m.scale.z = (float(v) for v in s.scale)
+        c.r, c.g, c.b, c.a = (float(v) for v in s.color)
+        out.markers.append(m)
+    return out
 
 
 def _time_msg(stamp_ns: int) -> Time:
@@ -365,6 +386,7 @@ class FayetNode(Node):
         self._inertia_pub = self.create_publisher(InertiaStamped, 'inertia', latched)
         self._matrix_pub = self.create_publisher(Float64MultiArray, '~/pseudo_inertia', latched)
         self._bias_pub = self.create_publisher(WrenchStamped, '~/bias', latched)
+        self._markers_pub = self.create_publisher(MarkerArray, '~/markers', latched)
         # the recorded wrench minus the bias and what the payload explains, one per input
         # wrench (computed only while someone subscribes, when a window brought new samples;
         # a window's worth goes out at a few times the input rate over the next callbacks,
@@ -551,6 +573,7 @@ class FayetNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = self.body_frame
         self._inertia_pub.publish(msg)  # every field 0: m = 0 means "no estimate"
+        self._markers_pub.publish(_markers(shapes(None), msg.header))
         self.get_logger().info(f'estimate withdrawn ({reason}): m = 0 published on inertia')
 
     def _publish_contact(self, stamps: np.ndarray, *, new_samples: bool) -> None:
@@ -591,6 +614,9 @@ class FayetNode(Node):
 
     def _publish(self, estimate: Estimate) -> None:
         params = estimate.parameters
+        header = Header(stamp=_time_msg(estimate.stamp), frame_id=self.body_frame)
+        drawn = estimate_shapes(params, estimate.uncertainty, estimate.Z)
+        self._markers_pub.publish(_markers(drawn, header))  # every estimate, withheld too
         if params is not None and not estimate.withheld:
             msg = InertiaStamped()
             msg.header.stamp = _time_msg(estimate.stamp)

@@ -152,8 +152,10 @@ def main() -> int:
                                        de.WrenchNoise(), duration=args.duration),
         'designed': de.prediction_of(ch, d.motion, truth, de.WrenchNoise()),
     }  # fmt: skip
-    print(f'\n{len(args.seeds)} seeds, {args.duration:g} s each; medians (mass relative, COM mm, '
-          'inertia relative) | RMS against predicted std (mass g, COM mm, inertia kg m^2)')
+    print(
+        f'\n{len(args.seeds)} seeds, {args.duration:g} s each; medians (mass relative, COM mm, '
+        'inertia relative) | RMS against predicted std (mass g, COM mm, inertia kg m^2)'
+    )
     summaries = {}
     for name, err in rows.items():
         s = summaries[name] = err.summary(truth)
@@ -163,9 +165,11 @@ def main() -> int:
               f'{1e3 * pr.mass:.4f}, COM {1e3 * s["com_rms"]:.4f} / {1e3 * pr.com_rms:.4f}, '
               f'inertia {s["inertia_rms"]:.3e} / {pr.inertia_rms:.3e}')  # fmt: skip
     a, b = summaries['designed'], summaries['hand-tuned']
-    print(f'designed / hand-tuned medians: mass {a["mass_median"] / b["mass_median"]:.3f}, '
-          f'COM {a["com_median"] / b["com_median"]:.3f}, '
-          f'inertia {a["inertia_median"] / b["inertia_median"]:.3f}')
+    print(
+        f'designed / hand-tuned medians: mass {a["mass_median"] / b["mass_median"]:.3f}, '
+        f'COM {a["com_median"] / b["com_median"]:.3f}, '
+        f'inertia {a["inertia_median"] / b["inertia_median"]:.3f}'
+    )
     return 0
 
 

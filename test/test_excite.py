@@ -77,7 +77,9 @@ def test_body_motion_and_jerk_against_finite_differences(base, tip):
 
     def at(tau: float):
         return body_motion(
-            ch, Q + tau * QD + tau**2 / 2 * QDD + tau**3 / 6 * Q3, QD + tau * QDD + tau**2 / 2 * Q3,
+            ch,
+            Q + tau * QD + tau**2 / 2 * QDD + tau**3 / 6 * Q3,
+            QD + tau * QDD + tau**2 / 2 * Q3,
             QDD + tau * Q3,
         )  # fmt: skip
 
@@ -152,8 +154,8 @@ def test_information_from_the_estimators_sums_equals_the_regressors(chain):
 def test_the_criterions_gradient_is_its_derivative(chain, criterion):
     limits = _baseline_limits(chain)
     settings = de.DesignSettings(duration=10.0, criterion=criterion)
-    p = de._Problem(chain, START, limits, settings, de.WrenchNoise(), de.payload_guess(1.2, (0, 0, 0.05)),
-                    np.array(de.GRAVITY))  # fmt: skip
+    guess = de.payload_guess(1.2, (0, 0, 0.05))
+    p = de._Problem(chain, START, limits, settings, de.WrenchNoise(), guess, np.array(de.GRAVITY))
     z = de._first_guess(p, 1, 1)
     value, grad = p.objective(z)
     assert value == pytest.approx(p.objective(z, gradient=False)[0], rel=1e-12)
@@ -172,7 +174,9 @@ def test_the_criterions_gradient_is_its_derivative(chain, criterion):
 def short_design(chain):
     """A 12 s design under the bundled recording's limits."""
     limits = _baseline_limits(chain)
-    return limits, de.design_motion(chain, START, limits, settings=de.DesignSettings(duration=12.0))
+    return limits, de.design_motion(
+        chain, START, limits, settings=de.DesignSettings(duration=12.0)
+    )
 
 
 def test_a_designed_motion_holds_every_limit_at_every_instant(chain, short_design):
@@ -202,8 +206,9 @@ def test_a_designed_motion_holds_every_limit_at_every_instant(chain, short_desig
     np.testing.assert_allclose(qd0, 0.0, atol=1e-12)
     np.testing.assert_allclose(qdd0, 0.0, atol=1e-12)
     # and it predicts better inertia than the README's example under the same limits
-    example = de.prediction_of(chain, de.example_motion(START, limits), de.payload_guess(1.0, (0, 0, 0)),
-                               de.WrenchNoise(), duration=12.0)  # fmt: skip
+    guess = de.payload_guess(1.0, (0, 0, 0))
+    example_motion = de.example_motion(START, limits)
+    example = de.prediction_of(chain, example_motion, guess, de.WrenchNoise(), duration=12.0)
     assert d.prediction.inertia_rms < example.inertia_rms
 
 
@@ -224,8 +229,8 @@ def test_the_check_sees_what_happens_between_samples(chain):
     bounds = m.bounds()
     check = de.check_limits(chain, m, lim, rate=4.5, derivative_bounds=(bounds.jerk, bounds.snap))
     assert not check.ok and 'wrist_3_joint: speed' in check.violations[0]
-    fine = de.check_limits(chain, m, de.Limits(lim.lower, lim.upper, np.full(6, 1.01 * peak), lim.acceleration),
-                           rate=1000.0, derivative_bounds=(bounds.jerk, bounds.snap))  # fmt: skip
+    wider = de.Limits(lim.lower, lim.upper, np.full(6, 1.01 * peak), lim.acceleration)
+    fine = de.check_limits(chain, m, wider, derivative_bounds=(bounds.jerk, bounds.snap))
     assert fine.ok, fine.violations
 
 
@@ -287,9 +292,13 @@ def test_csv_and_yaml_files_round_trip(tmp_path, chain, short_design):
     last = doc['points'][-1]
     assert last['time_from_start'] == {'sec': 12, 'nanosec': 0}
     assert doc['points'][300]['time_from_start'] == {'sec': 6, 'nanosec': 0}
-    np.testing.assert_allclose([p['positions'] for p in doc['points']], s.positions, rtol=0, atol=0)
+    np.testing.assert_allclose(
+        [p['positions'] for p in doc['points']], s.positions, rtol=0, atol=0
+    )
     np.testing.assert_allclose([p['velocities'] for p in doc['points']], s.velocities, atol=0)
-    np.testing.assert_allclose([p['accelerations'] for p in doc['points']], s.accelerations, atol=0)
+    np.testing.assert_allclose(
+        [p['accelerations'] for p in doc['points']], s.accelerations, atol=0
+    )
     for p in (doc['points'][0], last):
         assert p['velocities'] == [0.0] * 6 and p['accelerations'] == [0.0] * 6
     with pytest.raises(trajectory.TrajectoryError, match='FILE.csv or FILE.yaml'):
@@ -332,7 +341,9 @@ def test_the_box_marker_has_the_estimates_mass_and_moments():
     # the ellipsoid: diameters 4 sigma along the covariance's axes
     np.testing.assert_allclose(np.sort(ell.scale), 4 * np.sqrt([0.25e-6, 1e-6, 4e-6]), rtol=1e-9)
     Re = quaternion_to_matrix(ell.orientation)
-    np.testing.assert_allclose(Re @ np.diag((ell.scale / 4) ** 2) @ Re.T, R @ cov @ R.T, atol=1e-15)
+    np.testing.assert_allclose(
+        Re @ np.diag((ell.scale / 4) ** 2) @ Re.T, R @ cov @ R.T, atol=1e-15
+    )
     assert cube.color[:3] == markers.NOT_IDENTIFIED and com.color[:3] == markers.IDENTIFIED
 
 
@@ -376,7 +387,10 @@ def test_list_joints(urdf_file):
         (['--start', *map(str, START), '--publish', '/x'], 'add --yes'),
         (['--start', *map(str, START), '--range', '-1'], '--range: expected values > 0'),
         (['--start', *map(str, START), '--min-height', '3'], 'below --min-height 3.0 m'),
-        (['--start', *map(str, START), '--out', 'x.txt', '--duration', '2'], 'FILE.csv or FILE.yaml'),
+        (
+            ['--start', *map(str, START), '--out', 'x.txt', '--duration', '2'],
+            'FILE.csv or FILE.yaml',
+        ),
         (['--start', *map(str, START), '--static', '2'], '--static N >= 3'),
     ],
 )

@@ -164,8 +164,8 @@ def test_it_refuses_when_the_robot_is_not_at_the_start(robots, urdf):
     proc = excite(ns, urdf)
     out, err = robot.spin_while(proc, 300.0)
     assert proc.returncode == 1
-    assert err.count('\n') == 1 and err.startswith('error: the robot is not at the start: '
-                                                  'wrist_2_joint is +0.2000 from it'), err  # fmt: skip
+    words = 'error: the robot is not at the start: wrist_2_joint is +0.2000 from it'
+    assert err.count('\n') == 1 and err.startswith(words), err
     assert robot.received == []  # nothing was sent
 
 
@@ -174,4 +174,4 @@ def test_it_says_when_no_robot_answers(urdf):
     proc = excite(ns, urdf, '--wait', '3')
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 1
-    assert err.startswith(f'error: no joint state of shoulder_pan_joint') and 'within 3 s' in err
+    assert err.startswith('error: no joint state of shoulder_pan_joint') and 'within 3 s' in err

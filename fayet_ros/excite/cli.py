@@ -89,9 +89,7 @@ def parser() -> argparse.ArgumentParser:
     motion.add_argument(
         '--dwell', type=float, default=3.0, help='seconds at each static pose (default 3)'
     )
-    limits = p.add_argument_group(
-        'limits (held at every instant, not only at the samples)'
-    )
+    limits = p.add_argument_group('limits (held at every instant, not only at the samples)')
     limits.add_argument(
         '--range',
         type=float,
@@ -249,9 +247,7 @@ def limits_of(chain: Chain, start: np.ndarray, args: argparse.Namespace) -> Limi
         elif lim is not None and lim.velocity is not None and lim.velocity > 0:
             velocity[i] = lim.velocity * args.velocity_scale
         else:
-            raise CliError(
-                f'joint {name} has no velocity limit in the URDF: give --max-velocity'
-            )
+            raise CliError(f'joint {name} has no velocity limit in the URDF: give --max-velocity')
     accel = ACCELERATION_PER_VELOCITY * velocity if amax is None else amax
     if args.min_height is not None and not np.isfinite(args.min_height):
         raise CliError(f'--min-height must be finite, got {args.min_height}')
@@ -273,8 +269,7 @@ def _list_joints(chain: Chain) -> str:
         if joint.type == 'continuous':
             lo = hi = None
         lines.append(
-            f'  {i + 1}. {name} ({joint.type}): position {num(lo)} .. {num(hi)}, '
-            f'velocity {num(v)}'
+            f'  {i + 1}. {name} ({joint.type}): position {num(lo)} .. {num(hi)}, velocity {num(v)}'
         )
     return '\n'.join(lines)
 
@@ -286,8 +281,9 @@ def _identified(p: Any, body: Any) -> dict[str, bool]:
     return {
         'mass': bool(p.mass < IDENTIFIED_MASS * body.mass),
         'com': bool(np.linalg.norm(p.com) < IDENTIFIED_COM * r_g),
-        'inertia': bool(np.linalg.norm(p.inertia) < IDENTIFIED_INERTIA
-                        * np.linalg.norm(body.inertia)),  # fmt: skip
+        'inertia': bool(
+            np.linalg.norm(p.inertia) < IDENTIFIED_INERTIA * np.linalg.norm(body.inertia)
+        ),  # fmt: skip
     }
 
 
@@ -311,15 +307,13 @@ def _run(args: argparse.Namespace) -> int:
         raise CliError(f'no moving joint between {chain.base} and {chain.tip}')
     if args.start is None or len(args.start) != k:
         got = 'none' if args.start is None else len(args.start)
-        raise CliError(
-            f'--start: expected {k} positions ({", ".join(chain.actuated)}), got {got}'
-        )
+        raise CliError(f'--start: expected {k} positions ({", ".join(chain.actuated)}), got {got}')
     start = np.asarray(args.start, dtype=np.float64)
     if args.publish is not None and not args.yes:
         raise CliError(
-            f'--publish moves the robot: add --yes once the motion is checked (simulate it '
-            f'first: --out FILE.csv, then fayet_simulate --scenario arm --trajectory FILE.csv '
-            f'for the bundled arm)'
+            '--publish moves the robot: add --yes once the motion is checked (simulate it '
+            'first: --out FILE.csv, then fayet_simulate --scenario arm --trajectory FILE.csv '
+            'for the bundled arm)'
         )
     if not args.rate > 0:
         raise CliError(f'--rate must be > 0, got {args.rate}')
@@ -436,7 +430,7 @@ def _summary(r: dict[str, Any]) -> str:
         f'{" ".join(f"{v:.3g}" for v in r["limits"]["velocity"])})',
         f'  peak accel.   {" ".join(f"{v:.3g}" for v in r["peak_acceleration"])} (limits '
         f'{" ".join(f"{v:.3g}" for v in r["limits"]["acceleration"])})',
-        f'  lowest {r["body_frame"]} {r["lowest_height"]:.3f} m above {r["base_frame"]}\'s z = 0',
+        f"  lowest {r['body_frame']} {r['lowest_height']:.3f} m above {r['base_frame']}'s z = 0",
         f'  predicted std: mass {pair("mass", 1e3, "g")}',
         f'                 COM {pair("com_rms", 1e3, "mm")}',
         f'                 inertia {pair("inertia_relative", 100, "%")}',

@@ -93,7 +93,9 @@ _SHARPNESS = 60.0
 
 
 #: Samples of a motion: q, qd, qdd, qddd (n, k each)
-Sequence4 = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+Sequence4 = tuple[
+    NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]
+]
 
 
 class DesignError(Exception):
@@ -117,7 +119,9 @@ class Limits:
                   ('lower', 'upper', 'velocity', 'acceleration')]  # fmt: skip
         k = arrays[0].shape
         if any(a.shape != k or a.ndim != 1 for a in arrays):
-            raise DesignError(f'expected limits of one shape (k,), got {[a.shape for a in arrays]}')
+            raise DesignError(
+                f'expected limits of one shape (k,), got {[a.shape for a in arrays]}'
+            )
         if np.any(arrays[0] > arrays[1]):
             raise DesignError('expected lower <= upper for every joint')
         if np.any(~(arrays[2] > 0)) or np.any(~(arrays[3] > 0)):
@@ -353,6 +357,7 @@ def reach(chain: Chain) -> NDArray[np.float64]:
     """``ρ_j`` (k,): a bound on the distance from each actuated joint's axis to B's origin at
     any configuration (the lengths of the joint origins between them, and the strokes of
     the prismatic joints between them), taken over the moving joints that follow each."""
+
     def stroke(joint: object) -> float:
         lim = getattr(joint, 'limit', None)
         if lim is None or lim.lower is None or lim.upper is None:
@@ -511,9 +516,7 @@ class Design:
     value: float
 
 
-def _smax(
-    F: NDArray[np.float64], beta: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _smax(F: NDArray[np.float64], beta: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Smooth maxima (k,) of the columns of F (n, k) and their weights (n, k) (gradients)."""
     top = F.max(axis=0)
     e = np.exp(beta * (F - top))
@@ -763,11 +766,13 @@ def design_motion(
         z0,
         jac=True,
         method='SLSQP',
-        constraints=[{
-            'type': 'ineq',
-            'fun': lambda z: problem.constraints(z)[0],
-            'jac': lambda z: problem.constraints(z)[1],
-        }],  # fmt: skip
+        constraints=[
+            {
+                'type': 'ineq',
+                'fun': lambda z: problem.constraints(z)[0],
+                'jac': lambda z: problem.constraints(z)[1],
+            }
+        ],  # fmt: skip
         options={'maxiter': settings.iterations, 'ftol': 1e-7},
     )
     # the polish scales an iterate that SLSQP left outside the limits back into them
@@ -827,8 +832,8 @@ def example_motion(start: ArrayLike, limits: Limits, *, seed: int = 1) -> Fourie
         ])  # fmt: skip
     f = np.min(ratios, axis=0)
     f = np.where(np.isfinite(f), f, 1.0)
-    return FourierMotion(start - (f[:, None] * b / omega).sum(axis=1), a * f[:, None], b * f[:, None],
-                         period, ell)  # fmt: skip
+    a, b = a * f[:, None], b * f[:, None]
+    return FourierMotion(start - (b / omega).sum(axis=1), a, b, period, ell)
 
 
 def prediction_of(

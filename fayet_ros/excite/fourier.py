@@ -91,7 +91,9 @@ class FourierMotion:
             )
         if not self.duration > 0:
             raise ValueError(f'Expected a duration > 0, got {self.duration}.')
-        ells = np.arange(1.0, a.shape[1] + 1) if self.ells is None else np.asarray(self.ells, float)
+        ells = (
+            np.arange(1.0, a.shape[1] + 1) if self.ells is None else np.asarray(self.ells, float)
+        )
         if ells.shape != (a.shape[1],) or np.any(ells < 1) or np.any(ells != np.round(ells)):
             raise ValueError(f'Expected {a.shape[1]} harmonic numbers >= 1, got {self.ells}.')
         object.__setattr__(self, 'start', start)
@@ -144,7 +146,9 @@ class RestToRest:
     def __init__(self, ells: ArrayLike) -> None:
         ell = np.asarray(ells, dtype=np.float64)
         if ell.ndim != 1 or ell.size < 2 or np.any(ell < 1) or np.unique(ell).size != ell.size:
-            raise ValueError(f'Expected at least 2 distinct harmonic numbers >= 1, got {ells}.')
+            raise ValueError(
+                f'Expected at least 2 distinct harmonic numbers >= 1, got {ell.tolist()}.'
+            )
         self.ells = ell
         self.harmonics = harmonics = ell.size
         self.Na = _null_space(np.ones(harmonics))

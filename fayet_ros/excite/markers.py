@@ -106,15 +106,27 @@ def shapes(
         return [_hidden('com', 'sphere'), _hidden('box', 'cube'), _hidden('ellipsoid', 'sphere')]
     c = np.asarray(parameters.com, dtype=np.float64)
     out = [
-        Shape(*NAMESPACES['com'], 'sphere', c, np.array([0.0, 0, 0, 1]),
-              np.full(3, COM_DIAMETER), _color(identified, 'com', 1.0)),  # fmt: skip
+        Shape(
+            *NAMESPACES['com'],
+            'sphere',
+            c,
+            np.array([0.0, 0, 0, 1]),
+            np.full(3, COM_DIAMETER),
+            _color(identified, 'com', 1.0),
+        ),  # fmt: skip
     ]
     moments, V = _frame(parameters.inertia)
     if np.all(np.isfinite(moments)):
         edges, _ = box_edges(parameters.mass, moments)
         out.append(
-            Shape(*NAMESPACES['box'], 'cube', c, matrix_to_quaternion(V),
-                  np.maximum(edges, MIN_EDGE), _color(identified, 'inertia', 0.4))  # fmt: skip
+            Shape(
+                *NAMESPACES['box'],
+                'cube',
+                c,
+                matrix_to_quaternion(V),
+                np.maximum(edges, MIN_EDGE),
+                _color(identified, 'inertia', 0.4),
+            )  # fmt: skip
         )
     else:
         out.append(_hidden('box', 'cube'))
@@ -122,8 +134,14 @@ def shapes(
         lam, U = _frame(np.asarray(com_covariance, dtype=np.float64))
         diameters = 4.0 * np.sqrt(np.maximum(lam, 0.0))  # ±2σ
         out.append(
-            Shape(*NAMESPACES['ellipsoid'], 'sphere', c, matrix_to_quaternion(U),
-                  np.maximum(diameters, MIN_EDGE), _color(identified, 'com', 0.35))  # fmt: skip
+            Shape(
+                *NAMESPACES['ellipsoid'],
+                'sphere',
+                c,
+                matrix_to_quaternion(U),
+                np.maximum(diameters, MIN_EDGE),
+                _color(identified, 'com', 0.35),
+            )  # fmt: skip
         )
     else:
         out.append(_hidden('ellipsoid', 'sphere'))

@@ -37,8 +37,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fayet_ros.robot import Chain, Joint, RobotError
-from fayet_ros.rotations import rotation_vector_to_matrix
-from fayet_ros.transforms import invert
 
 __all__ = ['BodyMotion', 'body_motion']
 

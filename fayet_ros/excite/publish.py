@@ -84,9 +84,7 @@ def _spin_until(node: Node, done: object, seconds: float) -> bool:
     return bool(done())  # type: ignore[operator]
 
 
-def run(
-    samples: Samples, *, topic: str, joint_states: str, tolerance: float, wait: float
-) -> int:
+def run(samples: Samples, *, topic: str, joint_states: str, tolerance: float, wait: float) -> int:
     """Publish ``samples`` on ``topic`` (module docstring); the exit status."""
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('fayet_excite')
@@ -103,9 +101,7 @@ def _run(
     names = s.names
     watcher = _Watcher(node, joint_states, names)
     if not _spin_until(node, lambda: bool(watcher.rows), wait):
-        what = (
-            f'{watcher.other} without all of its joints' if watcher.other else 'none at all'
-        )
+        what = f'{watcher.other} without all of its joints' if watcher.other else 'none at all'
         sys.stderr.write(
             f'error: no joint state of {", ".join(names)} on {joint_states} within {wait:g} s '
             f'({what}): is the robot driver running?\n'

@@ -135,12 +135,14 @@ def static_poses(
     limits: Limits,
     count: int,
     *,
-    noise: WrenchNoise = WrenchNoise(),
+    noise: WrenchNoise | None = None,
     gravity: ArrayLike = GRAVITY,
     candidates: int = 3000,
     seed: int = 1,
 ) -> NDArray[np.float64]:
-    """``count`` configurations (count, k) within ``limits`` (module docstring)."""
+    """``count`` configurations (count, k) within ``limits`` (module docstring) for the
+    wrench ``noise`` (default :class:`WrenchNoise`'s)."""
+    noise = WrenchNoise() if noise is None else noise
     if count < 3:
         raise DesignError(f'expected --static N >= 3 (gravity in 3 directions), got {count}')
     start = np.asarray(start, dtype=np.float64)

@@ -147,9 +147,7 @@ def read_csv(path: str) -> tuple[NDArray[np.float64], tuple[str, ...], NDArray[n
         raise TrajectoryError(f'cannot read trajectory {path!r}: {reason}') from None
     names = tuple(h.strip() for h in header.split(','))
     if len(names) < 2 or names[0] != 't':
-        raise TrajectoryError(
-            f'{path}: expected a header "t,<joint>,..." , got {header[:80]!r}'
-        )
+        raise TrajectoryError(f'{path}: expected a header "t,<joint>,..." , got {header[:80]!r}')
     try:
         data = np.array([[float(v) for v in row.split(',')] for row in rows], dtype=np.float64)
     except ValueError as err:

@@ -18,7 +18,7 @@ from fayet_ros import simulate_arm
 from fayet_ros.excite import design as de
 from fayet_ros.excite import markers, trajectory
 from fayet_ros.excite.fourier import FourierMotion, RestToRest
-from fayet_ros.excite.motion import body_motion
+from fayet_ros.excite.motion import body_motion, position_jacobian
 from fayet_ros.excite.static import static_motion, static_poses
 from fayet_ros.inertia import InertialParameters, box
 from fayet_ros.rotations import quaternion_to_matrix, rotation_vector_to_matrix
@@ -62,7 +62,10 @@ def test_body_motion_equals_the_arms_dh_recursion(chain):
     np.testing.assert_allclose(m.acceleration, ref.T_dd, atol=1e-11)
     np.testing.assert_allclose(m.omega, ref.omega_b, atol=1e-12)
     np.testing.assert_allclose(m.alpha, ref.alpha_b, atol=1e-11)
-    # the Jacobian gives ω and Ṫ from the joint speeds
+    # the Jacobian gives ω and Ṫ from the joint speeds; position_jacobian the same Ṫ part
+    T, J = position_jacobian(chain, q)
+    np.testing.assert_allclose(T, m.T, atol=1e-14)
+    np.testing.assert_allclose(J, m.jacobian[:, 3:], atol=1e-14)
     np.testing.assert_allclose(np.einsum('nij,nj->ni', m.jacobian[:, 3:], qd), m.velocity,
                                atol=1e-12)  # fmt: skip
 

@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fayet_ros.excite.fourier import FourierMotion, RestToRest, basis
-from fayet_ros.excite.motion import BodyMotion, body_motion
+from fayet_ros.excite.motion import BodyMotion, body_motion, position_jacobian
 from fayet_ros.inertia import InertialParameters, box
 from fayet_ros.layout import WITH_BIAS
 from fayet_ros.robot import Chain
@@ -386,6 +386,16 @@ def reach(chain: Chain) -> NDArray[np.float64]:
     return rho
 
 
+def _lowest(
+    chain: Chain, q: NDArray[np.float64], limits: Limits, h: float
+) -> tuple[float, float]:
+    """The lowest height of B's origin that samples ``q`` (n, k), ``h`` s apart, allow at
+    any instant between them, and the margin taken off the lowest sample for that."""
+    z = chain.transforms(q)[:, 2, 3]
+    pad = h / 2 * float(reach(chain) @ limits.velocity)  # |ż| <= Σ ρ_j V_j
+    return float(z.min()) - pad, pad
+
+
 class Sampled(Protocol):
     """A joint motion: ``duration`` [s] and ``sample(t, order) -> [q, qd, ...]``."""
 
@@ -448,9 +458,7 @@ def check_limits(
     q_min, q_max = q.min(axis=0) - pad_q, q.max(axis=0) + pad_q
     v_peak = np.abs(qd).max(axis=0) + pad_v
     a_peak = np.abs(qdd).max(axis=0) + pad_a
-    z = body_motion(chain, q, qd, qdd).T[:, 2]
-    pad_z = h / 2 * float(reach(chain) @ limits.velocity)
-    lowest = float(z.min()) - pad_z
+    lowest, pad_z = _lowest(chain, q, limits, h)
     bad = []
     for i, name in enumerate(names):
         if q_min[i] < limits.lower[i]:
@@ -488,7 +496,7 @@ class DesignSettings:
     information_rate: float = 3.0
     check_rate: float = 20.0
     criterion: str = 'inertia'
-    iterations: int = 250
+    iterations: int = 200
     seed: int = 1
     tries: int = 8
 
@@ -638,12 +646,11 @@ class _Problem:
             both = np.concatenate([self.Phic[d], -self.Phic[d]])
             add(np.concatenate([y[d], -y[d]]) / lim, both, lim)
         if self.limits.min_height is not None:
-            q = y[0] + self.start
-            bm = body_motion(self.chain, q, y[1], y[2])
+            T, dT = position_jacobian(self.chain, y[0] + self.start)
             # (h_min - z) / 0.1 m <= 0 at every instant: 1 - smax(1 + (h_min - z) / 0.1)
-            F = (1.0 + (self.limits.min_height - bm.T[:, 2]) / 0.1)[:, None]
+            F = (1.0 + (self.limits.min_height - T[:, 2]) / 0.1)[:, None]
             s, wts = _smax(F, _SHARPNESS)
-            dz = bm.jacobian[:, 5, :]  # dz/dq (m, k)
+            dz = dT[:, 2, :]  # dz/dq (m, k)
             g = np.einsum('m,mk,mp->kp', wts[:, 0], dz / 0.1, Phi0) * self.scale[:, None]
             values.append(1.0 - s)
             grads.append(g.reshape(1, k * P))
@@ -691,9 +698,10 @@ def _first_guess(problem: _Problem, seed: int, tries: int) -> NDArray[np.float64
 def _polish(
     chain: Chain, motion: FourierMotion, limits: Limits, rate: float
 ) -> tuple[FourierMotion, LimitCheck]:
-    """Scale each joint's excursion so that its tightest limit is met exactly (the smooth
-    maxima left some room), then back off all joints together while the height or any
-    limit fails; return the motion and its dense check."""
+    """Scale each joint's excursion so that its tightest limit is just met (the smooth
+    maxima left some room), then, if B dips below the minimum height, all joints together
+    by the largest factor that keeps it above (bisection; the start itself is above);
+    return the motion and its dense check."""
 
     def checked(m: FourierMotion) -> LimitCheck:
         b = m.bounds()
@@ -701,23 +709,31 @@ def _polish(
 
     c = checked(motion)
     start = motion.start
-    room_up = limits.upper - start
-    room_down = start - limits.lower
     with np.errstate(divide='ignore', invalid='ignore'):
         ratios = np.stack([
-            np.where(c.q_max - start > 0, room_up / (c.q_max - start), np.inf),
-            np.where(start - c.q_min > 0, room_down / (start - c.q_min), np.inf),
+            np.where(c.q_max - start > 0, (limits.upper - start) / (c.q_max - start), np.inf),
+            np.where(start - c.q_min > 0, (start - limits.lower) / (start - c.q_min), np.inf),
             limits.velocity / c.velocity,
             limits.acceleration / c.acceleration,
         ])  # fmt: skip
-    factors = np.min(ratios, axis=0) * (1.0 - 1e-6)
+    factors = np.min(ratios, axis=0) * (1.0 - 1e-5)
     factors = np.where(np.isfinite(factors), factors, 1.0)
-    for shrink in (1.0, *[0.99**i for i in range(1, 200)]):
-        m = motion.scaled(factors * shrink)
-        c = checked(m)
-        if c.ok:
-            return m, c
-    return motion, checked(motion)
+    m = motion.scaled(factors)
+    c = checked(m)
+    if c.ok or limits.min_height is None:
+        return m, c
+    n = int(np.ceil(motion.duration * rate)) + 1
+    t = np.linspace(0.0, motion.duration, n)
+    dq = m.sample(t, 0)[0] - start
+    lo, hi = 0.0, 1.0  # lo: a factor that holds the height
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        if _lowest(chain, start + mid * dq, limits, t[1] - t[0])[0] >= limits.min_height:
+            lo = mid
+        else:
+            hi = mid
+    m = m.scaled(np.full(start.size, lo))
+    return m, checked(m)
 
 
 def design_motion(

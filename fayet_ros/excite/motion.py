@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from fayet_ros.robot import Chain, Joint, RobotError
 
-__all__ = ['BodyMotion', 'body_motion']
+__all__ = ['BodyMotion', 'body_motion', 'position_jacobian']
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,12 +69,11 @@ def _columns(chain: Chain, q: NDArray[np.float64], what: str) -> NDArray[np.floa
 
 
 def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """a × b of (n, 3) rows (numpy's cross is 3x slower on these shapes)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
+    """a × b of (3, n) columns (vectors kept as rows of x, y, z: contiguous, twice as fast as
+    (n, 3) rows here, six times numpy's cross)."""
+    return np.stack(
+        (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+    )
 
 
 def _times(R: NDArray[np.float64], C: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -121,6 +120,51 @@ def _walk(
     return out, R, p
 
 
+def _twists(
+    chain: Chain, q: NDArray[np.float64]
+) -> tuple[NDArray, NDArray, list[tuple[NDArray, NDArray, int]]]:
+    """R_W_B (n, 3, 3), T (3, n) and, from W to B, each moving joint's twist (s_w, s_v), each
+    (3, n) (the factor σ × the mimic's multiplier folded in), with its column of q."""
+    n = q.shape[0]
+    column = {name: i for i, name in enumerate(chain.actuated)}
+    up, R_cW, p_cW = _walk(chain.up, q, column, -1.0)
+    down, R_cB, p_cB = _walk(chain.down, q, column, 1.0)
+    # X_W_c = X_c_W^-1; frames and B in W
+    R_Wc = np.swapaxes(R_cW, 1, 2)
+    p_Wc = -np.einsum('nij,nj->ni', R_Wc, p_cW)
+
+    def in_w(R: NDArray[np.float64], p: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        if not chain.up:
+            return R, p
+        return R_Wc @ R, p_Wc + np.einsum('nij,nj->ni', R_Wc, p)
+
+    R, T = in_w(R_cB, p_cB)
+    out = []
+    # from W to B: the up joints from W's end (crossed child to parent), then the down ones
+    for R_F, p_F, joint, col, factor in [*reversed(up), *down]:
+        R_WF, p_WF = in_w(R_F, p_F)
+        z = np.ascontiguousarray(_apply(R_WF, joint.axis).T)
+        if joint.type == 'prismatic':
+            s_w, s_v = np.zeros((3, n)), factor * z
+        else:
+            s_w = factor * z
+            s_v = _cross(np.ascontiguousarray(p_WF.T), s_w)
+        out.append((s_w, s_v, col))
+    return R, np.ascontiguousarray(T.T), out
+
+
+def position_jacobian(
+    chain: Chain, q: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """B's origin T (n, 3) in W at joint positions ``q`` (n, k) and ``dT/dq`` (n, 3, k)."""
+    q = _columns(chain, np.asarray(q, dtype=np.float64), 'positions')
+    _, T, twists = _twists(chain, q)
+    jac = np.zeros((q.shape[0], 3, len(chain.actuated)))
+    for s_w, s_v, col in twists:
+        jac[:, :, col] += (s_v + _cross(s_w, T)).T  # velocity of T per unit of q: v + ω × T
+    return np.ascontiguousarray(T.T), jac
+
+
 def body_motion(
     chain: Chain,
     q: ArrayLike,
@@ -136,37 +180,16 @@ def body_motion(
     qdd = _columns(chain, np.asarray(qdd, dtype=np.float64), 'accelerations')
     q3 = None if qddd is None else _columns(chain, np.asarray(qddd, dtype=np.float64), 'jerks')
     n = q.shape[0]
-    column = {name: i for i, name in enumerate(chain.actuated)}
-    up, R_cW, p_cW = _walk(chain.up, q, column, -1.0)
-    down, R_cB, p_cB = _walk(chain.down, q, column, 1.0)
-    # X_W_c = X_c_W^-1; frames and B in W
-    R_Wc = np.swapaxes(R_cW, 1, 2)
-    p_Wc = -np.einsum('nij,nj->ni', R_Wc, p_cW)
-
-    def in_w(R: NDArray[np.float64], p: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
-        if not chain.up:
-            return R, p
-        return R_Wc @ R, p_Wc + np.einsum('nij,nj->ni', R_Wc, p)
-
-    R, T = in_w(R_cB, p_cB)
-    # from W to B: the up joints from W's end (crossed child to parent), then the down ones
-    w, v = np.zeros((n, 3)), np.zeros((n, 3))  # V = (ω, v)
-    al, a = np.zeros((n, 3)), np.zeros((n, 3))  # A = (α, a)
+    R, T, twists = _twists(chain, q)
+    zero = np.zeros((3, n))
+    w, v, al, a, dal, da = zero, zero, zero, zero, zero, zero  # V = (ω, v), A, Ȧ = (α̇, ȧ)
     jac = np.zeros((n, 6, len(chain.actuated)))
-    dal, da = np.zeros((n, 3)), np.zeros((n, 3))  # Ȧ = (α̇, ȧ)
-    for R_F, p_F, joint, col, factor in [*reversed(up), *down]:
-        R_WF, p_WF = in_w(R_F, p_F)
-        z = _apply(R_WF, joint.axis)
-        if joint.type == 'prismatic':
-            s_w, s_v = np.zeros((n, 3)), factor * z
-        else:
-            s_w = factor * z
-            s_v = _cross(p_WF, s_w)
-        rate, accel = qd[:, col, None], qdd[:, col, None]
+    for s_w, s_v, col in twists:
+        rate, accel = qd[:, col], qdd[:, col]
         if q3 is not None:
             # Ȧ += S qddd + 2 Ṡ qdd + (A ×̂ S + V ×̂ Ṡ) qd, Ṡ = V ×̂ S (V, A: the joints before)
             sd_w, sd_v = _cross(w, s_w), _cross(w, s_v) + _cross(v, s_w)
-            jerk = q3[:, col, None]
+            jerk = q3[:, col]
             dal = dal + s_w * jerk + 2 * sd_w * accel + (_cross(al, s_w) + _cross(w, sd_w)) * rate
             da = da + s_v * jerk + 2 * sd_v * accel
             da = da + (_cross(al, s_v) + _cross(a, s_w) + _cross(w, sd_v) + _cross(v, sd_w)) * rate
@@ -175,13 +198,13 @@ def body_motion(
         a = a + s_v * accel + (_cross(w, s_v) + _cross(v, s_w)) * rate
         w = w + s_w * rate
         v = v + s_v * rate
-        jac[:, :3, col] += s_w
-        jac[:, 3:, col] += s_v + _cross(s_w, T)  # velocity of T: v + ω × T
+        jac[:, :3, col] += s_w.T
+        jac[:, 3:, col] += (s_v + _cross(s_w, T)).T  # velocity of T: v + ω × T
     Tdot = v + _cross(w, T)
     Tdd = a + _cross(al, T) + _cross(w, Tdot)
-    omega_B, alpha_B = np.einsum('nji,nj->ni', R, w), np.einsum('nji,nj->ni', R, al)
+    omega_B, alpha_B = np.einsum('nji,jn->ni', R, w), np.einsum('nji,jn->ni', R, al)
     jerk_W = alpha_dot = None
     if q3 is not None:
-        jerk_W = da + _cross(dal, T) + 2 * _cross(al, Tdot) + _cross(w, Tdd)
-        alpha_dot = np.einsum('nji,nj->ni', R, dal) - _cross(omega_B, alpha_B)
-    return BodyMotion(R, T, Tdot, Tdd, omega_B, alpha_B, jac, jerk_W, alpha_dot)
+        jerk_W = (da + _cross(dal, T) + 2 * _cross(al, Tdot) + _cross(w, Tdd)).T
+        alpha_dot = np.einsum('nji,jn->ni', R, dal) - _cross(omega_B.T, alpha_B.T).T
+    return BodyMotion(R, T.T, Tdot.T, Tdd.T, omega_B, alpha_B, jac, jerk_W, alpha_dot)

@@ -7,6 +7,7 @@ seeded noise draws; the designed motion is recorded as fayet_simulate --trajecto
 (its CSV at 100 Hz, a cubic spline).
 
     python scripts/excite_accuracy.py [--duration 30] [--seeds 1 2 ... 20]
+                                      [--criterion inertia|d-optimal]
 
 Prints the design's time (wall and CPU), its peaks against the limits, per motion the median
 and RMS errors of mass, COM and inertia (Frobenius, relative) and the predicted standard
@@ -118,13 +119,13 @@ def spline_of(motion: de.Sampled, rate: float, folder: str) -> simulate_arm.Spli
     return simulate_arm.SplineTrajectory(t, q)
 
 
-def design(duration: float) -> tuple[de.Design, float]:
-    """The designed motion under the baseline's limits (default settings, the default payload
-    guess) and the CPU seconds it took."""
+def design(duration: float, criterion: str = 'inertia') -> tuple[de.Design, float]:
+    """The designed motion under the baseline's limits (default settings but the criterion,
+    the default payload guess) and the CPU seconds it took."""
     ch = chain()
     cpu = time.process_time()
-    d = de.design_motion(ch, START, baseline_limits(ch),
-                         settings=replace(de.DesignSettings(), duration=duration))  # fmt: skip
+    settings = replace(de.DesignSettings(), duration=duration, criterion=criterion)
+    d = de.design_motion(ch, START, baseline_limits(ch), settings=settings)
     return d, time.process_time() - cpu
 
 
@@ -132,12 +133,14 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--duration', type=float, default=30.0)
     p.add_argument('--seeds', type=int, nargs='+', default=list(range(1, 21)))
+    p.add_argument('--criterion', choices=de.CRITERIA, default='inertia')
     args = p.parse_args()
     ch = chain()
     limits = baseline_limits(ch)
-    d, cpu = design(args.duration)
-    print(f'design of {args.duration:g} s: {d.seconds:.1f} s wall, {cpu:.1f} s CPU, '
-          f'{d.iterations} SLSQP iterations ({d.message}); limits hold: {d.check.ok}')  # fmt: skip
+    d, cpu = design(args.duration, args.criterion)
+    print(f'design ({args.criterion}) of {args.duration:g} s: {d.seconds:.1f} s wall, '
+          f'{cpu:.1f} s CPU, {d.iterations} SLSQP iterations ({d.message}); limits hold: '
+          f'{d.check.ok}')  # fmt: skip
     print('peak speed / limit       ', np.round(d.check.velocity / limits.velocity, 3))
     print('peak acceleration / limit', np.round(d.check.acceleration / limits.acceleration, 3))
     print(f'lowest height {d.check.height:.4f} m (limit {limits.min_height:.4f} m)')

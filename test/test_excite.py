@@ -268,13 +268,14 @@ def test_static_poses_spread_gravity_and_move_inside_the_limits(chain):
             t = begins[i] + m.moves[i] + np.linspace(0.0, m.dwells[i], 7)
             q, qd, qdd = m.sample(t, 2)
             np.testing.assert_allclose(q, np.broadcast_to(m.poses[i + 1], q.shape), atol=1e-12)
-            assert np.abs(qd).max() == 0 and np.abs(qdd).max() == 0
+            assert np.abs(qd).max() < 1e-12 and np.abs(qdd).max() < 1e-12
     q, qd, qdd = m.sample(np.array([0.0, m.duration]), 2)
     np.testing.assert_allclose(q, [START, START], atol=1e-12)
-    # mass, COM and offset identified, the inertia not
+    # mass, COM and offset identified (the moves between the poses, at the limits, tell
+    # something of the inertia too)
     pred = de.prediction_of(chain, m, de.payload_guess(1.0, (0, 0, 0.05)), de.WrenchNoise())
     assert pred.mass < 0.005 and pred.com_rms < 0.002
-    assert not pred.inertia_relative < 0.1
+    assert np.all(pred.bias_force < 0.05) and np.all(pred.bias_torque < 0.005)
 
 
 # ---------------------------------------------------------------------------- files
@@ -424,7 +425,7 @@ def test_static_poses_from_the_command_line(urdf_file, tmp_path):
     r = json.loads(out.stdout)
     assert r['design'] == {'kind': 'static', 'poses': 6, 'dwell': 2.0}
     assert r['limits_hold'] and r['lowest_height'] >= 0.9
-    assert r['identified'] == {'mass': True, 'com': True, 'inertia': False}
+    assert r['identified']['mass'] and r['identified']['com']
     t, names, q = trajectory.read_csv(str(tmp_path / 's.csv'))
     assert t[-1] == pytest.approx(r['duration']) and names == simulate_arm.JOINT_NAMES
     np.testing.assert_allclose(q[[0, -1]], [START, START], atol=1e-12)

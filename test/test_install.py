@@ -12,6 +12,7 @@ import pytest
 from support import BAGS
 
 REPO = Path(__file__).resolve().parents[1]
+START = ('0', '-1.7', '1.6', '-1.5', '-1.4', '0')  # the bundled arm recording's
 
 
 @pytest.fixture(scope='module')
@@ -66,6 +67,20 @@ def test_the_bare_install_has_no_ros_and_no_plotting(bare_venv, tmp_path):
         ('fayet_identify', '{bags}/arm_noisy', '--joint-states', '/joint_states', '--json'),
         ('fayet_identify', '{bags}/payload_noisy', '--format', 'yaml'),
         ('fayet_simulate', 'out', '--duration', '2'),
+        (
+            'fayet_excite',
+            '--robot-description',
+            '{bags}/arm_noisy',
+            '--body-frame',
+            'ft_sensor',
+            '--start',
+            *START,
+            '--duration',
+            '2',
+            '--out',
+            'm.csv',
+            '--json',
+        ),  # fmt: skip
     ],
 )
 def test_the_offline_scripts_run(bare_venv, tmp_path, argv):
@@ -84,6 +99,23 @@ def test_the_offline_scripts_run(bare_venv, tmp_path, argv):
         (('fayet_identify', '{bags}/payload_noisy', '--prior', 'tool.stl'), 'fayet_ros[shapes]'),
         (('fayet_fleet', '{bags}/payload_noisy'), 'fayet_ros[fleet]'),
         (('fayet_fleet', '{bags}/payload_noisy', '--out', 'x.parquet'), 'fayet_ros[fleet]'),
+        (
+            (
+                'fayet_excite',
+                '--robot-description',
+                '{bags}/arm_noisy',
+                '--body-frame',
+                'ft_sensor',
+                '--start',
+                *START,
+                '--duration',
+                '2',
+                '--publish',
+                '/x',
+                '--yes',
+            ),
+            'fayet_ros[ros]',
+        ),
     ],
 )
 def test_a_missing_extra_is_one_line(bare_venv, tmp_path, argv, install):

@@ -2,7 +2,7 @@
 motion that maximises it under the robot's limits (docs/method.md §8).
 
 Symbols (SI units; W the base frame, z up, gravity in W; B the body frame = the sensor's
-frame, its origin A; the unknowns as :func:`fayet_fleet`'s and ``fayet_identify``'s):
+frame, its origin A; the unknowns those ``fayet_identify`` estimates by default):
 
 - unknowns ``x`` (17,): ``vech(H)`` (10, :mod:`fayet_ros.layout`), the sensor offset
   ``(b_F, b_M)`` (6, in B axes), the wrench's clock offset ``d`` [s] (docs/method.md §3.15)
@@ -15,7 +15,7 @@ frame, its origin A; the unknowns as :func:`fayet_fleet`'s and ``fayet_identify`
   (the model of the recorded wrench is ``Gamma - d dGamma`` to first order, (M52))
 - white wrench noise of σ_F [N], σ_M [N m] per axis at ``rate`` f_w: its spectral density
   σ²/f_w; least squares on the filtered samples (the same filter on both sides, §5.3,
-  a pass band above the motion's content) then has the information
+  its pass band above the motion's content) then has the information
 
       Info = f_w ∫ G^T diag(σ_M^-2 (3), σ_F^-2 (3)) G dt
            = f_w / σ_M² [[N_s, -b_d], [-b_d^T, 2 a_s]]

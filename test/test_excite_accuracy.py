@@ -28,6 +28,7 @@ _spec.loader.exec_module(acc)
 TRUTH = simulate_arm.arm_payload()
 
 
+@pytest.mark.slow
 def test_the_predicted_std_is_what_monte_carlo_measures(tmp_path):
     # 15 s designed under the bundled recording's limits, 16 noise draws
     d, _ = acc.design(15.0)
@@ -45,6 +46,7 @@ def test_the_predicted_std_is_what_monte_carlo_measures(tmp_path):
         assert 0.7 <= r <= 1.4, (name, ratios)
 
 
+@pytest.mark.slow
 def test_the_designed_motion_beats_the_hand_tuned_one(tmp_path):
     # the bar: 30 s, the hand-tuned motion's limits, inertia median <= 0.7x,
     # mass and COM <= 1.2x, every limit held

@@ -59,8 +59,12 @@ def parser() -> argparse.ArgumentParser:
         metavar='BAG',
         help="the URDF from a recording's latched /robot_description (std_msgs/String)",
     )
-    robot.add_argument('--base-frame', help="the fixed frame W, z up (default: the URDF's root)")
-    robot.add_argument('--body-frame', help="the sensor's link B, as in fayet_identify")
+    robot.add_argument(
+        '--base-frame', metavar='F', help="the fixed frame W, z up (default: the URDF's root)"
+    )
+    robot.add_argument(
+        '--body-frame', metavar='F', help="the sensor's link B, as in fayet_identify"
+    )
     robot.add_argument(
         '--list-joints',
         action='store_true',
@@ -75,9 +79,13 @@ def parser() -> argparse.ArgumentParser:
         'starts and ends, at rest',
     )
     motion = p.add_argument_group('the motion')
-    motion.add_argument('--duration', type=float, help='seconds (default 30)')
+    motion.add_argument('--duration', type=float, metavar='S', help='seconds (default 30)')
     motion.add_argument(
-        '--rate', type=float, default=100.0, help='output samples per second (default 100)'
+        '--rate',
+        type=float,
+        default=100.0,
+        metavar='HZ',
+        help='output samples per second (default 100)',
     )
     motion.add_argument(
         '--static',
@@ -87,7 +95,11 @@ def parser() -> argparse.ArgumentParser:
         "sensor's sphere, joined by smooth moves; the duration follows from N and --dwell",
     )
     motion.add_argument(
-        '--dwell', type=float, default=3.0, help='seconds at each static pose (default 3)'
+        '--dwell',
+        type=float,
+        default=3.0,
+        metavar='S',
+        help='seconds at each static pose (default 3)',
     )
     limits = p.add_argument_group('limits (held at every instant, not only at the samples)')
     limits.add_argument(
@@ -105,6 +117,7 @@ def parser() -> argparse.ArgumentParser:
         '--velocity-scale',
         type=float,
         default=0.5,
+        metavar='S',
         help="the URDF's velocity limits times this, where --max-velocity is not given "
         '(default 0.5)',
     )
@@ -132,7 +145,11 @@ def parser() -> argparse.ArgumentParser:
         help="the F/T sensor's noise per axis, N and N m (default 0.2 0.01)",
     )
     model.add_argument(
-        '--wrench-rate', type=float, default=1000.0, help='wrench samples per second (1000)'
+        '--wrench-rate',
+        type=float,
+        default=1000.0,
+        metavar='HZ',
+        help='wrench samples per second (default 1000)',
     )
     model.add_argument(
         '--payload',
@@ -165,16 +182,24 @@ def parser() -> argparse.ArgumentParser:
     )
     ros.add_argument('--yes', action='store_true', help='the robot may move')
     ros.add_argument(
-        '--joint-states', default='/joint_states', help='where the robot reports its joints'
+        '--joint-states',
+        default='/joint_states',
+        metavar='TOPIC',
+        help='where the robot reports its joints (default /joint_states)',
     )
     ros.add_argument(
         '--tolerance',
         type=float,
         default=0.01,
+        metavar='RAD',
         help='how far from the start the robot may be (rad or m, default 0.01)',
     )
     ros.add_argument(
-        '--wait', type=float, default=10.0, help='seconds to wait for the robot (default 10)'
+        '--wait',
+        type=float,
+        default=10.0,
+        metavar='S',
+        help='seconds to wait for the robot and the controller (default 10)',
     )
     return p
 
@@ -315,8 +340,10 @@ def _run(args: argparse.Namespace) -> int:
             'first: --out FILE.csv, then fayet_simulate --scenario arm --trajectory FILE.csv '
             'for the bundled arm)'
         )
-    if not args.rate > 0:
-        raise CliError(f'--rate must be > 0, got {args.rate}')
+    for option, value in (('--rate', args.rate), ('--tolerance', args.tolerance),
+                          ('--wait', args.wait)):  # fmt: skip
+        if not value > 0:
+            raise CliError(f'{option} must be > 0, got {value}')
     limits = limits_of(chain, start, args)
     gravity = GRAVITY if args.gravity is None else tuple(args.gravity)
     noise = WrenchNoise(args.noise[0], args.noise[1], args.wrench_rate)

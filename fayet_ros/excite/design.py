@@ -386,9 +386,7 @@ def reach(chain: Chain) -> NDArray[np.float64]:
     return rho
 
 
-def _lowest(
-    chain: Chain, q: NDArray[np.float64], limits: Limits, h: float
-) -> tuple[float, float]:
+def _lowest(chain: Chain, q: NDArray[np.float64], limits: Limits, h: float) -> tuple[float, float]:
     """The lowest height of B's origin that samples ``q`` (n, k), ``h`` s apart, allow at
     any instant between them, and the margin taken off the lowest sample for that."""
     z = chain.transforms(q)[:, 2, 3]

@@ -139,7 +139,9 @@ class PreprocessSettings:
             raise ValueError(f'Expected gravity as 3 finite numbers, got {self.gravity!r}.')
         object.__setattr__(self, 'gravity', g)
         if not (self.cutoff >= 0 and np.isfinite(self.cutoff)):
-            raise ValueError(f'Expected cutoff >= 0 Hz, got {self.cutoff}.')
+            raise ValueError(
+                f'Expected a finite cutoff >= 0 Hz (0: no filter), got {self.cutoff}.'
+            )
         if not (2 <= self.stencil <= 5):
             raise ValueError(f'Expected stencil half-width in 2..5, got {self.stencil}.')
         if not (self.max_gap > 0 and self.latency >= 0):
@@ -224,6 +226,11 @@ class Preprocessor:
     def taps(self) -> NDArray[np.float64] | None:
         """The low-pass filter's taps once designed (None before, or without a filter)."""
         return None if self._lowpass is None else self._lowpass.taps
+
+    @property
+    def longest_run(self) -> int:
+        """Samples of the longest unbroken run into the low-pass (0 without a filter)."""
+        return 0 if self._lowpass is None else self._lowpass.longest_run
 
     def push_poses(self, stamps: ArrayLike, positions: ArrayLike, quaternions: ArrayLike) -> None:
         """Pose samples: stamps (n,) int ns, positions (n, 3) [m], quaternions (n, 4) x,y,z,w."""

@@ -479,6 +479,7 @@ class Identifier:
         self._accepted: list[Samples] = []  # screened, for the sums at the end of _add
         # the low-pass of the samples in the sums: taps and rate [Hz], once designed
         self._filter: tuple[NDArray[np.float64], float] | None = None
+        self.longest_run = 0  # samples: the longest unbroken run into the low-pass, any stream
         # the state file
         self.state_path = settings.state_file
         self.unsaved = 0.0  # s of data in the sums not saved yet
@@ -521,6 +522,11 @@ class Identifier:
             self._retired_received[0] + p + self._pose.buffered,
             self._retired_received[1] + w + self._wrench.buffered,
         )
+
+    @property
+    def lowpass(self) -> tuple[NDArray[np.float64], float] | None:
+        """The low-pass of the samples in the sums: (taps, rate [Hz]), once designed."""
+        return self._filter
 
     def count_rejected(self, cause: str, n: int = 1) -> None:
         """Count input that an adapter dropped before it became arrays (e.g. a message that
@@ -630,6 +636,7 @@ class Identifier:
         samples = pre.finish() if flush else pre.step()
         if pre.taps is not None and pre.rate:
             self._filter = (pre.taps, pre.rate)
+        self.longest_run = max(self.longest_run, pre.longest_run)
         self._add(samples, flush=flush)
         self.windows += 1
         if flush:

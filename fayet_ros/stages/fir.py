@@ -35,6 +35,9 @@ __all__ = [
     'FIR',
     'LowPass',
     'lowpass_taps',
+    'taps_count',
+    'smallest_cutoff',
+    'SPAN_PER_HZ',
 ]
 
 #: Stop-band attenuation of the taps [dB]: noise above the band is cut 1000-fold in amplitude.
@@ -55,6 +58,33 @@ CHANNELS = 18
 WRENCH_CHANNELS = 6
 
 
+#: Kaiser's length for A dB and a transition of Δf: N = (A - 8) / (2.285 * 2π Δf / fs), so the
+#: taps span about this many seconds times 1 / cutoff [Hz] (3.6 s at 1 Hz)
+SPAN_PER_HZ = (STOPBAND_DB - 8.0) / (2.285 * 2.0 * np.pi)
+
+
+def taps_count(cutoff: float, rate: float) -> int:
+    """The number of taps of :func:`lowpass_taps` (transition ``cutoff``): odd."""
+    return int(np.ceil(SPAN_PER_HZ * rate / cutoff)) | 1
+
+
+def smallest_cutoff(run: int, rate: float, outputs: int = 1) -> float:
+    """The smallest cutoff [Hz], rounded up to two significant digits, whose taps leave
+    ``outputs`` filtered samples of an unbroken run of ``run`` samples at ``rate`` [Hz]
+    (``edges='valid'``: an output needs a whole window of taps inside the run); inf when even
+    the shortest filter does not fit (``run`` below ``outputs`` + 2)."""
+    longest = run - outputs + 1  # taps that still leave that many outputs
+    longest -= 1 - longest % 2  # taps_count is odd
+    if longest < 3:
+        return float('inf')
+    cutoff = SPAN_PER_HZ * rate / longest
+    step = 10.0 ** (np.floor(np.log10(cutoff)) - 1)
+    cutoff = float(np.ceil(cutoff / step) * step)
+    while taps_count(cutoff, rate) > longest:  # rounding of the float division
+        cutoff += step
+    return cutoff
+
+
 def lowpass_taps(cutoff: float, rate: float, *, transition: float | None = None) -> NDArray:
     """Linear-phase FIR low-pass (Kaiser-windowed sinc, about 60 dB stop-band), unit DC gain.
 
@@ -67,7 +97,7 @@ def lowpass_taps(cutoff: float, rate: float, *, transition: float | None = None)
     width = cutoff if transition is None else transition
     # Kaiser's formula for A = 60 dB: beta = 0.1102 (A - 8.7), N = (A - 8) / (2.285 * 2π Δf/fs)
     beta = 0.1102 * (STOPBAND_DB - 8.7)
-    n = int(np.ceil((STOPBAND_DB - 8.0) / (2.285 * 2.0 * np.pi * width / rate))) | 1
+    n = taps_count(width, rate)
     k = np.arange(n) - (n - 1) / 2
     h = np.sinc(2.0 * cutoff / rate * k) * np.kaiser(n, beta)
     return h / h.sum()
@@ -125,6 +155,7 @@ class LowPass:
 
     ``cutoff`` [Hz] > 0; ``edges`` ``'valid'`` or ``'full'`` (module docstring). :attr:`rate`
     is None until designed; :meth:`reset` restarts the state and the run, keeping the taps.
+    :attr:`longest_run`: the longest unbroken run of input samples seen (``'valid'``).
     """
 
     def __init__(self, cutoff: float, edges: str) -> None:
@@ -135,6 +166,7 @@ class LowPass:
         self._fir: FIR | None = None
         self._fir_d = FIR(np.zeros(1), WRENCH_CHANNELS)  # d/dt of the filtered wrench
         self._pending: list[AlignedSamples] = []  # before the design
+        self.longest_run = 0
         self.reset()
 
     def reset(self) -> None:
@@ -180,6 +212,7 @@ class LowPass:
             run = np.where(last_break >= 0, idx - last_break + 1, self._run_length + idx + 1)
             if t.size:
                 self._last_t, self._run_length = float(t[-1]), int(run[-1])
+                self.longest_run = max(self.longest_run, int(run.max()))
             valid = run >= self._fir.taps.size
             if flush:
                 self._fir.flush()  # discard the tail: partial windows

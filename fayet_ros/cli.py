@@ -1,8 +1,13 @@
 """Command-line front ends: ``fayet_identify`` (offline identification of a rosbag2) and
 ``fayet_simulate`` (the analytic simulator). Argument parsing and output only: the work is
 done by :mod:`fayet_ros.offline` (through :mod:`fayet_ros.pipeline`), the output formats by
-:mod:`fayet_ros.report`; errors become one line ``error: ...`` with exit status 1 (2 for bad
-options).
+:mod:`fayet_ros.report`.
+
+Exit statuses (:data:`EXIT_OK` ...): 0 an estimate that fits, with its mass and COM
+identified; 1 an error (one line ``error: ...``); 2 a usage error (what the command line alone
+shows wrong: argparse's own, a value out of its range, options that exclude each other; one
+line ``error: ... (see PROG --help)``); 3 (``fayet_identify``) an estimate printed whose fit
+fails or whose mass or COM is not identified.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 import importlib.util
 import json
+import math
 import os
 import sys
 import time
@@ -28,15 +34,22 @@ from fayet_ros.offline import (
     RecordingError,
     RobotInput,
     identify_bag,
+    no_samples_error,
     write_arm_recording,
     write_recording,
 )
 from fayet_ros.pipeline import BIAS_MODES, PipelineSettings, estimate_bias
 from fayet_ros.priors import Prior
 from fayet_ros.robot import RobotError
+from fayet_ros.stages.fir import MAX_CUTOFF_RATIO, SPAN_PER_HZ
 from fayet_ros.tf import TfError
 
 __all__ = [
+    'EXIT_OK',
+    'EXIT_ERROR',
+    'EXIT_USAGE',
+    'EXIT_NOT_TRUSTED',
+    'exit_status',
     'identify_main',
     'simulate_main',
     'identify_parser',
@@ -45,20 +58,56 @@ __all__ = [
     'pipeline_settings',
     'robot_input',
     'CliError',
+    'UsageError',
 ]
 
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_NOT_TRUSTED = 0, 1, 2, 3
 
 
 class CliError(Exception):
     """A user-facing error: printed as one line ``error: ...``, exit status 1."""
 
 
+class UsageError(CliError):
+    """The command line alone is wrong (a value out of range, options that exclude each
+    other): one line ``error: ... (see PROG --help)``, exit status 2, as argparse's own."""
+
+
+def usage_error(prog: str, message: object) -> int:
+    """Print a usage error as argparse's are printed here; returns :data:`EXIT_USAGE`."""
+    sys.stderr.write(f'error: {message} (see {prog} --help)\n')
+    return EXIT_USAGE
+
+
 class _Parser(argparse.ArgumentParser):
     # argparse prints the usage and a message; keep the promise of one line on stderr
     def error(self, message: str) -> NoReturn:
-        sys.stderr.write(f'error: {message} (see {self.prog} --help)\n')
-        raise SystemExit(2)
+        raise SystemExit(usage_error(self.prog, message))
+
+
+def _cutoff(text: str) -> float:
+    """--cutoff: a finite frequency >= 0 Hz (0 = off)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float('nan')
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(
+            f'expected a finite frequency > 0 Hz (or 0: no filter), got {text!r}'
+        )
+    return value
+
+
+def _seconds(text: str) -> float:
+    """A finite duration > 0 s."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float('nan')
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'expected a finite duration > 0 s, got {text!r}')
+    return value
 
 
 def _gravity(values: Sequence[float] | None) -> tuple[float, float, float]:
@@ -116,10 +165,14 @@ def add_pipeline_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         '--cutoff',
-        type=float,
+        type=_cutoff,
         default=PreprocessSettings.cutoff,
+        metavar='HZ',
         help='low-pass cutoff in Hz applied to both sides of the equation '
-        f'(default {PreprocessSettings.cutoff:g}; 0 = off, for noise-free data)',
+        f'(default {PreprocessSettings.cutoff:g}; 0 = off, for noise-free data); finite, at '
+        f'most {MAX_CUTOFF_RATIO:g} x the pose rate ({MAX_CUTOFF_RATIO * 200:g} Hz for 200 Hz '
+        f'poses); the filter spans about {SPAN_PER_HZ:.1f} / HZ s of poses, which an unbroken '
+        'run of the recording must exceed',
     )
     g = p.add_argument_group(
         'what is known of the body (body frame, metres; docs/method.md §3.14)'
@@ -196,21 +249,20 @@ def pipeline_settings(
     one estimate at the end, or one per ``window`` seconds of data)."""
     sign = 'reaction' if args.reaction else args.wrench_sign
     if args.reaction and args.wrench_sign == 'body':
-        raise CliError('--reaction and --wrench-sign body contradict each other')
-    try:
+        raise UsageError('--reaction and --wrench-sign body contradict each other')
+    auto_offset, offset = _time_offset(args.time_offset)
+    try:  # what the command line alone says
         pre = PreprocessSettings(
             wrench_frame=args.wrench_frame,
             wrench_sign=-1.0 if sign == 'reaction' else 1.0,
             gravity=_gravity(args.gravity),
             cutoff=args.cutoff,
         )
-        auto_offset, offset = _time_offset(args.time_offset)
-        estimator = replace(
-            OFFLINE.estimator,
-            bias=estimate_bias(args.bias, pre.wrench_frame),
-            lag=auto_offset,
-            prior=prior_of(args),
-        )
+        bias = estimate_bias(args.bias, pre.wrench_frame)
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    try:  # and the files it names
+        estimator = replace(OFFLINE.estimator, bias=bias, lag=auto_offset, prior=prior_of(args))
         return PipelineSettings(
             time_offset=offset,
             auto_sign=sign == 'auto',
@@ -231,15 +283,25 @@ def _time_offset(text: str) -> tuple[bool, float]:
     try:
         value = float(text)
     except ValueError:
-        raise CliError(f"--time-offset takes seconds or 'auto', got {text!r}") from None
+        raise UsageError(f"--time-offset takes seconds or 'auto', got {text!r}") from None
     if not abs(value) < 1.0:
-        raise CliError(f'--time-offset must be below 1 s in size, got {value:g} s')
+        raise UsageError(f'--time-offset must be below 1 s in size, got {value:g} s')
     return False, value
 
 
 def prior_of(args: argparse.Namespace) -> Prior | None:
-    """The :class:`~fayet_ros.priors.Prior` of the options (None when none is given);
-    PriorError (a ValueError) says what is wrong."""
+    """The :class:`~fayet_ros.priors.Prior` of the options (None when none is given):
+    UsageError for what the command line alone shows wrong (the bounds' numbers, the weight
+    and what it goes with), PriorError (a ValueError) for the files."""
+    try:
+        prior_files.build_prior(
+            bounding_box=args.bounding_box, bounding_ellipsoid=args.bounding_ellipsoid
+        )
+        weight = prior_files.parse_prior_weight(args.prior_weight)
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    if weight is not None and not args.prior:
+        raise UsageError('--prior-weight needs a prior body (--prior FILE), got a weight alone')
     return prior_files.build_prior(
         bounding_box=args.bounding_box,
         bounding_ellipsoid=args.bounding_ellipsoid,
@@ -257,15 +319,15 @@ def robot_input(args: argparse.Namespace) -> RobotInput | None:
         for name in ('urdf', 'base_frame', 'body_frame'):
             if getattr(args, name) is not None:
                 option = '--' + name.replace('_', '-')
-                raise CliError(f'{option} needs the poses from a robot: --joint-states or --tf')
+                raise UsageError(f'{option} needs the poses from a robot: --joint-states or --tf')
         return None
     if joint_states is not None and tf:
-        raise CliError('--joint-states and --tf exclude each other: choose one pose source')
+        raise UsageError('--joint-states and --tf exclude each other: choose one pose source')
     if args.pose_topic is not None:
         option = '--tf' if tf else '--joint-states'
-        raise CliError(f'--pose-topic and {option} exclude each other: choose one pose source')
+        raise UsageError(f'--pose-topic and {option} exclude each other: choose one pose source')
     if args.urdf is not None and tf:
-        raise CliError('--urdf goes with --joint-states (--tf reads the transforms recorded)')
+        raise UsageError('--urdf goes with --joint-states (--tf reads the transforms recorded)')
     return RobotInput(
         joint_states=joint_states,
         urdf=args.urdf,
@@ -282,11 +344,14 @@ def identify_parser() -> argparse.ArgumentParser:
         'recording of its pose (geometry_msgs/PoseStamped) and the wrench on it '
         '(geometry_msgs/WrenchStamped).',
     )
-    p.add_argument('bag', help='rosbag2 directory (mcap or sqlite3 storage)')
+    p.add_argument(
+        'bag',
+        help='a rosbag2 directory (mcap or sqlite3 storage), or one .mcap or .db3 file of one',
+    )
     add_pipeline_options(p)
     p.add_argument(
         '--window',
-        type=float,
+        type=_seconds,
         default=1.0,
         help='with --plot: an estimate every WINDOW seconds of data (default 1)',
     )
@@ -318,13 +383,28 @@ def identify_parser() -> argparse.ArgumentParser:
         default='auto',
         help='progress on stderr (auto: when stderr is a terminal)',
     )
+    p.epilog = (
+        'exit status: 0 an estimate that fits, with its mass and COM identified (the inertia '
+        'may not be, after static poses); 1 an error; 2 a usage error; 3 an estimate printed '
+        'whose fit fails or whose mass or COM is not identified'
+    )
     return p
 
 
-def _settings(args: argparse.Namespace) -> PipelineSettings:
-    if not (args.window > 0):
-        raise CliError(f'--window must be > 0 s, got {args.window}')
-    return pipeline_settings(args, window=args.window if args.plot else None)
+def _format(args: argparse.Namespace) -> str:
+    if args.json and args.format not in (None, 'json'):
+        raise UsageError(f'--json and --format {args.format} contradict each other')
+    return 'json' if args.json else (args.format or 'table')
+
+
+def exit_status(res: Identification) -> int:
+    """:data:`EXIT_OK` when the estimate fits and its mass and COM are identified (the
+    inertia need not be: static poses identify the rest), else :data:`EXIT_NOT_TRUSTED`."""
+    est = res.estimate
+    if est is None or est.fit is None or not est.fit.ok:
+        return EXIT_NOT_TRUSTED
+    identified = est.identified
+    return EXIT_OK if identified['mass'] and identified['com'] else EXIT_NOT_TRUSTED
 
 
 class _Progress:
@@ -352,7 +432,8 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
         if args.plot and importlib.util.find_spec('matplotlib') is None:
             # said before the bag is read, not after
             raise CliError("--plot needs matplotlib: pip install 'fayet_ros[plot]'")
-        settings = _settings(args)
+        fmt = _format(args)
+        settings = pipeline_settings(args, window=args.window if args.plot else None)
         robot = robot_input(args)
         show = args.progress == 'always' or (args.progress == 'auto' and sys.stderr.isatty())
         progress = _Progress() if show else None
@@ -382,20 +463,17 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
                 f'{s.bytes_skipped} bytes, {s.chunks_lost} chunks lost\n'
             )
         if res.samples == 0:
-            raise CliError(
-                f'no usable samples: {res.messages[0]} pose and {res.messages[1]} wrench '
-                'messages, none aligned (rejected: '
-                + (', '.join(f'{k} {v}' for k, v in res.rejected.items()) or 'none')
-                + ')'
-            )
+            raise no_samples_error(res)
         if args.plot:
             report.plot(res, args.plot)
-        fmt = 'json' if args.json else (args.format or 'table')
-        if args.json and args.format not in (None, 'json'):
-            raise CliError(f'--json and --format {args.format} contradict each other')
+        status = exit_status(res)
+        if status != EXIT_OK and (fit is None or fit.ok):
+            sys.stderr.write(f'warning: {_not_trusted(res)}: exit status {status}\n')
         print(_formatted(res, fmt, args))
     except BrokenPipeError:
         return _closed_pipe()
+    except UsageError as err:
+        return usage_error('fayet_identify', err)
     except (
         CliError,
         RecordingError,
@@ -406,11 +484,28 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
         ValueError,
     ) as err:
         sys.stderr.write(f'error: {err}\n')
-        return 1
+        return EXIT_ERROR
     except KeyboardInterrupt:
         sys.stderr.write('error: interrupted\n')
         return 130
-    return 0
+    return status
+
+
+def _not_trusted(res: Identification) -> str:
+    """Why an estimate that fits (or could not be judged) is not trusted, for a warning."""
+    est = res.estimate
+    if est is None:
+        return f'no estimate from {res.samples} samples'
+    if est.fit is None:
+        return 'the fit could not be judged (no noise measured in the data)'
+    missing = [name for name in ('mass', 'com') if not est.identified[name]]
+    u = est.uncertainty
+    why = (
+        'too little data for an uncertainty'
+        if u is None or not u.known
+        else 'too little excitation: see excitation.unexcited and std'
+    )
+    return f'{" and ".join(missing)} not identified ({why})'
 
 
 def _formatted(res: Identification, fmt: str, args: argparse.Namespace) -> str:
@@ -439,10 +534,14 @@ def _closed_pipe() -> int:
     would complain when it flushes stdout at exit; point stdout at /dev/null first."""
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, sys.stdout.fileno())
-    return 0
+    return EXIT_OK
 
 
 # ---------------------------------------------------------------------- simulation
+#: Seconds each scenario of ``fayet_simulate`` records without ``--duration``
+DURATIONS = {'payload': 30.0, 'paper': 1.0, 'arm': 40.0}
+
+
 def simulate_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog='fayet_simulate',
@@ -450,20 +549,26 @@ def simulate_parser() -> argparse.ArgumentParser:
         'parameters on /ground_truth/inertia.',
     )
     p.add_argument('out', help='output bag directory (must not exist)')
+    d = {name: f'{seconds:g} s' for name, seconds in DURATIONS.items()}
     p.add_argument(
         '--scenario',
-        choices=('payload', 'paper', 'arm'),
+        choices=tuple(DURATIONS),
         default='payload',
-        help='payload: a 2 kg tool under sum-of-sines excitation (default); paper: '
-        "the paper's parallelepiped driven by a constant force at a corner (its section 5); "
-        'arm: a UR5e with an F/T sensor and a 1.8 kg payload on its flange under a Fourier '
-        'joint excitation, recorded as a robot stack records it (/joint_states, '
-        '/robot_description, /wrench; or /tf and /tf_static with --tf)',
+        help=f'payload: a 2 kg tool under sum-of-sines excitation, {d["payload"]} (default); '
+        "paper: the paper's parallelepiped driven by a constant force at a corner (its "
+        f'section 5), {d["paper"]}; arm: a UR5e with an F/T sensor and a 1.8 kg payload on '
+        'its flange under a Fourier joint excitation, recorded as a robot stack records it '
+        f'(/joint_states, /robot_description, /wrench; or /tf and /tf_static with --tf), '
+        f'{d["arm"]}',
     )
     p.add_argument(
         '--force', type=float, default=1.0, help='paper scenario: force magnitude in N (default 1)'
     )
-    p.add_argument('--duration', type=float, help='seconds (payload 30, paper 1)')
+    p.add_argument(
+        '--duration',
+        type=float,
+        help='seconds (default: ' + ', '.join(f'{k} {v}' for k, v in d.items()) + ')',
+    )
     p.add_argument('--pose-rate', type=float, help='Hz (payload 200, paper 1000)')
     p.add_argument('--wrench-rate', type=float, help='Hz (payload 1000, paper 1000)')
     p.add_argument(
@@ -570,18 +675,20 @@ def _payload(args: argparse.Namespace) -> InertialParameters | None:
     """The body given by --box or --payload-*, None for the default tool."""
     given = [args.payload_mass, args.payload_com, args.payload_inertia]
     if args.box and any(v is not None for v in given):
-        raise CliError('give the payload either as --box ... or as --payload-*, not both')
+        raise UsageError('give the payload either as --box ... or as --payload-*, not both')
     if args.box:
         return composite(*(box(b[0], b[1:4], center=b[4:7]) for b in args.box))
     if all(v is None for v in given):
         return None
     if any(v is None for v in given):
-        raise CliError('--payload-mass, --payload-com and --payload-inertia go together')
+        raise UsageError('--payload-mass, --payload-com and --payload-inertia go together')
     xx, yy, zz, xy, xz, yz = args.payload_inertia
     inertia = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
     body = InertialParameters(args.payload_mass, np.array(args.payload_com), inertia)
     if not check_consistency(body.pseudo_inertia).consistent:
-        raise CliError('the payload is not physically consistent (mass > 0, triangle inequality)')
+        raise UsageError(
+            'the payload is not physically consistent (mass > 0, triangle inequality)'
+        )
     return body
 
 
@@ -594,20 +701,23 @@ def _contacts(args: argparse.Namespace, duration: float) -> tuple[Any, ...]:
     from fayet_ros import simulate
 
     if args.contact and args.pushes is not None:
-        raise CliError('give --contact or --pushes, not both')
+        raise UsageError('give --contact or --pushes, not both')
     if args.pushes is not None:
         if args.pushes < 1:
-            raise CliError(f'--pushes must be >= 1, got {args.pushes}')
+            raise UsageError(f'--pushes must be >= 1, got {args.pushes}')
         rng = np.random.default_rng([args.seed, _PUSHES_STREAM])
-        return simulate.pushes(duration, rng, args.pushes)
+        try:
+            return simulate.pushes(duration, rng, args.pushes)
+        except ValueError as err:  # more pushes than the recording holds
+            raise UsageError(str(err)) from err
     contacts = []
     for start, length, *force in args.contact or ():
         if not length > 0:
-            raise CliError(f'--contact: the duration must be > 0 s, got {length}')
+            raise UsageError(f'--contact: the duration must be > 0 s, got {length}')
         if not 0.0 <= start < duration:
-            raise CliError(f'--contact: the start must be in [0, {duration}) s, got {start}')
+            raise UsageError(f'--contact: the start must be in [0, {duration}) s, got {start}')
         if not np.all(np.isfinite(force)):
-            raise CliError(f'--contact: the force must be finite, got {force}')
+            raise UsageError(f'--contact: the force must be finite, got {force}')
         contacts.append(simulate.Contact(start, length, (force[0], force[1], force[2])))
     return tuple(contacts)
 
@@ -620,13 +730,13 @@ def _switch(
 
     if args.switch_at is None:
         if args.switch_mass is not None:
-            raise CliError('--switch-mass goes with --switch-at')
+            raise UsageError('--switch-mass goes with --switch-at')
         return None
     if not 0.0 < args.switch_at < duration:
-        raise CliError(f'--switch-at must be in (0, {duration}) s, got {args.switch_at}')
+        raise UsageError(f'--switch-at must be in (0, {duration}) s, got {args.switch_at}')
     extra = 0.5 if args.switch_mass is None else args.switch_mass
     if not extra > 0:
-        raise CliError(f'--switch-mass must be > 0, got {extra}')
+        raise UsageError(f'--switch-mass must be > 0, got {extra}')
     return args.switch_at, simulate.payload_body_plus(extra, body)
 
 
@@ -645,9 +755,9 @@ def _simulate_arm(args: argparse.Namespace, rng: np.random.Generator, sensor: An
     from fayet_ros import simulate_arm
 
     if args.pose_rate is not None or args.wrench_frame != 'body':
-        raise CliError('--pose-rate and --wrench-frame do not apply to --scenario arm')
+        raise UsageError('--pose-rate and --wrench-frame do not apply to --scenario arm')
     if args.noise_position or args.noise_orientation:
-        raise CliError('the arm has joint noise (--noise-joint), not pose noise')
+        raise UsageError('the arm has joint noise (--noise-joint), not pose noise')
     noise = simulate_arm.ARM_NOISY if args.noisy else simulate_arm.ArmNoise()
     if args.noise_joint or args.noise_force or args.noise_torque:
         noise = replace(
@@ -657,10 +767,10 @@ def _simulate_arm(args: argparse.Namespace, rng: np.random.Generator, sensor: An
             torque=args.noise_torque or noise.torque,
         )
     if min(noise.joint, noise.force, noise.torque) < 0:
-        raise CliError('noise levels must be >= 0')
+        raise UsageError('noise levels must be >= 0')
     if args.switch_at is not None or args.switch_mass is not None:
-        raise CliError('--switch-at and --switch-mass are options of --scenario payload')
-    duration = args.duration or 40.0
+        raise UsageError('--switch-at and --switch-mass are options of --scenario payload')
+    duration = args.duration or DURATIONS['arm']
     contacts = _contacts(args, duration)
     rec = simulate_arm.arm_experiment(
         duration=duration,
@@ -697,13 +807,13 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
         for name in ('duration', 'pose_rate', 'wrench_rate', 'joint_rate'):
             value = getattr(args, name)
             if value is not None and not value > 0:
-                raise CliError(f'--{name.replace("_", "-")} must be > 0, got {value}')
+                raise UsageError(f'--{name.replace("_", "-")} must be > 0, got {value}')
         if min(noise.position, noise.orientation, noise.force, noise.torque) < 0:
-            raise CliError('noise levels must be >= 0')
+            raise UsageError('noise levels must be >= 0')
         rng = np.random.default_rng(args.seed)
         gravity = _gravity(args.gravity)
         if args.scenario != 'arm' and (args.joint_rate is not None or args.noise_joint or args.tf):
-            raise CliError('--joint-rate, --noise-joint and --tf are options of --scenario arm')
+            raise UsageError('--joint-rate, --noise-joint and --tf are options of --scenario arm')
         zero = (0.0, 0.0, 0.0)
         sensor = simulate.Sensor(
             bias_force=tuple(args.bias_force or zero),
@@ -715,20 +825,20 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
         )
         if args.scenario == 'arm':
             print(_simulate_arm(args, rng, sensor))
-            return 0
+            return EXIT_OK
         contacts: tuple[Any, ...] = ()
         switch = None
         if args.scenario == 'paper':
             events = (args.contact, args.pushes, args.switch_at, args.switch_mass)
             if any(v is not None for v in events):
-                raise CliError(
+                raise UsageError(
                     '--contact, --pushes, --switch-at and --switch-mass do not apply to '
                     '--scenario paper'
                 )
             rate = args.pose_rate or 1000.0
             rec = simulate.paper_experiment(
                 args.force,
-                duration=args.duration or 1.0,
+                duration=args.duration or DURATIONS['paper'],
                 rate=rate,
                 gravity=gravity,
                 wrench_frame=args.wrench_frame,
@@ -736,7 +846,7 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
                 rng=rng,
             )
         else:
-            body, duration = _payload(args), args.duration or 30.0
+            body, duration = _payload(args), args.duration or DURATIONS['payload']
             contacts, switch = _contacts(args, duration), _switch(args, duration, body)
             rec = simulate.payload_experiment(
                 body=body,
@@ -755,11 +865,13 @@ def simulate_main(argv: Sequence[str] | None = None) -> int:
         if sensor != simulate.Sensor():
             rec = simulate.measured(rec, sensor)
         write_recording(rec, args.out, storage=args.storage)
+    except UsageError as err:
+        return usage_error('fayet_simulate', err)
     except (CliError, bag.BagError, RobotError, ValueError, OSError) as err:
         sys.stderr.write(f'error: {err}\n')
-        return 1
+        return EXIT_ERROR
     print(
         f'wrote {args.out}: {rec.pose_stamps.size} poses, {rec.wrench_stamps.size} wrenches '
         f'({args.storage}){_disturbances(contacts, switch)}'
     )
-    return 0
+    return EXIT_OK

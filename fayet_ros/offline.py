@@ -40,6 +40,8 @@ from fayet_ros import bag
 from fayet_ros.estimator import Estimator, EstimatorSettings
 from fayet_ros.inertia import InertialParameters
 from fayet_ros.pipeline import (
+    MIN_SAMPLES,
+    PARTS,
     Estimate,
     Identifier,
     PipelineSettings,
@@ -47,6 +49,7 @@ from fayet_ros.pipeline import (
     Segment,
     WrenchBatch,
 )
+from fayet_ros.stages.fir import smallest_cutoff
 from fayet_ros.transforms import WrenchTransform
 
 if TYPE_CHECKING:  # the simulator imports scipy: not on the offline path
@@ -65,6 +68,7 @@ __all__ = [
     'Identification',
     'pick_topic',
     'identify_bag',
+    'no_samples_error',
     'bag_sums',
     'write_recording',
     'write_arm_recording',
@@ -131,7 +135,9 @@ class Identification:
     by cause; ``messages``: (pose, wrench) messages read; ``history``: the estimate of each
     window (with a window); ``truth``: the bag's ``/ground_truth/inertia``, if any;
     ``warnings``: lines for the user (e.g. a frame that does not match the convention);
-    ``estimator``: the :class:`~fayet_ros.estimator.Estimator` holding the running sums.
+    ``estimator``: the :class:`~fayet_ros.estimator.Estimator` holding the running sums;
+    ``lowpass``: the low-pass's taps (0: none) and the pose rate [Hz] it was designed for,
+    ``longest_run``: the samples of the longest unbroken run into it.
     """
 
     estimate: Estimate | None
@@ -154,6 +160,8 @@ class Identification:
     # the payload's segments between changes (on_change reset): the closed ones, then the
     # last, whose estimate is ``estimate``
     segments: list[Segment] = field(default_factory=list)
+    lowpass: tuple[int, float] = (0, 0.0)
+    longest_run: int = 0
 
     @property
     def parameters(self) -> InertialParameters | None:
@@ -355,6 +363,39 @@ def _identify_pass(
         salvaged=salvaged,
         estimator=identifier.estimator,
         segments=_segments(identifier, final),
+        lowpass=_lowpass(identifier),
+        longest_run=identifier.longest_run,
+    )
+
+
+def _lowpass(identifier: Identifier) -> tuple[int, float]:
+    f = identifier.lowpass
+    return (0, 0.0) if f is None else (int(f[0].size), float(f[1]))
+
+
+def no_samples_error(res: Identification) -> RecordingError:
+    """The error of a recording that gave no usable sample, saying why in one line: the
+    low-pass longer than every unbroken run of samples (with the smallest cutoff that leaves
+    enough of them), or the messages read and the causes of their rejection."""
+    damaged = f'; bag damaged: {res.salvaged.reason}' if res.salvaged is not None else ''
+    taps, rate = res.lowpass
+    if taps and 0 < res.longest_run < taps:
+        cutoff = smallest_cutoff(res.longest_run, rate, MIN_SAMPLES)
+        fix = (
+            f'the smallest cutoff that works here is {cutoff:g} Hz'
+            if cutoff < float('inf')
+            else 'no filter fits in it (--cutoff 0: none, for noise-free data)'
+        )
+        return RecordingError(
+            f'no usable samples: the low-pass filter of --cutoff '
+            f'{res.settings.preprocess.cutoff:g} Hz spans {taps / rate:.1f} s of poses at '
+            f'{rate:.0f} Hz, more than the recording allows (its longest unbroken run of '
+            f'samples: {res.longest_run / rate:.1f} s); {fix}{damaged}'
+        )
+    causes = ', '.join(f'{k} {v}' for k, v in res.rejected.items()) or 'none'
+    return RecordingError(
+        f'no usable samples: {res.messages[0]} pose and {res.messages[1]} wrench '
+        f'messages, none aligned (rejected: {causes}){damaged}'
     )
 
 
@@ -384,7 +425,10 @@ def bag_sums(
     and added across bags by ``Estimator.merge``, and the counters ``messages`` (pose,
     wrench) read, ``rejected`` (input samples, all causes), ``warnings`` (str, one per
     line for the user: the frame check, what the read of a damaged bag salvaged) and
-    ``salvaged`` (str: reason, messages read, bytes skipped, chunks lost; empty when intact). The
+    ``salvaged`` (str: reason, messages read, bytes skipped, chunks lost; empty when intact),
+    and what ``fayet_identify`` would judge of the bag alone: ``fit_ok`` (bool, empty when
+    the fit could not be judged), ``fit_ratio``, ``fit_warnings`` (str) and ``identified``
+    (bool, one per part of :data:`~fayet_ros.pipeline.PARTS`). The
     scores' lag-1 products are folded in
     (:meth:`~fayet_ros.estimator.Estimator.fold_scores`: the same covariance; their Y0
     symmetric, Y1 zero). Never the samples: the size does not grow with the recording's
@@ -408,15 +452,17 @@ def bag_sums(
             f'{s.bytes_skipped} bytes, {s.chunks_lost} chunks lost'
         )
     if res.samples == 0 or res.estimator is None:
-        causes = ', '.join(f'{k} {v}' for k, v in res.rejected.items()) or 'none'
-        damaged = f'; bag damaged: {res.salvaged.reason}' if res.salvaged is not None else ''
-        raise RecordingError(
-            f'no usable samples: {res.messages[0]} pose and {res.messages[1]} wrench '
-            f'messages, none aligned (rejected: {causes}){damaged}'
-        )
+        raise no_samples_error(res)
     res.estimator.fold_scores()
+    est = res.estimate
+    fit = est.fit if est is not None else None
+    identified = est.identified if est is not None else dict.fromkeys(PARTS, False)
     return {
         **res.estimator.to_arrays(),
+        'fit_ok': np.array([] if fit is None else [fit.ok], dtype=bool),
+        'fit_ratio': np.array([] if fit is None else [fit.residual_ratio], dtype=np.float64),
+        'fit_warnings': np.array([] if fit is None else list(fit.warnings), dtype=str),
+        'identified': np.array([identified[p] for p in PARTS], dtype=bool),
         'messages': np.array(res.messages, dtype=np.int64),
         'rejected': np.array(sum(res.rejected.values()), dtype=np.int64),
         'warnings': np.array(warnings, dtype=str),
@@ -691,6 +737,8 @@ def _identify_robot(
         wrench_frame_id=info.sensor_frame,
         estimator=identifier.estimator,
         segments=_segments(identifier, final),
+        lowpass=_lowpass(identifier),
+        longest_run=identifier.longest_run,
     )
 
 

@@ -421,7 +421,7 @@ def identification_table(res: Identification) -> str:
             f'{f.noise[1]:.3g} N m per axis)'
         )
         lines.extend(f'              {w}' for w in f.warnings)
-    if res.segments:
+    if res.settings.on_change == 'reset':  # --segments (as JSON segments)
         for seg in res.segments:
             sp = seg.estimate.parameters
             lines.append(

@@ -225,6 +225,8 @@ CASES = {
         'no geometry_msgs/msg/PoseStamped topic in the bag (pose stream); topics: ',
     ),
 }
+#: The cases the command line alone shows wrong: a usage error (exit status 2, not 1)
+USAGE_CASES = {'both pose sources', 'a frame without a robot'}
 
 
 @pytest.mark.parametrize('case', sorted(CASES))
@@ -233,7 +235,7 @@ def test_bad_robot_input_is_one_clear_line(bad_bags, case):
     names = {k: str(v) for k, v in bad_bags.items()}
     argv = [str(bad_bags[args[0]]), *(a.format(**names) for a in args[1:])]
     out = run_cli('fayet_identify', *argv)
-    assert out.returncode == 1, out.stderr
+    assert out.returncode == (2 if case in USAGE_CASES else 1), out.stderr
     lines = out.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith('error: '), out.stderr
     assert words.format(**names) in lines[0], lines[0]
@@ -266,7 +268,7 @@ def test_the_simulator_writes_the_arm_scenario(tmp_path):
         '/tf', '/tf_static', '/wrench', '/robot_description', '/ground_truth/inertia'
     }  # fmt: skip
     out = run_cli('fayet_simulate', str(tmp_path / 'c'), '--noise-joint', '1e-5')
-    assert out.returncode == 1 and 'options of --scenario arm' in out.stderr
+    assert out.returncode == 2 and 'options of --scenario arm' in out.stderr
 
 
 ARM_BAG = Path(__file__).resolve().parents[1] / 'bags' / 'arm_noisy'

@@ -29,9 +29,9 @@ def biased_bag(tmp_path_factory):
     return path
 
 
-def _identify(path, *options):
+def _identify(path, *options, status=0):
     proc = run_cli('fayet_identify', str(path), '--json', *options)
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == status, proc.stderr
     return json.loads(proc.stdout)
 
 
@@ -47,7 +47,7 @@ def test_bias_is_estimated_with_the_inertia(biased_bag):
 
 
 def test_ignoring_the_bias_costs_the_mass_and_inertia(biased_bag):
-    out = _identify(biased_bag, '--bias', 'zero')
+    out = _identify(biased_bag, '--bias', 'zero', status=3)  # the fit fails: exit status 3
     assert out['bias']['estimated'] is False
     assert out['error']['mass_rel'] > 0.05 and out['error']['inertia_rel'] > 0.2, out['error']
 
@@ -56,7 +56,7 @@ def test_bias_estimate_needs_body_axes(biased_bag):
     proc = run_cli(
         'fayet_identify', str(biased_bag), '--wrench-frame', 'world', '--bias', 'estimate'
     )
-    assert proc.returncode == 1
+    assert proc.returncode == 2  # options that exclude each other: a usage error
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith('error: ') and 'world' in lines[0]
 

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from support import BAGS, run_cli
+from support import BAGS, run_cli, static_poses
 
 from fayet_ros import bag, simulate
 from fayet_ros.offline import write_recording
@@ -23,9 +23,14 @@ JSON_FIELDS = {
 }
 
 
-def identify_json(*args: str) -> dict:
+# fayet_identify's exit statuses (README: Exit status): an estimate that fits with mass and
+# COM identified, an error, a usage error, an estimate printed that is not to be trusted
+OK, ERROR, USAGE, NOT_TRUSTED = 0, 1, 2, 3
+
+
+def identify_json(*args: str, status: int = OK) -> dict:
     proc = run_cli('fayet_identify', *args, '--json')
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == status, proc.stderr
     return json.loads(proc.stdout)
 
 
@@ -56,7 +61,7 @@ def test_bundled_bag_accuracy(name, options, mass, com, inertia):
 def test_table_plot_and_frame_warning(tmp_path):
     png = tmp_path / 'estimate.png'
     proc = run_cli('fayet_identify', str(BAGS / 'payload_world_noisy'), '--plot', str(png))
-    assert proc.returncode == 0
+    assert proc.returncode == NOT_TRUSTED  # world axes read as body ones: the fit fails
     assert 'truth' in proc.stdout and 'mass [kg]' in proc.stdout
     assert 'use --wrench-frame world' in proc.stderr  # stamped in world, read as body
     assert png.stat().st_size > 10_000
@@ -146,17 +151,19 @@ def test_error_paths(tmp_path):
         assert len(lines) == 1 and lines[0].startswith('error: '), (args, proc.stderr)
         assert 'Traceback' not in proc.stderr
         assert hint.lower() in lines[0].lower() or hint in lines[0], (hint, lines[0])
-    # the two-topic bag works once the topic is chosen
-    out = identify_json(str(tmp_path / 'b'), '--pose-topic', '/target_pose')
+    # the two-topic bag works once the topic is chosen (2 s: too short to identify the mass)
+    out = identify_json(str(tmp_path / 'b'), '--pose-topic', '/target_pose', status=NOT_TRUSTED)
     assert out['samples'] > 0
 
 
 def test_simulate_errors(tmp_path):
-    proc = run_cli('fayet_simulate', str(BAGS / 'payload_clean'))
-    assert proc.returncode != 0 and proc.stderr.startswith('error: ')
+    proc = run_cli('fayet_simulate', str(BAGS / 'payload_clean'))  # the output exists
+    assert proc.returncode == ERROR and proc.stderr.startswith('error: ')
     assert len(proc.stderr.strip().splitlines()) == 1
     proc = run_cli('fayet_simulate', str(tmp_path / 'x'), '--duration', '-2')
-    assert proc.returncode != 0 and proc.stderr.startswith('error: ')
+    assert proc.returncode == USAGE and proc.stderr.startswith('error: --duration must be > 0')
+    assert proc.stderr.strip().endswith('(see fayet_simulate --help)')
+    assert not (tmp_path / 'x').exists()
 
 
 def test_plot_changes_no_number(tmp_path):
@@ -187,3 +194,173 @@ def test_plot_changes_no_number(tmp_path):
     for part in ('mass', 'com', 'inertia'):
         # the standard deviations at those H (the sandwich at the barrier's solution)
         assert np.allclose(plotted['std'][part], plain['std'][part], rtol=1e-4, atol=0), part
+
+
+# ---------------------------------------------------------------------- exit statuses
+
+
+@pytest.mark.parametrize(
+    'options',
+    [('--gravity', '0', '0', '9.81'), ('--cutoff', '0'), ('--reaction',)],
+    ids=['gravity_flipped', 'no_lowpass', 'reaction_forced_on_a_body_sensor'],
+)
+def test_an_estimate_whose_fit_fails_exits_3_and_is_printed(options):
+    proc = run_cli('fayet_identify', str(BAGS / 'payload_noisy'), '--json', *options)
+    assert proc.returncode == NOT_TRUSTED, proc.stderr
+    assert 'error:' not in proc.stderr and 'warning: ' in proc.stderr
+    out = json.loads(proc.stdout)
+    # the premise: a wrong mass, printed, that the fit check refuses to vouch for
+    assert abs(out['mass'] - out['truth']['mass']) > 0.1 * out['truth']['mass']
+    assert out['fit']['ok'] is False
+    assert not any(out['excitation']['identified'].values())
+
+
+def test_every_format_is_printed_with_exit_3(capsys):
+    from fayet_ros.cli import identify_main
+
+    for fmt, words in (('table', 'mass [kg]'), ('urdf', '<inertial>'), ('yaml', 'tool:')):
+        status = identify_main([str(BAGS / 'payload_noisy'), '--cutoff', '0', '--format', fmt])
+        out, err = capsys.readouterr()
+        assert status == NOT_TRUSTED, (fmt, err)
+        assert words in out and 'error:' not in err, fmt
+
+
+def test_a_good_estimate_exits_0_and_static_poses_too_without_the_inertia(tmp_path):
+    proc = run_cli('fayet_identify', str(BAGS / 'payload_noisy'), '--json')
+    assert proc.returncode == OK, proc.stderr
+    assert all(json.loads(proc.stdout)['excitation']['identified'].values())
+    # 12 orientations at rest: mass, COM and the offset identified, the inertia not, which
+    # is what such data can give: a result to use
+    path = tmp_path / 'static'
+    write_recording(static_poses(3), str(path))
+    proc = run_cli('fayet_identify', str(path), '--json')
+    assert proc.returncode == OK, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out['fit']['ok'] is True
+    assert out['excitation']['identified'] == {'mass': True, 'com': True, 'inertia': False}
+    assert out['error']['mass_rel'] < 1e-3
+
+
+def test_a_fit_that_holds_with_the_mass_not_identified_exits_3():
+    # the paper's 1 s recording fits exactly, but is too short for an uncertainty
+    proc = run_cli('fayet_identify', str(BAGS / 'paper_1N'), '--cutoff', '0', '--json')
+    assert proc.returncode == NOT_TRUSTED, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out['fit']['ok'] is True and not out['excitation']['identified']['mass']
+    (line,) = proc.stderr.splitlines()
+    assert line.startswith('warning: mass and com not identified') and 'exit status 3' in line
+
+
+@pytest.mark.parametrize(
+    ('options', 'words'),
+    [
+        (('--json', '--format', 'yaml'), '--json and --format yaml'),
+        (('--joint-states', '/joint_states', '--tf'), 'exclude each other'),
+        (('--pose-topic', '/pose', '--joint-states', '/joint_states'), 'exclude each other'),
+        (('--urdf', 'robot.urdf', '--tf'), '--urdf goes with --joint-states'),
+        (('--body-frame', 'tool0'), 'needs the poses from a robot'),
+        (('--reaction', '--wrench-sign', 'body'), 'contradict'),
+        (('--bias', 'estimate', '--wrench-frame', 'world'), 'world-frame'),
+        (('--prior-weight', '2'), 'weight alone'),
+        (('--prior-weight', '-1'), 'prior weight'),
+        (('--bounding-box', '0', '0', '0', '-1', '1', '1'), 'min < max'),
+        (('--time-offset', 'soon'), 'soon'),
+        (('--window', '0'), 'duration > 0'),
+        (('--cutoff', 'inf'), 'finite frequency > 0 Hz'),
+        (('--cutoff', 'nan'), 'finite frequency > 0 Hz'),
+        (('--cutoff=-1',), 'finite frequency > 0 Hz'),
+        (('--no-such-option',), 'unrecognized'),
+    ],
+)
+def test_a_wrong_command_line_exits_2_in_one_line(capsys, options, words):
+    from fayet_ros.cli import identify_main
+
+    try:  # in this process: the same code as the console script, without its start-up
+        status = identify_main([str(BAGS / 'payload_noisy'), *options])
+    except SystemExit as exit:  # argparse's own
+        status = exit.code
+    out, err = capsys.readouterr()
+    assert status == USAGE, err
+    (line,) = err.splitlines()
+    assert line.startswith('error: ') and line.endswith('(see fayet_identify --help)'), line
+    assert words in line, line
+    assert out == ''
+
+
+def test_a_conflict_exits_2_as_a_user_runs_it():
+    proc = run_cli('fayet_identify', str(BAGS / 'payload_noisy'), '--json', '--format', 'urdf')
+    assert proc.returncode == USAGE and proc.stdout == '', proc.stderr
+    assert proc.stderr.startswith('error: --json and --format urdf contradict each other')
+
+
+# ---------------------------------------------------------------------- the low-pass's limits
+def test_a_cutoff_too_low_for_the_recording_names_the_smallest_that_works():
+    proc = run_cli('fayet_identify', str(BAGS / 'payload_noisy'), '--cutoff', '0.1')
+    assert proc.returncode == ERROR
+    (line,) = proc.stderr.splitlines()
+    assert line.startswith('error: no usable samples: ') and 'longest unbroken run' in line, line
+    assert 'more than the recording allows' in line, line
+    from fayet_ros.stages.fir import taps_count
+
+    assert f'spans {taps_count(0.1, 200.0) / 200.0:.1f} s' in line, line  # 200 Hz poses
+    cutoff = float(line.split('the smallest cutoff that works here is ')[1].split(' Hz')[0])
+    # the one named gives samples, one step (of its two digits) below it none
+    below = cutoff - 10 ** (np.floor(np.log10(cutoff)) - 1)
+    proc = run_cli('fayet_identify', str(BAGS / 'payload_noisy'), '--cutoff', f'{below:g}')
+    assert proc.returncode == ERROR and 'the smallest cutoff that works' in proc.stderr
+    proc = run_cli('fayet_identify', str(BAGS / 'payload_noisy'), '--cutoff', f'{cutoff:g}',
+                   '--json')  # fmt: skip
+    assert proc.returncode in (OK, NOT_TRUSTED), proc.stderr
+    assert json.loads(proc.stdout)['samples'] > 0
+
+
+# ---------------------------------------------------------------------- help texts
+def _help(parser) -> str:
+    return ' '.join(parser.format_help().split())
+
+
+def test_identify_help_says_what_a_bag_and_the_cutoff_may_be(tmp_path):
+    from fayet_ros.cli import identify_parser
+
+    text = _help(identify_parser())
+    assert 'a rosbag2 directory (mcap or sqlite3 storage), or one .mcap or .db3 file' in text
+    assert 'at most 0.4 x the pose rate (80 Hz for 200 Hz poses)' in text
+    assert 'exit status: 0 an estimate that fits' in text
+    # what the help promises: one storage file alone is a bag
+    mcap = tmp_path / 'alone.mcap'
+    mcap.write_bytes(next((BAGS / 'payload_noisy').glob('*.mcap')).read_bytes())
+    assert run_cli('fayet_simulate', str(tmp_path / 'sq'), '--duration', '8', '--storage',
+                   'sqlite3').returncode == 0  # fmt: skip
+    db3 = tmp_path / 'alone.db3'
+    db3.write_bytes(next((tmp_path / 'sq').glob('*.db3')).read_bytes())
+    for path in (mcap, db3):
+        out = identify_json(str(path))
+        assert out['error']['mass_rel'] < 1e-3, path
+
+
+def test_simulate_help_gives_the_default_duration_of_each_scenario(tmp_path, capsys):
+    from fayet_ros.cli import simulate_main, simulate_parser
+
+    text = _help(simulate_parser())
+    given = text.split('--duration DURATION seconds (default: ')[1].split(')')[0]
+    durations = {name: float(s.split()[0]) for name, s in
+                 (part.split(' ', 1) for part in given.split(', '))}  # fmt: skip
+    assert set(durations) == {'payload', 'paper', 'arm'}
+    # the default rates: poses 200 Hz (payload), 1000 Hz (paper), joint states 500 Hz (arm)
+    for name, rate, topic in (('payload', 200, '/pose'), ('paper', 1000, '/pose'),
+                              ('arm', 500, '/joint_states')):  # fmt: skip
+        assert f'{name}: ' in text and f'{durations[name]:g} s' in text
+        assert simulate_main([str(tmp_path / name), '--scenario', name]) == OK
+        counts = {t.name: t.count for t in bag.list_topics(tmp_path / name)}
+        assert counts[topic] == round(durations[name] * rate) + 1, (name, counts)
+    capsys.readouterr()
+
+
+def test_the_table_lists_segments_only_with_segments():
+    plain = run_cli('fayet_identify', str(BAGS / 'payload_noisy'))
+    assert plain.returncode == OK, plain.stderr
+    assert not [line for line in plain.stdout.splitlines() if line.startswith('segment')]
+    split = run_cli('fayet_identify', str(BAGS / 'payload_noisy'), '--segments')
+    assert split.returncode == OK, split.stderr
+    (line,) = [line for line in split.stdout.splitlines() if line.startswith('segment')]
+    assert 'mass 2.0000' in line, line

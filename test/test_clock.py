@@ -69,9 +69,9 @@ def late_bag(tmp_path_factory):
     return path
 
 
-def _json(*args):
+def _json(*args, status=0):
     proc = run_cli('fayet_identify', *map(str, args), '--json')
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == status, proc.stderr
     return json.loads(proc.stdout)
 
 
@@ -82,7 +82,7 @@ def test_a_late_sensor_is_found_and_corrected(late_bag):
     e = out['error']
     assert e['mass_rel'] <= 1e-3 and e['com_m'] <= 0.5e-3 and e['inertia_rel'] <= 1e-2, e
     # the same bag with the offset forced to 0: what ignoring it costs
-    zero = _json(late_bag, '--time-offset', '0')
+    zero = _json(late_bag, '--time-offset', '0', status=3)  # the fit fails: exit status 3
     assert zero['time_offset'] == 0.0
     assert (
         zero['error']['com_m'] > 5 * e['com_m'] and zero['error']['mass_rel'] > 5 * e['mass_rel']
@@ -94,4 +94,4 @@ def test_a_late_sensor_is_found_and_corrected(late_bag):
 
 def test_a_bad_time_offset_is_refused(late_bag):
     proc = run_cli('fayet_identify', str(late_bag), '--time-offset', 'soon')
-    assert proc.returncode == 1 and proc.stderr.startswith('error: ') and 'soon' in proc.stderr
+    assert proc.returncode == 2 and proc.stderr.startswith('error: ') and 'soon' in proc.stderr

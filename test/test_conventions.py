@@ -20,9 +20,9 @@ def reaction_bag(tmp_path_factory):
     return path
 
 
-def _json(*args):
+def _json(*args, status=0):
     proc = run_cli('fayet_identify', *map(str, args), '--json')
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == status, proc.stderr
     return json.loads(proc.stdout)
 
 
@@ -47,7 +47,7 @@ def test_a_zeroed_conventional_sensor_keeps_its_sign():
 def test_a_forced_wrong_sign_never_gives_a_small_consistent_mass(reaction_bag):
     # the H > 0 projection of a least-squares mass of -2 kg is a tiny mass: never report it
     # as identified (the fit check names the cause, see test_fit.py)
-    out = _json(reaction_bag, '--wrench-sign', 'body')
+    out = _json(reaction_bag, '--wrench-sign', 'body', status=3)  # exit 3: not to be used
     assert out['wrench_sign'] == 1
     assert out['unconstrained']['pseudo_inertia'][3][3] < -1.9
     assert not out['excitation']['identified']['mass'] or not out.get('fit', {'ok': False})['ok']

@@ -22,9 +22,14 @@ def _bag(tmp_path, rec, name='bag'):
     return path
 
 
-def _identify(path, *args):
+#: fayet_identify's exit statuses: an estimate that fits with mass and COM identified, and
+#: one printed whose fit fails or whose mass or COM is not identified
+TRUSTED, NOT_TRUSTED = 0, 3
+
+
+def _identify(path, *args, status=TRUSTED):
     out = run_cli('fayet_identify', path, '--json', *args)
-    assert out.returncode == 0, out.stderr
+    assert out.returncode == status, out.stderr
     return json.loads(out.stdout), out.stderr
 
 
@@ -51,13 +56,18 @@ GOOD = [
 
 @pytest.mark.parametrize(('name', 'options'), GOOD, ids=[g[0] for g in GOOD])
 def test_no_false_alarm_on_the_bundled_bags(name, options):
-    out, stderr = _identify(str(BAGS / name), *options)
+    # the paper's 1 s recordings fit, but are too short for an uncertainty: nothing is
+    # identified, and the exit status says so
+    status = NOT_TRUSTED if name.startswith('paper') else TRUSTED
+    out, stderr = _identify(str(BAGS / name), *options, status=status)
     fit = out['fit']
     assert fit['ok'] and fit['warnings'] == [], fit
     assert fit['residual_ratio'] < 1.5, fit
     assert 'warning: the fit' not in stderr
-    if not name.startswith('paper'):  # 1 s: too short for an uncertainty, fit or not
+    if status == TRUSTED:
         assert all(out['excitation']['identified'].values())
+    else:
+        assert not any(out['excitation']['identified'].values())
 
 
 @pytest.mark.parametrize('duration', [10.0, 60.0])
@@ -80,7 +90,7 @@ def _misfit(out, cause):
 
 def test_an_unzeroed_sensor_with_bias_zero_is_named(tmp_path, noisy):
     path = _bag(tmp_path, simulate.measured(noisy, UNZEROED))
-    out, stderr = _identify(path, '--bias', 'zero')
+    out, stderr = _identify(path, '--bias', 'zero', status=NOT_TRUSTED)
     _misfit(out, 'offset')
     assert 'warning: the fit is' in stderr and 'not zeroed' in stderr
     # the default estimates the offset: the right answer, and it fits
@@ -97,26 +107,26 @@ def errors_of(out):
 
 
 def test_zero_gravity_is_named(tmp_path, noisy):
-    out, stderr = _identify(_bag(tmp_path, noisy), '--gravity', '0', '0', '0')
+    out, stderr = _identify(_bag(tmp_path, noisy), '--gravity', '0', '0', '0', status=NOT_TRUSTED)
     _misfit(out, 'gravity')
     assert '|g| = 0.00' in stderr
 
 
 def test_no_lowpass_on_noisy_data_is_named(tmp_path, noisy):
-    out, _ = _identify(_bag(tmp_path, noisy), '--cutoff', '0')
+    out, _ = _identify(_bag(tmp_path, noisy), '--cutoff', '0', status=NOT_TRUSTED)
     _misfit(out, 'cutoff')
 
 
 def test_sensor_axes_turned_about_z_are_named(tmp_path, noisy):
     turn = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    out, stderr = _identify(_bag(tmp_path, _turned(noisy, turn)))
+    out, stderr = _identify(_bag(tmp_path, _turned(noisy, turn)), status=NOT_TRUSTED)
     _misfit(out, 'frame')
     assert "sensor's axes turned" in stderr
 
 
 def test_a_world_frame_wrench_read_as_body_is_named(tmp_path):
     rec = payload_recording(seed=12, duration=20.0, noise=NOISY, wrench_frame='world')
-    out, stderr = _identify(_bag(tmp_path, rec))
+    out, stderr = _identify(_bag(tmp_path, rec), status=NOT_TRUSTED)
     _misfit(out, 'frame')
     assert '--wrench-frame world' in stderr
 
@@ -126,14 +136,14 @@ def test_the_sign_is_found_by_default_and_named_when_forced(tmp_path, noisy):
     out, _ = _identify(path)
     assert out['wrench_sign'] == -1 and out['fit']['ok']
     assert errors_of(out)['mass'] < 1e-3
-    out, stderr = _identify(path, '--wrench-sign', 'body')
+    out, stderr = _identify(path, '--wrench-sign', 'body', status=NOT_TRUSTED)
     _misfit(out, 'sign')
     assert 'reports the reaction' in stderr
 
 
 def test_a_clock_offset_not_estimated_is_named(tmp_path, noisy):
     rec = simulate.measured(noisy, simulate.Sensor(stamp_offset=0.004))
-    out, _ = _identify(_bag(tmp_path, rec), '--time-offset', '0')
+    out, _ = _identify(_bag(tmp_path, rec), '--time-offset', '0', status=NOT_TRUSTED)
     _misfit(out, 'clock')
 
 

@@ -395,23 +395,23 @@ def test_identify_with_box_and_mesh_prior(tool_bag):
 
 
 @pytest.mark.parametrize(
-    ('options', 'message'),
-    [
-        (('--bounding-box', '0', '0', '0', '-1', '1', '1'), 'min < max'),
-        (('--prior', 'garbage.stl'), 'no triangles'),
-        (('--prior', 'open.stl'), 'not a closed'),
-        (('--prior', 'bad.json'), 'positive definite'),
-        (('--prior', 'mallet.stl', '--prior-weight', '-1'), 'prior weight'),
-        (('--prior-weight', '2'), 'weight alone'),
-        (('--shape', 'missing.ply'), 'no such file'),
+    ('options', 'status', 'message'),
+    [  # 2: what the command line alone shows wrong; 1: the files
+        (('--bounding-box', '0', '0', '0', '-1', '1', '1'), 2, 'min < max'),
+        (('--prior', 'garbage.stl'), 1, 'no triangles'),
+        (('--prior', 'open.stl'), 1, 'not a closed'),
+        (('--prior', 'bad.json'), 1, 'positive definite'),
+        (('--prior', 'mallet.stl', '--prior-weight', '-1'), 2, 'prior weight'),
+        (('--prior-weight', '2'), 2, 'weight alone'),
+        (('--shape', 'missing.ply'), 1, 'no such file'),
     ],
 )
-def test_bad_priors_are_one_line_errors(tool_bag, options, message):
+def test_bad_priors_are_one_line_errors(tool_bag, options, status, message):
     folder, _ = tool_bag
     options = tuple(str(folder / o) if o.endswith(('.stl', '.json', '.ply')) else o
                     for o in options)  # fmt: skip
     proc = run_cli('fayet_identify', str(folder / 'bag'), *options)
-    assert proc.returncode == 1
+    assert proc.returncode == status, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith('error: ') and message in lines[0]
 

@@ -104,6 +104,7 @@ def test_a_payload_change_splits_the_segments(tmp_path):
     assert res['events']['payload_change'] == 1
     # without --segments the change is said, and the mixture does not fit
     out = run_cli('fayet_identify', path, '--json')
+    assert out.returncode == 3, out.stderr  # printed, and not to be used
     res = json.loads(out.stdout)
     assert 'segments' not in res
     assert not res['fit']['ok'] and 'change' in res['fit']['causes']

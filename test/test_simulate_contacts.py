@@ -207,7 +207,7 @@ def test_simulate_writes_pushes_and_a_switch(tmp_path):
 )
 def test_simulate_refuses_bad_disturbances(tmp_path, capsys, args, message):
     out = tmp_path / 'x'
-    assert simulate_main([str(out), '--duration', '20', *args]) == 1
+    assert simulate_main([str(out), '--duration', '20', *args]) == 2  # a usage error
     err = capsys.readouterr().err
     assert err.startswith('error: ') and message in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
@@ -215,5 +215,5 @@ def test_simulate_refuses_bad_disturbances(tmp_path, capsys, args, message):
 
 def test_simulate_bad_switch_as_a_user_runs_it(tmp_path):
     proc = run_cli('fayet_simulate', str(tmp_path / 'x'), '--duration', '20', '--switch-at', '30')
-    assert proc.returncode == 1 and proc.stderr.startswith('error: --switch-at must be in')
+    assert proc.returncode == 2 and proc.stderr.startswith('error: --switch-at must be in')
     assert len(proc.stderr.strip().splitlines()) == 1

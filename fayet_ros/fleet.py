@@ -20,6 +20,12 @@ Words used here:
 - window: at most this many bags are submitted and not yet merged, so the client's memory
   does not grow with the number of bags (tasks are submitted payload by payload, and a
   payload's accumulator is solved and dropped as soon as its last bag is merged).
+- misfit: a bag whose fit fails (the rigid-body model does not explain its data: a wrong
+  frame, sign, gravity...; ``fayet_identify`` would exit 3). Its row says so, with the
+  reason, and it stays out of its payload's merge unless ``merge_misfits``: one wrong bag
+  would pull every good one of its payload off. A bag that fits but whose mass or COM is not
+  identified on its own (too short, too little excitation) is merged: its sums are right,
+  and adding them is how a payload gets identified.
 - faults: a bag that cannot be read is an error row with a one-line reason and the rest go
   on; a worker that dies has its tasks run again elsewhere (Dask's own rescheduling, up to
   ``distributed.scheduler.allowed-failures`` times, 3 by default; then an error row); Ctrl-C
@@ -56,16 +62,20 @@ from numpy.typing import NDArray
 
 from fayet_ros import bag
 from fayet_ros.cli import (
+    EXIT_ERROR,
+    EXIT_OK,
     CliError,
+    UsageError,
     _Parser,
     add_pipeline_options,
     pipeline_settings,
     robot_input,
+    usage_error,
 )
 from fayet_ros.estimator import Estimator
 from fayet_ros.inertia import InertialParameters
 from fayet_ros.offline import RecordingError, RobotInput, bag_sums
-from fayet_ros.pipeline import PipelineSettings
+from fayet_ros.pipeline import PARTS, PipelineSettings
 from fayet_ros.uncertainty import Uncertainty
 
 if TYPE_CHECKING:  # imported when a fleet runs, not when a worker unpickles a task
@@ -93,18 +103,22 @@ __all__ = [
     'main',
 ]
 
-#: Fields of a bag row (JSON), in order.
+#: Fields of a bag row (JSON), in order; ``status`` ok, misfit (its fit fails) or error (not
+#: read), ``error`` the reason of either; ``fit_ok`` (None: not judged) and ``identified``
+#: {mass, com, inertia}: what ``fayet_identify`` says of the bag alone.
 BAG_FIELDS = (
-    'bag', 'payload', 'status', 'error', 'mass', 'com', 'inertia', 'std', 'samples',
-    'duration', 'rejected', 'messages', 'salvaged',
+    'bag', 'payload', 'status', 'error', 'fit_ok', 'identified', 'mass', 'com', 'inertia',
+    'std', 'samples', 'duration', 'rejected', 'messages', 'salvaged',
 )  # fmt: skip
 #: What a salvaged bag's row says (``fayet_identify --json``'s ``salvaged``), flat columns
 #: ``salvaged_reason`` etc.
 SALVAGED_FIELDS = ('reason', 'messages', 'bytes_skipped', 'chunks_lost')
-#: Fields of a payload row (JSON), in order; ``bags`` merged, ``failed`` not readable.
+#: Fields of a payload row (JSON), in order; ``bags``: how many were merged, ``failed``: how
+#: many could not be read; ``merged``, ``left_out`` (the misfits not merged): the bags' paths;
+#: ``identified``: what the merged data determine.
 PAYLOAD_FIELDS = (
-    'payload', 'status', 'error', 'bags', 'failed', 'mass', 'com', 'inertia', 'pseudo_inertia',
-    'std', 'samples', 'duration', 'rejected',
+    'payload', 'status', 'error', 'bags', 'failed', 'merged', 'left_out', 'identified', 'mass',
+    'com', 'inertia', 'pseudo_inertia', 'std', 'samples', 'duration', 'rejected',
 )  # fmt: skip
 #: The manifest's columns: required, then optional (per-bag pipeline options).
 MANIFEST_REQUIRED = ('bag', 'payload')
@@ -252,6 +266,15 @@ def _salvaged(state: dict[str, NDArray]) -> dict[str, Any] | None:
     }
 
 
+def _misfit_reason(state: dict[str, NDArray]) -> str:
+    """A misfit's one line: the fit against the noise and the causes it names."""
+    ratio = float(state['fit_ratio'][0])
+    causes = '; '.join(str(w) for w in state['fit_warnings'])
+    return f'the fit is {ratio:.1f}x the noise: ' + (
+        causes or 'the rigid-body model does not explain these data, and no usual cause does'
+    )
+
+
 def identify_one(job: BagJob) -> BagResult:
     """The Dask task of one bag (runs on a worker): the bag identified on its own (the same
     estimate and standard deviations as ``fayet_identify``) and its estimator state. A bag
@@ -267,11 +290,16 @@ def identify_one(job: BagJob) -> BagResult:
         est = Estimator(job.settings.estimator)
         est.load_arrays(state)
         p = est.parameters
+        fit_ok = bool(state['fit_ok'][0]) if state['fit_ok'].size else None
         row: dict[str, Any] = {
             'bag': job.path,
             'payload': job.payload,
-            'status': 'ok',
-            'error': None,
+            'status': 'misfit' if fit_ok is False else 'ok',
+            'error': _misfit_reason(state) if fit_ok is False else None,
+            'fit_ok': fit_ok,
+            'identified': {
+                part: bool(v) for part, v in zip(PARTS, state['identified'], strict=True)
+            },
             **_estimate_fields(p),
             'std': _std(est.uncertainty()),
             'samples': int(state['count']),
@@ -293,15 +321,22 @@ def identify_one(job: BagJob) -> BagResult:
 class _Payload:
     """The running merge of one payload's bags (in bag-index order)."""
 
-    def __init__(self, name: str, indices: Sequence[int]) -> None:
+    def __init__(self, name: str, indices: Sequence[int], merge_misfits: bool) -> None:
         self.name = name
         self.todo = deque(sorted(indices))
+        self.merge_misfits = merge_misfits
         self.estimator: Estimator | None = None
-        self.bags = self.failed = 0
+        self.failed = 0
+        self.merged: list[str] = []
+        self.left_out: list[str] = []  # the misfits not merged
         self.rejected = 0
         self.error: str | None = None
 
     def add(self, job: BagJob, result: BagResult) -> None:
+        if result.row['status'] == 'misfit' and not self.merge_misfits:
+            self.left_out.append(job.path)
+            result.packed = None
+            return
         state = result.state()
         if state is None:
             self.failed += 1
@@ -316,20 +351,39 @@ class _Payload:
         except ValueError as err:
             self.error = self.error or f'cannot merge {job.path}: {_one_line(err)}'
             return
-        self.bags += 1
+        self.merged.append(job.path)
         self.rejected += int(result.row['rejected'])
 
 
 def payload_row(
-    name: str, estimator: Estimator | None, *, bags: int, failed: int, rejected: int = 0
+    name: str,
+    estimator: Estimator | None,
+    *,
+    merged: Sequence[str],
+    failed: int,
+    left_out: Sequence[str] = (),
+    rejected: int = 0,
 ) -> dict[str, Any]:
-    """A payload's row (:data:`PAYLOAD_FIELDS`): ``estimator`` holds the merged sums of its
-    ``bags`` readable bags; it is solved here (cold: the estimate depends on the sums
-    alone). Status ``error`` when no bag could be read or the merged data give no estimate."""
+    """A payload's row (:data:`PAYLOAD_FIELDS`): ``estimator`` holds the merged sums of the
+    bags ``merged``; it is solved here (cold: the estimate depends on the sums alone).
+    ``failed``: bags not read; ``left_out``: misfits not merged. Status ``error`` when no bag
+    was merged or the merged data give no estimate."""
     row: dict[str, Any] = dict.fromkeys(PAYLOAD_FIELDS)
-    row.update(payload=name, status='error', bags=bags, failed=failed, rejected=rejected)
-    if estimator is None or bags == 0:
-        row['error'] = f'none of its {failed} bags could be identified'
+    row.update(
+        payload=name,
+        status='error',
+        bags=len(merged),
+        failed=failed,
+        merged=list(merged),
+        left_out=list(left_out),
+        identified=dict.fromkeys(PARTS, False),
+        rejected=rejected,
+    )
+    if estimator is None or not merged:
+        why = [f'{failed} not readable'] if failed else []
+        if left_out:
+            why.append(f'{len(left_out)} misfits left out (--merge-misfits merges them)')
+        row['error'] = 'no bag merged: ' + ', '.join(why)
         return row
     estimator.solve()
     p = estimator.parameters
@@ -338,11 +392,15 @@ def payload_row(
     if p is None or estimator.H is None:
         row['error'] = 'the merged data give no estimate with a positive mass'
         return row
+    u = estimator.uncertainty()
     row.update(
         status='ok',
+        identified={
+            part: bool(u is not None and u.known and u.identified[part]) for part in PARTS
+        },
         **_estimate_fields(p),
         pseudo_inertia=_floats(estimator.H),
-        std=_std(estimator.uncertainty()),
+        std=_std(u),
     )
     return row
 
@@ -362,6 +420,10 @@ class FleetResult:
     @property
     def ok(self) -> int:
         return sum(row['status'] == 'ok' for row in self.bags)
+
+    @property
+    def misfits(self) -> int:
+        return sum(row['status'] == 'misfit' for row in self.bags)
 
     @property
     def messages(self) -> int:
@@ -393,9 +455,11 @@ def identify_fleet(
     *,
     window: int | None = None,
     progress: Callable[[BagResult], None] | None = None,
+    merge_misfits: bool = False,
 ) -> FleetResult:
     """Identify every bag of ``jobs`` (indices 0..n-1 in input order) as a Dask task on
-    ``client``'s cluster and merge them per payload.
+    ``client``'s cluster and merge them per payload (the misfits too with ``merge_misfits``;
+    without, they are left out and each says so in ``warnings``).
 
     Tasks are submitted payload by payload (payloads in order of first appearance); at most
     ``window`` (default: 2 per Dask thread, at least 4) are submitted and not yet merged. A
@@ -422,7 +486,7 @@ def identify_fleet(
         first.setdefault(j.payload, len(first))
         members.setdefault(j.payload, []).append(j.index)
     queue = deque(sorted(jobs, key=lambda j: (first[j.payload], j.index)))
-    groups = {name: _Payload(name, idx) for name, idx in members.items()}
+    groups = {name: _Payload(name, idx, merge_misfits) for name, idx in members.items()}
     bag_rows: list[dict[str, Any] | None] = [None] * len(jobs)
     payload_rows: dict[str, dict[str, Any]] = {}
     arrived: dict[int, BagResult] = {}  # finished, waiting for an earlier bag of its payload
@@ -450,6 +514,9 @@ def identify_fleet(
             result = arrived.pop(index)
             bag_rows[index] = result.row
             warnings.extend(f'{result.row["bag"]}: {w}' for w in result.warnings)
+            if result.row['status'] == 'misfit':
+                fate = 'merged all the same' if merge_misfits else f'left out of {name}'
+                warnings.append(f'{result.row["bag"]}: misfit ({fate}): {result.row["error"]}')
             group.add(by_index[index], result)
             unmerged -= 1
         if not group.todo:
@@ -457,8 +524,9 @@ def identify_fleet(
             payload_rows[name] = payload_row(
                 name,
                 None if group.error else group.estimator,
-                bags=group.bags,
+                merged=group.merged,
                 failed=group.failed,
+                left_out=group.left_out,
                 rejected=group.rejected,
             )
             if group.error:
@@ -601,14 +669,20 @@ def jobs_of(args: argparse.Namespace) -> list[BagJob]:
     """The bags of the command line (each its own payload), then the manifest's rows."""
     settings: dict[str, PipelineSettings] = {}
 
-    def settings_for(frame: str) -> PipelineSettings:
+    def settings_for(frame: str, where: str) -> PipelineSettings:
         # the options of fayet_identify, with the manifest's wrench frame for this bag
-        frame = frame or args.wrench_frame
-        if frame not in settings:
-            settings[frame] = pipeline_settings(
-                argparse.Namespace(**{**vars(args), 'wrench_frame': frame})
-            )
-        return settings[frame]
+        chosen = frame or args.wrench_frame
+        if chosen not in settings:
+            try:
+                settings[chosen] = pipeline_settings(
+                    argparse.Namespace(**{**vars(args), 'wrench_frame': chosen})
+                )
+            except UsageError as err:
+                if not frame:
+                    raise
+                # the manifest's frame against the options: the manifest's content is wrong
+                raise CliError(f'{where}: wrench_frame {frame}: {err}') from None
+        return settings[chosen]
 
     jobs: list[BagJob] = []
     seen: dict[str, str] = {}
@@ -626,7 +700,7 @@ def jobs_of(args: argparse.Namespace) -> list[BagJob]:
                 len(jobs),
                 path,
                 payload,
-                settings_for(row.wrench_frame if row else ''),
+                settings_for(row.wrench_frame if row else '', where),
                 (row.pose_topic if row else '') or args.pose_topic,
                 (row.wrench_topic if row else '') or args.wrench_topic,
                 robot,
@@ -652,15 +726,19 @@ def flat_columns(kind: str) -> list[tuple[str, str]]:
     """(name, type) of the columns of the CSV and Parquet tables of ``kind`` 'bags' or
     'payloads': vectors and matrices in one column per entry (``com_x``, ``ixy`` for the
     inertia about the COM, ``h14`` for the pseudo-inertia H, upper triangles), ``std_*``
-    likewise; types 'str', 'float', 'int'."""
+    and ``identified_*`` likewise; types 'str', 'float', 'int', 'bool' and 'list' (of bag
+    paths: a list of strings in Parquet, a JSON list in CSV)."""
     fields_ = BAG_FIELDS if kind == 'bags' else PAYLOAD_FIELDS
     types = {
         'samples': 'int', 'rejected': 'int', 'messages': 'int', 'bags': 'int', 'failed': 'int',
-        'bag': 'str', 'payload': 'str', 'status': 'str', 'error': 'str',
+        'bag': 'str', 'payload': 'str', 'status': 'str', 'error': 'str', 'fit_ok': 'bool',
+        'merged': 'list', 'left_out': 'list',
     }  # fmt: skip
     cols: list[tuple[str, str]] = []
     for name in fields_:
-        if name == 'com':
+        if name == 'identified':
+            cols += [(f'identified_{part}', 'bool') for part in PARTS]
+        elif name == 'com':
             cols += [(f'com_{a}', 'float') for a in _AXES]
         elif name == 'inertia':
             cols += [(f'i{_AXES[i]}{_AXES[j]}', 'float') for i, j in _IU3]
@@ -681,7 +759,9 @@ def flat_row(row: dict[str, Any]) -> dict[str, Any]:
     """A row with one value per column of :func:`flat_columns` (None where unknown)."""
     out: dict[str, Any] = {}
     for name, value in row.items():
-        if name == 'com':
+        if name == 'identified':
+            out.update({f'identified_{part}': (value or {}).get(part) for part in PARTS})
+        elif name == 'com':
             out.update({f'com_{a}': value and value[k] for k, a in enumerate(_AXES)})
         elif name == 'inertia':
             out.update({f'i{_AXES[i]}{_AXES[j]}': value and value[i][j] for i, j in _IU3})
@@ -725,14 +805,23 @@ def _write_csv(path: str, kind: str, rows: list[dict[str, Any]]) -> None:
         writer = csv.DictWriter(f, fieldnames=names)
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: '' if v is None else v for k, v in flat_row(row).items()})
+            writer.writerow({k: _csv_cell(v) for k, v in flat_row(row).items()})
+
+
+def _csv_cell(value: Any) -> Any:
+    if value is None:
+        return ''
+    return json.dumps(value) if isinstance(value, list) else value
 
 
 def _write_parquet(path: str, kind: str, rows: list[dict[str, Any]]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    arrow = {'str': pa.string(), 'float': pa.float64(), 'int': pa.int64()}
+    arrow = {
+        'str': pa.string(), 'float': pa.float64(), 'int': pa.int64(), 'bool': pa.bool_(),
+        'list': pa.list_(pa.string()),
+    }  # fmt: skip
     schema = pa.schema([(name, arrow[t]) for name, t in flat_columns(kind)])
     flat = [flat_row(row) for row in rows]
     table = pa.Table.from_pylist(flat, schema=schema)
@@ -786,9 +875,9 @@ def _salvage_note(row: dict[str, Any]) -> str:
 
 def fleet_table(result: FleetResult) -> str:
     """The table ``fayet_fleet`` prints without ``--out``: payloads, then bags."""
-    n_err = len(result.bags) - result.ok
+    n_err = len(result.bags) - result.ok - result.misfits
     lines = [
-        f'{len(result.bags)} bags ({result.ok} ok, {n_err} errors), '
+        f'{len(result.bags)} bags ({result.ok} ok, {result.misfits} misfits, {n_err} errors), '
         f'{len(result.payloads)} payloads',
         '',
         f'{"payload":24s} {"bags":>5s} {"samples":>8s} {"mass [kg]":>10s} {"± std":>9s} '
@@ -801,6 +890,7 @@ def fleet_table(result: FleetResult) -> str:
             f'{_cell(row["mass"], "10.5f")} {_cell(std.get("mass"), "9.1e")} '
             f'{_vec(row["com"], 1e3, 3):>28s} {_vec(_moments(row["inertia"]), 1.0, 6):>32s}'
             + (f'  {row["status"]}: {row["error"]}' if row['error'] else '')
+            + (f'  left out: {", ".join(row["left_out"])}' if row['left_out'] else '')
         )
     lines += [
         '',
@@ -874,7 +964,18 @@ def fleet_parser() -> argparse.ArgumentParser:
         default='auto',
         help='progress bar over bags on stderr (auto: when stderr is a terminal)',
     )
+    p.add_argument(
+        '--merge-misfits',
+        action='store_true',
+        help='merge the bags whose fit fails (status misfit) into their payloads too (by '
+        'default they are left out: one wrong bag pulls the good ones off)',
+    )
     add_pipeline_options(p)
+    p.epilog = (
+        'bag status: ok; misfit (its fit fails: left out of its payload unless '
+        '--merge-misfits); error (not read). exit status: 0 while a bag is merged; 1 an '
+        'error, or no bag to merge; 2 a usage error'
+    )
     return p
 
 
@@ -991,13 +1092,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         logging.getLogger('distributed').setLevel(logging.ERROR)  # errors: our rows say them
         with _client(args.scheduler, args.jobs) as client:
             bar = _Bar(len(jobs), show)
-            result = identify_fleet(jobs, client, progress=bar)
+            result = identify_fleet(jobs, client, progress=bar, merge_misfits=args.merge_misfits)
             bar.close()
         for warning in result.warnings:
             sys.stderr.write(f'warning: {warning}\n')
         if show:
             sys.stderr.write(
-                f'{len(result.bags)} bags ({result.ok} ok), {len(result.payloads)} payloads in '
+                f'{len(result.bags)} bags ({result.ok} ok, {result.misfits} misfits), '
+                f'{len(result.payloads)} payloads in '
                 f'{result.seconds:.1f} s: {len(result.bags) / result.seconds:.2f} bags/s, '
                 f'{result.messages / result.seconds:,.0f} messages/s on {result.workers} '
                 'workers\n'
@@ -1006,15 +1108,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             write_output(args.out, result)
         else:
             print(fleet_table(result))
-        if result.ok == 0:
+        if result.ok == 0 and not (args.merge_misfits and result.misfits):
             first = result.bags[0]['error'] if result.bags else ''
+            if result.misfits:
+                raise CliError(
+                    f'no bag fits the rigid-body model ({result.misfits} misfits, none merged: '
+                    f'--merge-misfits merges them; first: {first})'
+                )
             raise CliError(f'no bag could be identified (first error: {first})')
     except KeyboardInterrupt:
         if bar is not None:
             bar.close()
         sys.stderr.write('error: interrupted (nothing written)\n')
         return 130
+    except UsageError as err:
+        return usage_error(parser.prog, _one_line(err))
     except (CliError, FleetError, OSError, ValueError) as err:
         sys.stderr.write(f'error: {_one_line(err)}\n')
-        return 1
-    return 0
+        return EXIT_ERROR
+    return EXIT_OK

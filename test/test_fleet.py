@@ -328,12 +328,21 @@ def test_fleet_rows_errors_and_the_exact_merge(fleet, client):
     for row in bad.values():
         assert row['error'] and '\n' not in row['error'] and row['mass'] is None
         assert 'cannot read' in row['error'] or 'no usable samples' in row['error'], row['error']
-    assert res.ok == PAYLOADS * RECORDINGS
+    assert res.ok == PAYLOADS * RECORDINGS and res.misfits == 0
+    for row in res.bags:
+        if row['status'] == 'ok':
+            assert row['fit_ok'] is True and set(row['identified']) == {'mass', 'com', 'inertia'}
+        else:
+            assert row['fit_ok'] is None and row['identified'] is None, row
     serial = _serial(jobs)
     assert [p['payload'] for p in res.payloads] == list(truth)
     for row in res.payloads:
         assert list(row) == list(PAYLOAD_FIELDS) and row['status'] == 'ok'
         assert row['bags'] == RECORDINGS
+        assert row['merged'] == [
+            r['bag'] for r in res.bags if r['payload'] == row['payload'] and r['status'] == 'ok'
+        ]
+        assert row['left_out'] == [] and all(row['identified'].values())
         assert row['failed'] == (1 if row['payload'] in ('p00', 'p01') else 0)
         ref = serial[row['payload']]
         assert _rel(row['pseudo_inertia'], ref.H) <= RTOL
@@ -348,6 +357,9 @@ def test_fleet_rows_errors_and_the_exact_merge(fleet, client):
     # a bag's row is its own identification
     one = identify_bag(jobs[0].path, jobs[0].settings)
     assert one.parameters is not None and singles[0]['mass'] == one.parameters.mass
+    assert one.estimate is not None and one.estimate.fit is not None
+    assert singles[0]['fit_ok'] is one.estimate.fit.ok
+    assert singles[0]['identified'] == one.estimate.identified
 
 
 def test_fleet_result_does_not_depend_on_the_completion_order(fleet, client, tmp_path):
@@ -406,7 +418,16 @@ def test_fleet_command_outputs(fleet, tmp_path):
                 assert table.column('izz')[i].as_py() == row['inertia'][2][2]
             else:
                 assert rows[i]['mass'] == '' and table.column('mass')[i].as_py() is None
+            flags = {f'identified_{k}': v for k, v in (row['identified'] or {}).items()}
+            for name, value in flags.items():
+                assert table.column(name)[i].as_py() is value
+                assert rows[i][name] == str(value)
+        if kind == 'bags':
+            assert table.column('fit_ok').to_pylist() == [r['fit_ok'] for r in doc['bags']]
     assert table.column('h44').to_pylist() == [p['pseudo_inertia'][3][3] for p in doc['payloads']]
+    for name in ('merged', 'left_out'):  # lists of bags: as such in Parquet, JSON in CSV
+        assert table.column(name).to_pylist() == [p[name] for p in doc['payloads']]
+        assert [json.loads(r[name]) for r in rows] == [p[name] for p in doc['payloads']]
 
 
 def test_fleet_bags_and_folders_each_their_own_payload(fleet, tmp_path):
@@ -464,7 +485,7 @@ def test_poses_from_a_robot_stack(tmp_path):
     assert row['status'] == 'error' and '--joint-states' in row['error'], row['error']
 
 
-def test_manifest_wrench_frame_per_bag(tmp_path):
+def test_manifest_wrench_frame_per_bag(tmp_path, client):
     body = simulate.payload_body()
     for frame in ('body', 'world'):
         rec = simulate.payload_experiment(
@@ -496,17 +517,55 @@ def test_manifest_wrench_frame_per_bag(tmp_path):
     (row,) = doc['payloads']
     assert row['status'] == 'error' and row['mass'] is None
     assert 'cannot merge' in row['error'] and 'unknowns' in row['error'], row['error']
-    # the world-frame bag read as body-frame (the command line's default) is far off
+    # the world-frame bag read as body-frame (the command line's default) does not fit: a
+    # misfit, left out of its payload, whose merge is then the good bag's alone
+    listing.write_text('bag,payload\nbody,tool\nworld,tool\n')
+    jobs = _jobs(listing)
+    res = identify_fleet(jobs, client)
+    assert [r['status'] for r in res.bags] == ['ok', 'misfit']
+    good, wrong = res.bags
+    assert good['fit_ok'] is True and all(good['identified'].values())
+    assert wrong['fit_ok'] is False and not any(wrong['identified'].values())
+    assert wrong['error'].startswith('the fit is ') and 'x the noise' in wrong['error']
+    assert abs(wrong['mass'] - body.mass) > 0.01 * body.mass, wrong  # what it would add
+    (row,) = res.payloads
+    assert row['status'] == 'ok' and row['bags'] == 1 and row['failed'] == 0
+    assert row['merged'] == [good['bag']] and row['left_out'] == [wrong['bag']]
+    alone = _serial(jobs[:1])['tool']
+    assert _rel(row['pseudo_inertia'], alone.H) <= RTOL
+    assert row['samples'] == alone.sums.count and row['mass'] == good['mass']
+    assert f'{wrong["bag"]}: misfit (left out of tool): the fit is' in '\n'.join(res.warnings)
+    # merged anyway on request: both, as a plain merge would, and the wrong bag pulls it off
+    res = identify_fleet(jobs, client, merge_misfits=True)
+    assert [r['status'] for r in res.bags] == ['ok', 'misfit']
+    (row,) = res.payloads
+    assert row['merged'] == [good['bag'], wrong['bag']] and row['left_out'] == []
+    both = _serial(jobs)['tool']
+    assert _rel(row['pseudo_inertia'], both.H) <= RTOL
+    assert abs(row['mass'] - body.mass) > 0.1 * body.mass, row['mass']
+    # misfits alone: nothing to merge, an error; --merge-misfits merges them
     listing.write_text('bag,payload\nworld,tool\n')
     proc = run_cli('fayet_fleet', '--manifest', str(listing), '--jobs', '1', '--out', str(out))
-    wrong = json.loads(out.read_text())['bags'][0]
-    assert wrong['mass'] is None or abs(wrong['mass'] - body.mass) > 0.01 * body.mass, wrong
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stderr.splitlines()[-1].startswith('error: no bag fits the rigid-body model')
+    doc = json.loads(out.read_text())
+    assert doc['bags'][0]['status'] == 'misfit' and doc['payloads'][0]['status'] == 'error'
+    assert doc['payloads'][0]['left_out'] == [doc['bags'][0]['bag']]
+    assert '--merge-misfits' in doc['payloads'][0]['error']
+    proc = run_cli('fayet_fleet', '--manifest', str(listing), '--jobs', '1', '--out', str(out),
+                   '--merge-misfits')  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    (row,) = json.loads(out.read_text())['payloads']
+    assert row['status'] == 'ok' and row['merged'] == [doc['bags'][0]['bag']], row
 
 
 @pytest.mark.parametrize(
     ('args', 'code', 'words'),
     [
         ([], 2, 'expected bags'),
+        ([str(BAGS / 'payload_noisy'), '--joint-states', '/j', '--tf'], 2, 'exclude each other'),
+        ([str(BAGS / 'payload_noisy'), '--reaction', '--wrench-sign', 'body'], 2, 'contradict'),
+        ([str(BAGS / 'payload_noisy'), '--cutoff', 'inf'], 2, 'finite frequency'),
         (['x', '--scheduler', 'udp://h:1'], 2, 'tcp://HOST:PORT'),
         (['x', '--jobs', '0'], 2, '>= 1'),
         (['x', '--out', 'table.txt'], 2, '.json'),

@@ -55,10 +55,9 @@ reader works on such a bag and says what it met:
 - ``iter_chunks(...).salvaged`` and ``iter_raw(...).salvaged``: the same for one read.
 - ``salvage_report(path)``: the Salvage of a read of every message (one full pass), or None.
 
-For a CLI: ``warning: bag damaged ({s.reason}): read {s.messages} messages, skipped
-{s.bytes_skipped} bytes, {s.chunks_lost} chunks lost`` and JSON
-``"salvaged": dataclasses.asdict(s)``. Damage is never an empty read: a damaged bag where
-nothing can be read is a BagError.
+For a CLI: ``warning: `` and ``s.warning()`` (``bag damaged (reason): read N messages,
+skipped B bytes, C chunks lost``) and JSON ``"salvaged": dataclasses.asdict(s)``. Damage is
+never an empty read: a damaged bag where nothing can be read is a BagError.
 
 Errors of this layer are ``BagError`` (one line); no rosbags, mcap or SQLite exception
 leaves ``list_topics``, ``iter_chunks``, ``read_inertia``, ``time_range``, ``iter_raw``,

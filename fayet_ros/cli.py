@@ -376,11 +376,7 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
                 'withheld: identified false)\n'
             )
         if res.salvaged is not None:
-            s = res.salvaged
-            sys.stderr.write(
-                f'warning: bag damaged ({s.reason}): read {s.messages} messages, skipped '
-                f'{s.bytes_skipped} bytes, {s.chunks_lost} chunks lost\n'
-            )
+            sys.stderr.write(f'warning: {res.salvaged.warning()}\n')
         if res.samples == 0:
             raise CliError(
                 f'no usable samples: {res.messages[0]} pose and {res.messages[1]} wrench '

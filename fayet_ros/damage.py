@@ -23,6 +23,13 @@ class Salvage:
     bytes_skipped: int
     chunks_lost: int
 
+    def warning(self) -> str:
+        """What a front end says of it, on one line after ``warning: ``."""
+        return (
+            f'bag damaged ({self.reason}): read {self.messages} messages, skipped '
+            f'{self.bytes_skipped} bytes, {self.chunks_lost} chunks lost'
+        )
+
 
 class Tally:
     """The running count of one read of a damaged bag; :meth:`freeze` gives the Salvage.

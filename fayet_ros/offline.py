@@ -402,11 +402,7 @@ def bag_sums(
     )
     warnings = list(res.warnings)
     if res.salvaged is not None:
-        s = res.salvaged
-        warnings.append(
-            f'bag damaged ({s.reason}): read {s.messages} messages, skipped '
-            f'{s.bytes_skipped} bytes, {s.chunks_lost} chunks lost'
-        )
+        warnings.append(res.salvaged.warning())
     if res.samples == 0 or res.estimator is None:
         causes = ', '.join(f'{k} {v}' for k, v in res.rejected.items()) or 'none'
         damaged = f'; bag damaged: {res.salvaged.reason}' if res.salvaged is not None else ''

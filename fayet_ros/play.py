@@ -290,11 +290,7 @@ class Player:
         salvaged = getattr(messages, 'salvaged', None)
         if salvaged is not None and self.damage is None:
             self.damage = salvaged
-            print(
-                f'warning: bag damaged ({salvaged.reason}): read {salvaged.messages} messages, '
-                f'skipped {salvaged.bytes_skipped} bytes, {salvaged.chunks_lost} chunks lost',
-                file=sys.stderr,
-            )
+            print(f'warning: {salvaged.warning()}', file=sys.stderr)
 
     def _wait_until(self, due: float, first_ns: int, t0: float, next_ns: int) -> None:
         """Sleep until due; /clock and progress go on (in log time) meanwhile."""

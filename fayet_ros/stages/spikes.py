@@ -202,7 +202,8 @@ class SpikeGate:
         by_after = (np.abs(x - s.after) <= tol) | (np.abs(x - s.back) <= tol)
         by_before &= ~s.first[:, None]
         by_after &= ~s.last[:, None]
-        beyond = (x - s.before) * (x - s.after) > 0  # not between the two sides' medians
+        # not between the two sides' medians (signs: a product of two differences overflows)
+        beyond = np.sign(x - s.before) * np.sign(x - s.after) > 0
         beyond[s.first] = beyond[s.last] = True  # (one side only)
         bad[rows] = (cand[rows] & beyond & ~by_before & ~by_after).any(axis=1)
         return bad

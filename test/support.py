@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 import shutil
+import struct
 import subprocess
 import sys
 
@@ -193,3 +194,35 @@ def static_poses(seed: int) -> simulate.Recording:
         wrench_rate=1000.0, gravity=GRAVITY, noise=NOISY, rng=rng,
     )  # fmt: skip
     return simulate.measured(rec, BIAS)
+
+
+def message_spans(path: Path) -> list[tuple[int, int]]:
+    """File offsets [start, end) of every pose and wrench Message record of an intact MCAP
+    file with uncompressed chunks (read with the mcap library, records walked here)."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    spans = []
+    channels: dict[int, str] = {}
+    with open(path, 'rb') as f:
+        reader = StreamReader(f, emit_chunks=True)
+        records = iter(reader.records)
+        pos = 8
+        for rec in records:
+            if isinstance(rec, Chunk):
+                assert rec.compression == ''
+                base = pos + 9 + 40  # the records of an uncompressed chunk, in the file
+                o = 0
+                while o < len(rec.data):
+                    op, length = rec.data[o], struct.unpack_from('<Q', rec.data, o + 1)[0]
+                    if op == 0x04:
+                        cid = struct.unpack_from('<H', rec.data, o + 9)[0]
+                        (tlen,) = struct.unpack_from('<I', rec.data, o + 13)
+                        channels[cid] = rec.data[o + 17 : o + 17 + tlen].decode()
+                    if op == 0x05:
+                        cid = struct.unpack_from('<H', rec.data, o + 9)[0]
+                        if channels[cid] in ('/pose', '/wrench'):
+                            spans.append((base + o, base + o + 9 + length))
+                    o += 9 + length
+            pos = f.tell()
+    return spans

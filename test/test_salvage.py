@@ -9,13 +9,13 @@ import json
 from pathlib import Path
 import shutil
 import signal
-import struct
 from typing import Any
 
 from conftest import BAGS, run_cli
 import numpy as np
 import pytest
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
+from support import message_spans
 
 from fayet_ros import bag
 from fayet_ros.bag import (
@@ -105,38 +105,6 @@ def read_rows(path: Path) -> tuple[list[tuple], Any]:
     it = iter_chunks(path, **TOPICS)
     chunks = list(it)
     return rows(chunks), it
-
-
-def message_spans(path: Path) -> list[tuple[int, int]]:
-    """File offsets [start, end) of every pose and wrench Message record of an intact MCAP
-    file with uncompressed chunks (read with the mcap library, records walked here)."""
-    from mcap.records import Chunk
-    from mcap.stream_reader import StreamReader
-
-    spans = []
-    channels: dict[int, str] = {}
-    with open(path, 'rb') as f:
-        reader = StreamReader(f, emit_chunks=True)
-        records = iter(reader.records)
-        pos = 8
-        for rec in records:
-            if isinstance(rec, Chunk):
-                assert rec.compression == ''
-                base = pos + 9 + 40  # the records of an uncompressed chunk, in the file
-                o = 0
-                while o < len(rec.data):
-                    op, length = rec.data[o], struct.unpack_from('<Q', rec.data, o + 1)[0]
-                    if op == 0x04:
-                        cid = struct.unpack_from('<H', rec.data, o + 9)[0]
-                        (tlen,) = struct.unpack_from('<I', rec.data, o + 13)
-                        channels[cid] = rec.data[o + 17 : o + 17 + tlen].decode()
-                    if op == 0x05:
-                        cid = struct.unpack_from('<H', rec.data, o + 9)[0]
-                        if channels[cid] in ('/pose', '/wrench'):
-                            spans.append((base + o, base + o + 9 + length))
-                    o += 9 + length
-            pos = f.tell()
-    return spans
 
 
 @pytest.fixture(scope='module')
@@ -518,3 +486,178 @@ def test_fayet_identify_and_fayet_play_say_what_was_salvaged(tmp_path):
     play = run_cli('fayet_play', str(cut), '--rate', '0', '--quiet', '--wait-subscribers', '0')
     assert play.returncode == 0, play.stderr
     assert any(line.startswith('warning: bag damaged') for line in play.stderr.splitlines())
+
+
+# ---------------------------------------------------------------------------- order and pages
+
+
+def topic_by_topic_copy(src: Path, dst: Path, storage: str, first: str) -> Path:
+    """The messages of src written topic ``first`` first, then the others (as a converter or a
+    merge of bags writes them): the file's order is not the log-time order."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    plugin = StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP
+    with Reader(src) as reader, Writer(dst, version=9, storage_plugin=plugin) as writer:
+        conns = {
+            c.id: writer.add_connection(c.topic, c.msgtype, typestore=store)
+            for c in reader.connections
+        }
+        messages = sorted(reader.messages(), key=lambda m: m[0].topic != first)  # stable
+        for conn, t, raw in messages:
+            writer.write(conns[conn.id], t, raw)
+    return dst
+
+
+ALL_TOPICS = ['/pose', '/wrench', '/ground_truth/inertia']
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_salvage_gives_bag_order_whatever_the_order_of_the_file(
+    tmp_path: Path, storage: str
+) -> None:
+    # 30 s: the wrench stream alone fills the first two MCAP chunks (SQLite: 4096 rows)
+    src = make_bag(tmp_path / 'src', 30.0, storage=storage)
+    by_topic = topic_by_topic_copy(src, tmp_path / 'by_topic', storage, first='/wrench')
+    intact = list(iter_raw(by_topic, topics=ALL_TOPICS))
+    assert [m[1] for m in intact] == sorted(m[1] for m in intact)  # rosbags' read: bag order
+    size = storage_file(by_topic).stat().st_size
+    at = size // 4 // 4096 * 4096  # in the first chunk: the salvage takes over early
+    path = damaged_copy(
+        by_topic, tmp_path / 'zeroed', lambda d: d[:at] + bytes(4096) + d[at + 4096 :]
+    )
+    raw = iter_raw(path, topics=ALL_TOPICS)
+    got = list(raw)
+    print(f'{storage}, topic by topic, 4 KiB zeroed: {len(got)} of {len(intact)}; {raw.salvaged}')  # type: ignore[attr-defined]
+    assert raw.paths[-1] == 'salvage'  # type: ignore[attr-defined]
+    logs = [m[1] for m in got]
+    assert logs == sorted(logs)
+    assert len(set(got)) == len(got) and set(got) <= set(intact)  # none twice, none made up
+    # at most the rows or records the zeroed 4 KiB held, and the record just before
+    assert len(got) >= len(intact) - 4096 // min(len(m[2]) for m in intact) - 2
+
+
+def leaf_rows(db: Path, table: str = 'messages') -> tuple[int, list[tuple[int, int, str]]]:
+    """Page size and (page, cells, kind) of each page of a table's b-tree, by SQLite's own
+    account of the intact file (its dbstat table)."""
+    import sqlite3
+
+    con = sqlite3.connect(f'file:{db}?mode=ro', uri=True)
+    try:
+        size = con.execute('PRAGMA page_size').fetchone()[0]
+        pages = con.execute(
+            'SELECT pageno, ncell, pagetype, path FROM dbstat WHERE name = ?', (table,)
+        ).fetchall()
+    finally:
+        con.close()
+    return size, pages
+
+
+@pytest.mark.parametrize('fraction', [0.4, 0.47, 0.55])
+def test_a_cut_sqlite_bag_gives_the_rows_of_its_pages_before_the_cut(
+    tmp_path: Path, fraction: float
+) -> None:
+    # the bundled 30 s bag: its b-tree's interior pages lie at 58 % of the file
+    src = BAGS / 'payload_world_noisy'
+    db = storage_file(src)
+    page, pages = leaf_rows(db)
+    cut = int(fraction * db.stat().st_size)
+    leaves = [(p, n) for p, n, kind, _ in pages if kind == 'leaf']
+    before = sum(n for p, n in leaves if p * page <= cut)  # pages wholly before the cut
+    across = sum(n for p, n in leaves if (p - 1) * page < cut < p * page)
+    path = damaged_copy(src, tmp_path / 'cut', lambda d: d[:cut])
+    intact = set(iter_raw(src, topics=ALL_TOPICS))
+    raw = iter_raw(path, topics=ALL_TOPICS)
+    got = list(raw)
+    s = raw.salvaged  # type: ignore[attr-defined]
+    print(f'sqlite cut at {fraction:.0%}: {len(got)} rows, {before} on the pages before; {s}')
+    assert set(got) <= intact and len(set(got)) == len(got)
+    assert before <= len(got) <= before + across
+    assert [m[1] for m in got] == sorted(m[1] for m in got)
+    assert s is not None and 'cut short' in s.reason and s.messages == len(got)
+
+
+def test_identify_from_a_cut_sqlite_bag(tmp_path: Path) -> None:
+    path = damaged_copy(
+        BAGS / 'payload_world_noisy', tmp_path / 'cut', lambda d: d[: int(0.45 * len(d))]
+    )
+    proc = run_cli('fayet_identify', str(path), '--json', '--wrench-frame', 'world')
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    e = out['error']
+    # the tolerances of the damaged-bag test (test_damaged.py), on 45 % of the data
+    assert e['mass_rel'] <= 2e-3 and e['com_m'] <= 1e-3 and e['inertia_rel'] <= 2e-2
+    assert 0.35 * 6000 < out['samples'] < 0.5 * 6000
+    assert out['salvaged']['messages'] > 0.4 * 36001
+
+
+@pytest.mark.parametrize('where', ['root', 'interior', 'header'])
+def test_sqlite_pages_sqlite_cannot_reach_are_read(tmp_path: Path, where: str) -> None:
+    """A zeroed interior page (the b-tree's root, or one below it) or a zeroed first page
+    (the file header and the schema): SQLite reaches none or half of the rows, yet every row
+    is on a leaf page, intact."""
+    src = BAGS / 'payload_world_noisy'
+    db = storage_file(src)
+    page, pages = leaf_rows(db)
+    interior = {path: p for p, _, kind, path in pages if kind == 'internal'}
+    number = {'root': interior['/'], 'interior': interior['/000/'], 'header': 1}[where]
+    at = (number - 1) * page
+    path = damaged_copy(src, tmp_path / 'd', lambda d: d[:at] + bytes(page) + d[at + page :])
+    intact = list(iter_raw(src, topics=ALL_TOPICS))
+    raw = iter_raw(path, topics=ALL_TOPICS)
+    got = list(raw)
+    print(f'sqlite, {where} page zeroed: {len(got)} of {len(intact)}; {raw.salvaged}')  # type: ignore[attr-defined]
+    assert got == intact
+    assert raw.salvaged is not None and raw.salvaged.chunks_lost == 0  # type: ignore[attr-defined]
+
+
+def test_sqlite_rows_with_overflow_pages(tmp_path: Path) -> None:
+    """Messages larger than a page continue on overflow pages: read whole from the pages when
+    SQLite cannot reach them, and left out when their chain is broken."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    src = make_bag(tmp_path / 'src', 2.0, storage='sqlite3')
+    big = tmp_path / 'big'
+    sizes = [3_000, 5_000, 20_000, 70_000]
+    with Reader(src) as reader, Writer(big, version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
+        conns = {
+            c.id: w.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections
+        }
+        blob = w.add_connection('/blob', 'std_msgs/msg/String', typestore=store)
+        for k, (conn, t, raw) in enumerate(reader.messages()):
+            w.write(conns[conn.id], t, raw)
+            if k % 500 == 250 and sizes:
+                text = ''.join(chr(97 + (i * 7 + k) % 26) for i in range(sizes.pop(0)))
+                msg = store.types['std_msgs/msg/String'](data=text)
+                w.write(blob, t, bytes(store.serialize_cdr(msg, 'std_msgs/msg/String')))
+    db = storage_file(big)
+    page, pages = leaf_rows(db)
+    chains: dict[str, list[tuple[int, int]]] = {}
+    for p, _, kind, path in pages:
+        if kind == 'overflow':  # path: the cell's, '+', the page's place in its chain
+            cell, _, k = path.partition('+')
+            chains.setdefault(cell, []).append((int(k, 16), p))
+    assert sorted(map(len, chains.values())) == [1, 4, 17]  # 5, 20, 70 kB; 3 kB fits a page
+    root = next(p for p, _, kind, path in pages if path == '/')
+    intact = list(iter_raw(big, topics=['/blob', *ALL_TOPICS]))
+
+    def zero(d: bytes, numbers: list[int]) -> bytes:
+        for number in numbers:
+            at = (number - 1) * page
+            d = d[:at] + bytes(page) + d[at + page :]
+        return d
+
+    # SQLite reaches no row (the root zeroed): every row from its pages, overflow included
+    path = damaged_copy(big, tmp_path / 'root', lambda d: zero(d, [root]))
+    got = list(iter_raw(path, topics=['/blob', *ALL_TOPICS]))
+    assert got == intact
+    # and the first overflow page of the 20 kB message zeroed too: that message is lost
+    broken = next(dict(c)[0] for c in chains.values() if len(c) == 4)
+    path = damaged_copy(big, tmp_path / 'chain', lambda d: zero(d, [root, broken]))
+    raw = iter_raw(path, topics=['/blob', *ALL_TOPICS])
+    got = list(raw)
+    lost = [m for m in intact if m not in got]
+    assert len(lost) == 1 and lost[0][0] == '/blob' and len(lost[0][2]) > 20_000
+    assert got == [m for m in intact if m != lost[0]]
+    assert 'lost with overflow pages' in str(salvage_report(path))

@@ -525,11 +525,7 @@ def bag_sums(
     )
     warnings = list(res.warnings)
     if res.salvaged is not None:
-        s = res.salvaged
-        warnings.append(
-            f'bag damaged ({s.reason}): read {s.messages} messages, skipped '
-            f'{s.bytes_skipped} bytes, {s.chunks_lost} chunks lost'
-        )
+        warnings.append(res.salvaged.warning())
     if res.samples == 0 or res.estimator is None:
         raise no_samples_error(res)
     res.estimator.fold_scores()

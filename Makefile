@@ -11,7 +11,7 @@ export ROS_DOMAIN_ID ?= 42
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export PYTHONUNBUFFERED := 1
 
-.PHONY: venv test demo demo-arm bags bench lint format typecheck check clean FORCE
+.PHONY: venv test test-install demo demo-arm bags bench lint format typecheck check clean FORCE
 
 # The package is installed editable in setuptools' "strict" mode: a plain path entry to a tree
 # of links to the sources (build/__editable__.*), no import hook (60 ms of start-up) and no
@@ -41,8 +41,14 @@ $(LINKED): $(STAMP) FORCE
 
 FORCE:
 
+# two workers (pytest-xdist), each file on one worker (its module fixtures set up once), each
+# worker on a DDS domain of its own (test/conftest.py: ROS_DOMAIN_ID + the worker's number);
+# the fresh `pip install .` of test/test_install.py is `make test-install`, its own CI step
 test: $(LINKED)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile -m 'not install'
+
+test-install: $(LINKED)
+	$(PY) -m pytest -q test/test_install.py
 
 demo: $(LINKED)
 	$(PY) -m fayet_ros.demo bags/payload_noisy

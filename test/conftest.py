@@ -5,10 +5,15 @@ from __future__ import annotations
 
 import os
 
-# Before anything imports rclpy: no multicast on the network interface, one fixed domain.
+# Before anything imports rclpy: no multicast on the network interface, one fixed domain;
+# under pytest-xdist each worker gets a domain of its own (the base + the worker's number), so
+# that the DDS tests of two workers never see each other's nodes.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '57')
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+_WORKER = os.environ.get('PYTEST_XDIST_WORKER', '')  # 'gw0', 'gw1', ... (unset: no xdist)
+if _WORKER.startswith('gw'):
+    os.environ['ROS_DOMAIN_ID'] = str(int(os.environ['ROS_DOMAIN_ID']) + int(_WORKER[2:]))
 
 import pytest  # noqa: E402
 from support import (  # noqa: E402, F401 - re-exported for the tests that import them here

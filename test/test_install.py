@@ -12,6 +12,8 @@ import pytest
 from support import BAGS
 
 REPO = Path(__file__).resolve().parents[1]
+# minutes of downloads and builds: its own step (make test-install), not part of make test
+pytestmark = pytest.mark.install
 
 
 @pytest.fixture(scope='module')

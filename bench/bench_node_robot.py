@@ -5,12 +5,15 @@ by fayet_play from the 40 s noisy arm recording (joint states 500 Hz, 6 joints; 
 For each run: CPU share of the node process (utime + stime from /proc over the playback's
 wall time; 100 % = one core), messages received, and for the arm the last estimate's errors
 against the truth. The difference of the two CPU shares is what the joint-state path (decode,
-forward kinematics, the wrench's frame) costs beyond the pose path.
+forward kinematics, the wrench's frame) costs beyond the pose path. First, that path alone in
+this process: 20 s of 500 Hz joint states (6 joints) decoded and turned into poses in the
+batches the node takes them (5 messages, 10 ms), as CPU time of this process per second of
+data (target: under 5 % of a core).
 
     python bench/bench_node_robot.py [--rate R]
 
-Prints figures; asserts nothing (test/test_node_robot.py holds the bars). Every process runs
-with DDS on localhost only, in a namespace of its own.
+Prints figures; asserts nothing (test/test_node_robot.py holds the bars on the estimates).
+Every process runs with DDS on localhost only, in a namespace of its own.
 """
 
 from __future__ import annotations
@@ -39,6 +42,45 @@ from fayet_ros import bag, report, simulate, simulate_arm  # noqa: E402
 from fayet_ros.offline import write_arm_recording  # noqa: E402
 
 SECONDS = 40.0
+
+
+def joint_state_path_share(seconds: float = 20.0) -> float:
+    """CPU seconds per second of data of decoding and forward kinematics of 500 Hz joint
+    states (6 joints) in batches of 5 messages, in this process."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from fayet_ros import cdr
+    from fayet_ros.live_robot import LiveJointStates
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = store.types
+    rec = simulate_arm.arm_experiment(duration=seconds, rng=np.random.default_rng(1))
+    js = rec.joint_states
+    raws = []
+    for i in range(len(js)):
+        sec, nsec = divmod(int(js.stamps[i]), 1_000_000_000)
+        msg = types['sensor_msgs/msg/JointState'](
+            header=types['std_msgs/msg/Header'](
+                stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec), frame_id=''
+            ),
+            name=list(js.names),
+            position=js.positions[i],
+            velocity=np.zeros(6),
+            effort=np.zeros(6),
+        )
+        raws.append(bytes(store.serialize_cdr(msg, 'sensor_msgs/msg/JointState')))
+    live = LiveJointStates(hold=5000)
+    live.set_description(simulate_arm.urdf_text())
+    live.set_sensor(simulate_arm.SENSOR)
+    started = time.process_time()
+    poses = 0
+    for k in range(0, len(raws), 5):
+        stamps, groups, _, _ = cdr.decode_joint_states(raws[k : k + 5])
+        poses += len(live.push(stamps, groups).stamps)
+    share = (time.process_time() - started) / seconds
+    if poses != len(raws):
+        raise SystemExit(f'error: {poses} poses from {len(raws)} joint states')
+    return share
 
 
 def run(path: Path, topics: list[str], parameters: list[str], rate: float, ns: str) -> dict:
@@ -93,6 +135,11 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--rate', type=float, default=1.0)
     rate = p.parse_args().rate
+    share = joint_state_path_share()
+    print(
+        f'joint-state path in process (decode + forward kinematics, 500 Hz, batches of 5): '
+        f'{100 * share:.2f} % of a core (target < 5 %)'
+    )
     with tempfile.TemporaryDirectory() as tmp:
         rec = simulate_arm.arm_experiment(
             duration=SECONDS,

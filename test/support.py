@@ -14,9 +14,11 @@ import sys
 import numpy as np
 
 from fayet_ros import bag, report, simulate
+from fayet_ros.cli import identify_parser, pipeline_settings, robot_input
 from fayet_ros.estimator import Estimator, EstimatorSettings
 from fayet_ros.inertia import InertialParameters
 from fayet_ros.kinematics import Preprocessor, PreprocessSettings, Samples
+from fayet_ros.offline import Identification, identify_bag
 from fayet_ros.sums import FayetSums
 
 REPO = Path(__file__).resolve().parents[1]
@@ -160,6 +162,13 @@ _ENTRIES = {
 def script(name: str) -> str | None:
     """The installed console script ``name`` of this environment (None if not installed)."""
     return shutil.which(name, path=str(Path(sys.executable).parent))
+
+
+def identify_as_cli(path: str | Path, *options: str) -> Identification:
+    """``fayet_identify PATH OPTIONS`` in process: the command line's settings (defaults
+    included, e.g. ``--time-offset auto``) and pose source, through :func:`identify_bag`."""
+    args = identify_parser().parse_args([str(path), *options])
+    return identify_bag(str(path), pipeline_settings(args), robot=robot_input(args))
 
 
 def run_cli(name: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:

@@ -47,6 +47,7 @@ from support import (  # noqa: E402
     REPO,
     BagRecording,
     errors,
+    identify_as_cli,
     load_bag,
     recording_of,
     static_poses,
@@ -66,6 +67,9 @@ pytestmark = pytest.mark.ros
 
 NOISY_BAG = REPO / 'bags' / 'payload_noisy'
 BAR = {'mass': 0.002, 'com': 1e-3, 'inertia': 0.02}  # the issue's bars
+# Every wait is for an event (a message, a count, a reply); on a loaded machine it can take
+# long, and only a failure pays the whole of it
+WAIT = 60.0
 # Every harness and process gets its own namespace (and its own /diagnostics, remapped into
 # it), so that nothing else on this machine and domain, nor a leftover node, can cross-talk.
 _NAMESPACES = (f'/fayet_test_{os.getpid()}_{i}' for i in itertools.count())
@@ -207,7 +211,7 @@ class Harness:
                 and self.reset_client.service_is_ready()
                 and self.parameter_client.service_is_ready()
             ),
-            10.0,
+            WAIT,
             'discovery between the test client and fayet_node',
         )
 
@@ -234,7 +238,7 @@ class Harness:
         self.sent[1] += len(wrench)
         self.spin_until(
             lambda: tuple(self.node.received) == tuple(self.sent),
-            10.0,
+            WAIT,
             f'fayet_node to take {self.sent} messages (it has {self.node.received})',
         )
 
@@ -276,7 +280,7 @@ class Harness:
             self.publish(poses, wrenches)
             ip, iw = jp, jw
 
-    def wait_for_flush(self, flushes: int = 1, timeout: float = 10.0) -> dict[str, str]:
+    def wait_for_flush(self, flushes: int = 1, timeout: float = WAIT) -> dict[str, str]:
         """Spin until the node has flushed the stream end (``flushes`` times) and its
         estimates have all arrived; the diagnostics values of then."""
         self.spin_until(
@@ -292,14 +296,14 @@ class Harness:
         published = int(values['estimates published'])
         self.spin_until(
             lambda: len(self.estimates) >= published and len(self.matrices) >= published,
-            5.0,
+            WAIT,
             f'the {published} estimates published',
         )
         return values
 
     def call(self, client: Any, request: Any, what: str) -> Any:
         future = client.call_async(request)
-        self.spin_until(future.done, 10.0, what)
+        self.spin_until(future.done, WAIT, what)
         return future.result()
 
     def set_parameters(self, **values: Any) -> list[Any]:
@@ -329,7 +333,8 @@ def harness() -> Iterable[Harness]:
 
 @dataclass
 class Replay:
-    """Everything a whole-bag replay produced (one replay serves several tests)."""
+    """Everything a whole-bag replay produced (one replay serves several tests), and what
+    ``~/save`` wrote after it (``save_dir``: tool.urdf, tool.yaml, tool.json)."""
 
     estimates: list[InertiaStamped]
     matrices: list[Float64MultiArray]
@@ -337,26 +342,36 @@ class Replay:
     values: dict[str, str]
     H: NDArray
     sent: list[int]
-    seconds: float
+    estimator: Estimator
+    saved: Any
+    saved_parameters: InertialParameters
+    save_dir: Path
 
 
 @pytest.fixture(scope='module')
-def replay(noisy: Recording) -> Iterable[Replay]:
-    h = Harness(flush_after=0.3)
+def replay(noisy: Recording, tmp_path_factory: pytest.TempPathFactory) -> Iterable[Replay]:
+    save_dir = tmp_path_factory.mktemp('save')
+    h = Harness(flush_after=0.3, save_path=str(save_dir / 'tool'))
     try:
-        started = time.monotonic()
         h.feed(noisy)
         values = h.wait_for_flush()
-        assert h.node.identifier.estimator.H is not None
+        status = h.last_status()
+        est = h.node.identifier.estimator
+        assert est.H is not None
+        # the node's estimator as it stands (its sums, weights, last solve), for the oracles
+        copy = Estimator(est.settings)
+        copy.load_arrays(est.to_arrays())
+        copy.result = est.result
+        H = est.H.copy()
+        save = h.node.create_client(Trigger, 'fayet_node/save')
+        h.spin_until(save.service_is_ready, WAIT, 'the ~/save service')
+        saved = h.call(save, Trigger.Request(), '~/save')
+        estimate = h.node.identifier.estimate
+        assert estimate is not None and estimate.parameters is not None
         yield Replay(
-            list(h.estimates),
-            list(h.matrices),
-            h.last_status(),
-            values,
-            h.node.identifier.estimator.H.copy(),
-            list(h.sent),
-            time.monotonic() - started,
-        )
+            list(h.estimates), list(h.matrices), status, values, H, list(h.sent), copy,
+            saved, estimate.parameters, save_dir,
+        )  # fmt: skip
     finally:
         h.close()
 
@@ -403,55 +418,73 @@ def test_pseudo_inertia_is_published_as_a_4x4(replay: Replay, noisy: Recording) 
     np.testing.assert_allclose(H, replay.H, rtol=0, atol=0)
 
 
-def test_diagnostics_report_the_identification(replay: Replay) -> None:
+@pytest.fixture(scope='module')
+def offline() -> Any:
+    """fayet_identify's identification of the bag (the defaults of the command line)."""
+    return identify_as_cli(NOISY_BAG).estimate
+
+
+def _floats(text: str) -> NDArray:
+    return np.array([float(x) for x in text.strip('[]').split(',')])
+
+
+def test_diagnostics_report_the_identification(replay: Replay, offline: Any) -> None:
     v, status = replay.values, replay.status
     assert status.level == DiagnosticStatus.OK, status.message
     assert int(v['pose messages received']) == replay.sent[0] == 6001
     assert int(v['wrench messages received']) == replay.sent[1] == 30000
     assert int(v['rejected']) == 0, {k: n for k, n in v.items() if k.startswith('rejected')}
-    assert int(v['samples used']) > 5500
+    assert int(v['samples used']) == offline.samples
     assert abs(float(v['pose rate (Hz)']) - 200.0) < 1.0
     assert abs(float(v['wrench rate (Hz)']) - 1000.0) < 5.0
     assert v['physically consistent'] == 'True'
+    # the solve behind the published estimate: converged, within the exact termination of
+    # CG (n iterations for n unknowns; two solves with the clock offset, M53)
+    est = replay.estimator
     assert v['CG converged'] == 'True'
-    assert 1 <= int(v['CG iterations']) <= 60
-    assert 1.0 <= float(v['condition number']) < 1e2  # of the unit-diagonal normal matrix
-    assert 0 < float(v['residual RMS']) < 0.1
-    assert 0 < float(v['solve time (ms)']) < 1000
-    # identification: everything identified, nothing withheld, with standard deviations
+    assert int(v['CG iterations']) == est.result.iterations
+    n_unknowns = est.layout.n
+    bound = (2 if est.settings.lag else 1) * n_unknowns
+    cold = Estimator(est.settings)
+    cold.sums = est.sums.copy()
+    cold.solve()
+    assert cold.result is not None and cold.result.iterations <= bound
+    assert 1 <= est.result.iterations <= bound, (est.result.iterations, bound)
+    # the force weight the node ended at is the one a cold solve of the same sums finds
+    # (each stops within 1 % of the fixed point, _WEIGHT_TOLERANCE)
+    weight = float(v['force weight (m)'])
+    assert abs(math.log(weight / cold.force_weight)) <= 0.02, (weight, cold.force_weight)
+    # solve time: reported (its figure is make bench's, bench/bench_node.py)
+    assert math.isfinite(float(v['solve time (ms)'])) and float(v['solve time (ms)']) > 0
+    # the fit, the excitation and the standard deviations are the offline identification's
+    # (the same samples, H to 1e-6: test_final_estimate_matches_offline), to the digits shown
+    u = offline.uncertainty
+    assert float(v['residual RMS']) == pytest.approx(offline.residual_rms, rel=1e-4)
+    assert float(v['condition number']) == pytest.approx(u.condition, rel=1e-3)
+    assert int(v['uncertainty blocks']) == u.blocks
+    assert float(v['mass std (kg)']) == pytest.approx(u.std_mass, rel=1e-2)
+    np.testing.assert_allclose(_floats(v['com std (m)']), u.std_com, rtol=1e-2)
+    assert float(v['inertia std max (kg m^2)']) == pytest.approx(u.std_inertia.max(), rel=1e-2)
+    # identification: everything identified, nothing withheld
     assert status.message.startswith('m 2') and 'not identified' not in status.message
     assert v['withheld'] == 'none'
     assert all(v[f'identified: {part}'] == 'True' for part in ('mass', 'com', 'inertia'))
     assert v['unexcited directions'] == 'none'
-    assert int(v['uncertainty blocks']) >= 25
-    assert 0 < float(v['mass std (kg)']) < 0.002 * 2.0
-    assert 0 < max(float(x) for x in v['com std (m)'].strip('[]').split(',')) < 1e-3
-    assert 0 < float(v['inertia std max (kg m^2)']) < 1e-4
-    assert 0.01 < float(v['force weight (m)']) < 1.0  # sigma_torque / sigma_force ~ 0.05 m
     assert v['constraint H > 0 active'] == 'False'
     assert float(v['unconstrained distance (relative)']) == 0.0
     assert {'event: time_jump_back', 'event: pose_interpolated'} <= set(v)
     assert v['state file'] == 'off'
 
 
-def test_save_writes_the_estimate_a_controller_loads(noisy: Recording, tmp_path: Path) -> None:
+def test_save_writes_the_estimate_a_controller_loads(replay: Replay, noisy: Recording) -> None:
     import xml.etree.ElementTree as ET
 
     import yaml
 
-    h = Harness(flush_after=0.3, save_path=str(tmp_path / 'tool'))
-    try:
-        h.feed(noisy)
-        h.wait_for_flush()
-        response = h.call(h.node.create_client(Trigger, 'fayet_node/save'), Trigger.Request(),
-                          '~/save')  # fmt: skip
-        assert response.success, response.message
-        estimate = h.node.identifier.estimate
-        assert estimate is not None and estimate.parameters is not None
-        p = estimate.parameters
-    finally:
-        h.close()
-    link = ET.parse(tmp_path / 'tool.urdf').getroot()
+    # (~/save called after the replay's flushed end: the estimate the node publishes)
+    assert replay.saved.success, replay.saved.message
+    p, folder = replay.saved_parameters, replay.save_dir
+    link = ET.parse(folder / 'tool.urdf').getroot()
     assert link.tag == 'link' and link.get('name') == 'payload'
     inertial = link.find('inertial')
     assert inertial is not None
@@ -460,23 +493,26 @@ def test_save_writes_the_estimate_a_controller_loads(noisy: Recording, tmp_path:
     assert float(inertial.find('mass').get('value')) == pytest.approx(p.mass, rel=1e-12)
     tensor = inertial.find('inertia').attrib
     assert float(tensor['ixy']) == pytest.approx(p.inertia[0, 1], rel=1e-12)
-    doc = yaml.safe_load((tmp_path / 'tool.yaml').read_text())
+    doc = yaml.safe_load((folder / 'tool.yaml').read_text())
     tool = doc['gravity_compensation']['params']['tool']
     assert tool['mass'] == pytest.approx(p.mass, rel=1e-12)
     np.testing.assert_allclose(tool['CoG'], p.com, rtol=1e-12)
-    saved = json.loads((tmp_path / 'tool.json').read_text())
+    saved = json.loads((folder / 'tool.json').read_text())
     assert saved['mass'] == pytest.approx(p.mass, rel=1e-12) and saved['bias']['estimated']
     assert_meets_bar(p, noisy.truth, 'saved')
+    # what was saved is what was published last
+    published = parameters_of(replay.estimates[-1]).pseudo_inertia
+    np.testing.assert_allclose(p.pseudo_inertia, published, rtol=1e-9, atol=1e-12)
 
 
-def test_final_estimate_matches_offline(replay: Replay, noisy: Recording) -> None:
+def test_final_estimate_matches_offline(replay: Replay, noisy: Recording, offline: Any) -> None:
     # The node's windows, warm-started solves and the flush at the idle stream end feed the
     # same core with the same samples as one offline pass (the core's output does not
     # depend on how the input is chunked); what differs is floating-point summation order
     # and where each CG stops (|gradient| <= 1e-9 |B|, warm vs cold start): measured
     # 1e-10 .. 1e-8 relative in H, asserted 1e-6.
     H_offline = offline_H(noisy)
-    H_cli = identify_bag(NOISY_BAG).estimate.H
+    H_cli = offline.H
     d_offline, d_cli = relative(replay.H, H_offline), relative(replay.H, H_cli)
     assert d_offline <= 1e-6
     assert d_cli <= 1e-6
@@ -484,7 +520,7 @@ def test_final_estimate_matches_offline(replay: Replay, noisy: Recording) -> Non
 
 def test_reset_empties_the_state(harness: Harness, noisy: Recording) -> None:
     harness.feed(noisy, stop=12.0)
-    harness.spin_until(lambda: len(harness.estimates) >= 1, 5.0, 'a first published estimate')
+    harness.spin_until(lambda: len(harness.estimates) >= 1, WAIT, 'a first published estimate')
     assert harness.estimates[-1].inertia.m > 1.9
     assert harness.node.identifier.estimator.sums.count > 0
     response = harness.call(harness.reset_client, Trigger.Request(), '~/reset')
@@ -501,7 +537,7 @@ def test_reset_empties_the_state(harness: Harness, noisy: Recording) -> None:
     # gets m = 0, "no estimate"
     late: list[InertiaStamped] = []
     harness.client.create_subscription(InertiaStamped, 'inertia', late.append, LATCHED)
-    harness.spin_until(lambda: bool(late), 1.0, 'the latched inertia for a late subscriber')
+    harness.spin_until(lambda: bool(late), WAIT, 'the latched inertia for a late subscriber')
     assert len(late) == 1 and late[0].inertia.m == 0.0, [m.inertia.m for m in late]
     assert values['estimate'] == 'none: reset: a new payload'
     # a new payload: estimates come again, only after min_duration of new data
@@ -509,7 +545,7 @@ def test_reset_empties_the_state(harness: Harness, noisy: Recording) -> None:
     harness.feed(noisy, start=12.0, stop=15.0)
     assert len(harness.matrices) == before, 'an estimate from less than min_duration of data'
     harness.feed(noisy, start=15.0, stop=18.0)
-    harness.spin_until(lambda: len(harness.matrices) > before, 5.0, 'an estimate after reset')
+    harness.spin_until(lambda: len(harness.matrices) > before, WAIT, 'an estimate after reset')
     assert harness.node.identifier.estimator.sums.duration < 6.5
 
 
@@ -541,7 +577,7 @@ def test_bad_parameters_are_rejected_and_the_node_keeps_running(
     before = len(harness.matrices)
     harness.feed(noisy, start=5.0, stop=8.0)
     harness.spin_until(
-        lambda: len(harness.matrices) >= before + 2, 5.0, 'estimates after the rejections'
+        lambda: len(harness.matrices) >= before + 2, WAIT, 'estimates after the rejections'
     )
 
 
@@ -573,7 +609,7 @@ def test_windows_follow_the_data_not_the_node_clock(noisy: Recording) -> None:
     h = Harness(use_sim_time=True, flush_after=0.3)
     try:
         h.feed(noisy, stop=17.0)  # identified (and published) from about 13.6 s on
-        h.spin_until(lambda: len(h.estimates) >= 3, 5.0, 'estimates under use_sim_time')
+        h.spin_until(lambda: len(h.estimates) >= 3, WAIT, 'estimates under use_sim_time')
         assert h.node.get_clock().now().nanoseconds == 0
         assert stamp_ns(h.diagnostics[-1]) == 0  # diagnostics are stamped by the node clock
         stamps = [stamp_ns(m) for m in h.estimates]
@@ -770,7 +806,7 @@ def test_the_damaged_stream_live(harness: Harness) -> None:
 
 
 def _state_status(h: Harness) -> tuple[DiagnosticStatus, dict[str, str]]:
-    h.spin_until(lambda: bool(h.diagnostics), 5.0, 'diagnostics')
+    h.spin_until(lambda: bool(h.diagnostics), WAIT, 'diagnostics')
     status = h.last_status()
     return status, {kv.key: kv.value for kv in status.values}
 
@@ -841,7 +877,7 @@ def test_state_is_saved_every_window_resumed_and_deleted_by_reset(
     try:
         node = second.node
         # resumed at start, the estimate published at once (before any new data)
-        second.spin_until(lambda: len(second.estimates) >= 1, 5.0, 'the resumed estimate')
+        second.spin_until(lambda: len(second.estimates) >= 1, WAIT, 'the resumed estimate')
         status, v = _state_status(second)
         assert abs(saved.duration - unsaved - node.identifier.estimator.sums.duration) < 1e-9
         assert v['state resumed at start'].startswith(
@@ -1009,7 +1045,7 @@ def test_a_cutoff_too_high_from_the_start_is_an_error_with_the_reason(noisy: Rec
     try:
         h.feed(noisy, stop=2.0)
         h.spin_until(
-            lambda: h.last_status().level == DiagnosticStatus.ERROR, 5.0, 'an ERROR status'
+            lambda: h.last_status().level == DiagnosticStatus.ERROR, WAIT, 'an ERROR status'
         )
         status = h.last_status()
         assert 'cutoff 600 Hz' in status.message and '80 Hz' in status.message, status.message
@@ -1034,7 +1070,7 @@ def test_static_poses_identify_mass_com_and_offset_and_withhold_the_inertia(
     assert v['identified: mass'] == 'True' and v['identified: com'] == 'True'
     assert v['identified: inertia'] == 'False' and v['withheld'] == 'inertia'
     assert abs(float(v['mass (kg)']) - rec.truth.mass) <= 2e-3 * rec.truth.mass
-    harness.spin_until(lambda: bool(bias), 2.0, 'the offset on ~/bias')
+    harness.spin_until(lambda: bool(bias), WAIT, 'the offset on ~/bias')
     f = bias[-1].wrench.force
     np.testing.assert_allclose([f.x, f.y, f.z], BIAS.bias_force, rtol=0, atol=0.05)
 
@@ -1060,7 +1096,7 @@ def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
             WrenchStamped, 'fayet_node/contact_wrench', contacts.append, 1000
         )
         h.spin_until(
-            lambda: h.node._contact_pub.get_subscription_count() >= 1, 5.0, 'contact subscriber'
+            lambda: h.node._contact_pub.get_subscription_count() >= 1, WAIT, 'contact subscriber'
         )
         h.feed(bag, stop=19.5)
         before = [m for m in h.estimates if m.inertia.m > 0]
@@ -1068,7 +1104,7 @@ def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
         assert_meets_bar(parameters_of(before[-1]), rec.truth, 'first payload')
         # one per input wrench once the estimate fits (the first seconds have none)
         assert h.node.contacts_published > 15 * 1000, h.node.contacts_published
-        h.spin_until(lambda: len(contacts) >= 50, 2.0, 'contact wrenches on the topic')
+        h.spin_until(lambda: len(contacts) >= 50, WAIT, 'contact wrenches on the topic')
         force = np.array(
             [[c.wrench.force.x, c.wrench.force.y, c.wrench.force.z] for c in contacts]
         )

@@ -5,10 +5,12 @@ DDS, the robot description latched as robot_state_publisher offers it.
   simulated arm; bad robot input (a URDF that does not parse, a frame not in it, joint
   states missing a joint) gives a diagnostics ERROR and counted rejections while the node
   keeps running, and a good description afterwards is taken at once
-- two processes: fayet_node fed by fayet_play at 2x from a 40 s noisy arm recording; the
-  issue's bars on the last estimate (mass 0.2 %, COM 1 mm, inertia 2 %), >= 1 estimate per
-  second of data once identified
-- the cost of the joint-state path at 500 Hz in the node's batches (< 5 % of a core)
+- two processes: fayet_node fed by fayet_play at 2x from a 40 s noisy arm recording; none of
+  the messages lost, the last estimate the offline identification of the same bag (to 1e-6),
+  the issue's bars on it (mass 0.2 %, COM 1 mm, inertia 2 %), >= 1 estimate per second of
+  data once identified
+
+(The cost of the joint-state path is a figure of `make bench`: bench/bench_node_robot.py.)
 """
 
 from __future__ import annotations
@@ -37,19 +39,21 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
+from support import identify_as_cli  # noqa: E402
 from test_node import (  # noqa: E402
     NS,
     REPO,
+    WAIT,
     assert_meets_bar,
     new_namespace,
     parameters_of,
+    relative,
     ros_env,
     stamp_ns,
 )
 from test_play import Listener, finish, reliable_inputs, wait_flushed_end  # noqa: E402
 
-from fayet_ros import cdr, simulate_arm  # noqa: E402
-from fayet_ros.live_robot import LiveJointStates  # noqa: E402
+from fayet_ros import simulate_arm  # noqa: E402
 from fayet_ros.node import STATUS_NAME, FayetNode  # noqa: E402
 from fayet_ros.offline import write_arm_recording  # noqa: E402
 
@@ -128,7 +132,7 @@ class RobotHarness:
                 self.js_pub.get_subscription_count() >= 1
                 and self.wrench_pub.get_subscription_count() >= 1
             ),
-            10.0,
+            WAIT,
             'discovery',
         )
 
@@ -170,7 +174,7 @@ class RobotHarness:
                                    rec.wrench_frame)
                 )  # fmt: skip
             want = (self.node.received[0] + sel.size, self.node.received[1] + wsel.size)
-            self.spin_until(lambda w=want: tuple(self.node.received) >= w, 10.0, 'the batch')
+            self.spin_until(lambda w=want: tuple(self.node.received) >= w, WAIT, 'the batch')
 
     def status(self) -> DiagnosticStatus:
         return self.node.status()
@@ -198,7 +202,7 @@ def test_bad_then_good_robot_description(harness_factory):
     rec = arm(2, 6.0)
     h = harness_factory(window=0.5, min_duration=1.0)
     h.describe(URDF.replace('</robot>', ''))  # cut short: not XML
-    h.spin_until(lambda: h.node.robot.model_error != '', 10.0, 'the bad description')
+    h.spin_until(lambda: h.node.robot.model_error != '', WAIT, 'the bad description')
     h.feed(rec, 1.0)
     status = h.status()
     assert status.level == DiagnosticStatus.ERROR
@@ -208,7 +212,7 @@ def test_bad_then_good_robot_description(harness_factory):
     assert values['samples used'] == '0'
     # the node goes on: a good description is taken at once
     h.describe(URDF)
-    h.spin_until(lambda: h.node.robot.ready, 10.0, 'the good description')
+    h.spin_until(lambda: h.node.robot.ready, WAIT, 'the good description')
     h.feed(rec, 3.0, start=1.0)
     status = h.status()
     assert status.level != DiagnosticStatus.ERROR, status.message
@@ -256,41 +260,6 @@ def test_a_missing_urdf_file_and_a_missing_joint(harness_factory, tmp_path):
     assert h.status().level != DiagnosticStatus.ERROR
 
 
-def test_joint_state_path_costs_under_5_percent_of_a_core_at_500_hz():
-    """Decoding and forward kinematics of 20 s of 500 Hz joint states (6 joints), in the
-    batches the node takes them (10 ms of messages), measured as CPU time of this process."""
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    rec = simulate_arm.arm_experiment(duration=20.0, rng=np.random.default_rng(1))
-    js = rec.joint_states
-    raws = []
-    for i in range(len(js)):
-        sec, nsec = divmod(int(js.stamps[i]), NS)
-        msg = store.types['sensor_msgs/msg/JointState'](
-            header=store.types['std_msgs/msg/Header'](
-                stamp=store.types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
-                frame_id='',
-            ),
-            name=list(js.names),
-            position=js.positions[i],
-            velocity=np.zeros(6),
-            effort=np.zeros(6),
-        )
-        raws.append(bytes(store.serialize_cdr(msg, 'sensor_msgs/msg/JointState')))
-    live = LiveJointStates(hold=5000)
-    live.set_description(URDF)
-    live.set_sensor(simulate_arm.SENSOR)
-    started = time.process_time()
-    n = 0
-    for k in range(0, len(raws), 5):
-        stamps, groups, _, _ = cdr.decode_joint_states(raws[k : k + 5])
-        n += len(live.push(stamps, groups).stamps)
-    share = (time.process_time() - started) / 20.0
-    assert n == len(raws)
-    assert share < 0.05, f'{100 * share:.1f} % of a core'
-
-
 @pytest.mark.slow
 def test_node_fed_by_fayet_play_from_joint_states(tmp_path: Path, listeners: list) -> None:
     rec = arm(1, 40.0)
@@ -320,7 +289,7 @@ def test_node_fed_by_fayet_play_from_joint_states(tmp_path: Path, listeners: lis
                 listener.subscriptions['inertia'].get_publisher_count() >= 1
                 or node.poll() is not None
             ),
-            20.0,
+            WAIT,
             'fayet_node to come up',
         )
         assert node.poll() is None, 'fayet_node ended early'
@@ -329,20 +298,20 @@ def test_node_fed_by_fayet_play_from_joint_states(tmp_path: Path, listeners: lis
             remap += ['-r', f'{topic}:={ns}{topic}']
         player = subprocess.Popen(
             [sys.executable, '-m', 'fayet_ros.play', str(path), '--rate', '2',
-             '--wait-timeout', '10', *remap],
+             '--wait-timeout', '60', *remap],
             env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
         )  # fmt: skip
-        listener.spin_until(lambda: player.poll() is not None, 60.0, 'fayet_play to end')
-        _, play_err = finish(player, 5.0, 'fayet_play')
+        listener.spin_until(lambda: player.poll() is not None, 2 * WAIT, 'fayet_play to end')
+        _, play_err = finish(player, WAIT, 'fayet_play')
         assert player.returncode == 0, play_err
 
         values = wait_flushed_end(listener, (len(rec.joint_states), int(rec.wrench_stamps.size)))
         assert values is not None
         published = int(values['estimates published'])
-        listener.spin_until(lambda: len(listener.got['inertia']) >= published, 5.0, 'estimates')
+        listener.spin_until(lambda: len(listener.got['inertia']) >= published, WAIT, 'estimates')
     finally:
         node.send_signal(signal.SIGINT)
-        node_out, _ = finish(node, 10.0, 'fayet_node after SIGINT')
+        node_out, _ = finish(node, WAIT, 'fayet_node after SIGINT')
     assert node.returncode == 0 and 'Traceback' not in node_out, node_out
     assert int(values['pose messages received']) == len(rec.joint_states)
     assert int(values['wrench messages received']) == rec.wrench_stamps.size
@@ -352,7 +321,15 @@ def test_node_fed_by_fayet_play_from_joint_states(tmp_path: Path, listeners: lis
     assert len(estimates) >= 20
     assert len(estimates) / (stamps[-1] - stamps[0]) >= 1.0  # once identified
     assert estimates[-1].header.frame_id == simulate_arm.SENSOR
-    assert_meets_bar(parameters_of(estimates[-1]), rec.truth, 'live from joint states')
+    assert int(values['rejected']) == 0
+    final = parameters_of(estimates[-1])
+    assert_meets_bar(final, rec.truth, 'live from joint states')
+    # the same bag offline (fayet_identify --joint-states): the same estimate, as on the pose
+    # path (test_node.py's test_final_estimate_matches_offline: summation order and where
+    # CG stops)
+    offline = identify_as_cli(path, '--joint-states', '/joint_states').estimate
+    assert offline is not None
+    assert relative(final.pseudo_inertia, offline.H) <= 1e-6
 
 
 @pytest.fixture

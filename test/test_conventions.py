@@ -8,6 +8,7 @@ import subprocess
 
 import pytest
 from support import REPO, run_cli, script
+from test_fit import _misfit
 
 
 @pytest.fixture(scope='module')
@@ -46,11 +47,13 @@ def test_a_zeroed_conventional_sensor_keeps_its_sign():
 
 def test_a_forced_wrong_sign_never_gives_a_small_consistent_mass(reaction_bag):
     # the H > 0 projection of a least-squares mass of -2 kg is a tiny mass: never report it
-    # as identified (the fit check names the cause, see test_fit.py)
-    out = _json(reaction_bag, '--wrench-sign', 'body')
+    # as identified; the fit fails and names the sign (as test_fit.py's misuses)
+    proc = run_cli('fayet_identify', str(reaction_bag), '--json', '--wrench-sign', 'body')
+    out = json.loads(proc.stdout)  # (the exit status of a misfit: test_fit.py)
     assert out['wrench_sign'] == 1
     assert out['unconstrained']['pseudo_inertia'][3][3] < -1.9
-    assert not out['excitation']['identified']['mass'] or not out.get('fit', {'ok': False})['ok']
+    _misfit(out, 'sign')
+    assert 'reports the reaction' in proc.stderr, proc.stderr
 
 
 def test_a_cutoff_above_nyquist_is_refused():

@@ -88,6 +88,8 @@ def main() -> int:
             '(1.0 = independent of length)'
         )
 
+    print('\n# the numeric core (bench/bench_core.py)', flush=True)
+    subprocess.run([sys.executable, str(REPO / 'bench' / 'bench_core.py')], check=False)
     print('\n# the compensated wrench and contact screening (bench/bench_contact.py)', flush=True)
     subprocess.run([sys.executable, str(REPO / 'bench' / 'bench_contact.py')], check=False)
     print('\n# priors on light and multi-material tools (bench/bench_priors.py)', flush=True)
@@ -97,6 +99,10 @@ def main() -> int:
     if node_bench.exists():
         print('\n# live node (bench/bench_node.py)', flush=True)
         subprocess.run([sys.executable, str(node_bench)], check=False)
+    print("\n# fayet_play's pacing (bench/bench_play.py)", flush=True)
+    subprocess.run([sys.executable, str(REPO / 'bench' / 'bench_play.py')], check=False)
+    print('\n# live node with poses from joint states (bench/bench_node_robot.py)', flush=True)
+    subprocess.run([sys.executable, str(REPO / 'bench' / 'bench_node_robot.py')], check=False)
     fleet_bench = REPO / 'bench' / 'bench_fleet.py'
     if fleet_bench.exists():
         print('\n# fleet (bench/bench_fleet.py)', flush=True)

@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from support import errors, estimate, preprocess, sums_of
+from support import estimate, preprocess, sums_of
 
 from fayet_ros import simulate
 from fayet_ros.inertia import check_consistency
+from fayet_ros.layout import INERTIAL
 from fayet_ros.solvers import consistent_solve
+from fayet_ros.uncertainty import weighted_normal_equations
 
 FT_NOISE = simulate.Noise(position=1e-4, orientation=1e-3, force=0.05, torque=0.002)
+IU = np.triu_indices(3)
+
+
+def _vector(p):
+    return np.concatenate([[p.mass], p.com, p.inertia[IU]])
 
 
 def _samples(body, seed, duration=20.0):
@@ -29,17 +36,26 @@ def _samples(body, seed, duration=20.0):
     [('tool 10 g', simulate.light_tool_body()), ('file 20 g', simulate.needle_file_body())],
 )
 def test_light_slender_tools_are_consistent(name, body):
-    worst, unconstrained_inconsistent = 0.0, 0
+    # what the constraint may claim: H > 0 always; and since min J s.t. H > 0 is the
+    # projection of the least-squares H onto a convex set that holds the truth, in the metric
+    # of J (its normal matrix N), it is never farther from the truth than the least-squares H
+    # is (a projection onto a convex set is non-expansive). The errors stay within 4 of their
+    # standard deviations. (The errors themselves are a figure of make bench,
+    # bench/bench_core.py.)
+    truth = body.pseudo_inertia
+    unconstrained_inconsistent = 0
     for seed in range(1, 6):
         est = estimate(_samples(body, seed))
         H_u = est.result.H
         assert check_consistency(est.H).consistent, (name, seed)
-        err = errors(est.parameters, body)
         unconstrained_inconsistent += not check_consistency(H_u).consistent
-        worst = max(worst, err['inertia'])
-    # README: worst 4.84 % (10 g tool) and 2.15 % (20 g file), unconstrained estimate
-    # inconsistent in 4 of 5 runs of the tool
-    assert worst < 0.05, f'{name}: worst inertia error {100 * worst:.2f} %'
+        N, _ = weighted_normal_equations(est.sums, est.force_weight, INERTIAL)
+        d_c, d_u = (INERTIAL.pack(H - truth) for H in (est.H, H_u))
+        assert d_c @ N @ d_c <= (d_u @ N @ d_u) * (1 + 1e-9), (name, seed)
+        u = est.uncertainty()
+        std = np.concatenate([[u.std_mass], u.std_com, u.std_inertia[IU]])
+        z = (_vector(est.parameters) - _vector(body)) / std
+        assert np.abs(z).max() <= 4.0, (name, seed, z)
     assert unconstrained_inconsistent >= 1
 
 

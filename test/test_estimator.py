@@ -97,12 +97,11 @@ def test_merged_halves_equal_whole(noisy_samples):
     assert merged.count == whole.count
 
 
-# README, "Oracles": warm-started from the previous window, 7.5 CG iterations on average
-# (cold 10.0) to the default tolerance on this recording (the paper's J, 1 s windows)
-README_WARM_MEAN = 7.5
-
-
 def test_warm_start_takes_fewer_iterations(noisy_samples):
+    # the property behind the node's warm starts: started from the last window's solution, CG
+    # needs no more iterations than from zero on the same sums, and fewer on the whole; cold
+    # it stops within the dimension of the space (10: exact termination). (The mean counts
+    # are a figure of make bench, bench/bench_core.py.)
     n = len(noisy_samples)
     # the paper's J (fixed force weight 1), so that warm and cold solve the same problem
     est = Estimator(EstimatorSettings(force_weight=1.0, consistent=False))
@@ -115,8 +114,9 @@ def test_warm_start_takes_fewer_iterations(noisy_samples):
             continue
         cold.append(solvers.solve(est.sums).iterations)
         warm.append(est.solve().iterations)
-    assert np.mean(warm) <= README_WARM_MEAN + 0.05, np.mean(warm)
-    assert np.mean(cold) >= 9.5, np.mean(cold)
+    warm, cold = np.array(warm), np.array(cold)
+    assert warm.size >= 15 and np.all(warm <= cold), (warm, cold)
+    assert warm.sum() < cold.sum() and cold.max() <= 10, (warm, cold)
 
 
 def test_forgetting_weights_recent_data():

@@ -30,7 +30,7 @@ from fayet_ros.priors import (
     min_volume_ellipsoid,
 )
 from fayet_ros.solvers import Terms, consistent_solve, solve
-from fayet_ros.uncertainty import uncertainty
+from fayet_ros.uncertainty import uncertainty, weighted_normal_equations
 
 TOOLS = {t.name: t for t in simulate.TOOLS}
 FT_NOISE = simulate.Noise(force=0.2, torque=0.01)
@@ -343,17 +343,93 @@ def windowed(rec: simulate.Recording, prior: Prior | None, window: float = 1.0):
     return ident.flush(), ident.estimator
 
 
+def log_evidence(est: Estimator, grid: np.ndarray) -> np.ndarray:
+    """The evidence of the prior's weight (M41) at each log10 lam of ``grid``, by brute force
+    on the estimator's sums: the solve of J + lam sigma2 D(H || H0) under its bounds (in the
+    force weighting of the estimate, each warm-started from the one before), then the
+    Laplace evidence -J / sigma2 - lam D - 1/2 log det(N / sigma2 + lam ∇²D) - log Z(lam)."""
+    prior, r, layout = est.settings.prior, est.prior_result, est.layout
+    assert prior is not None and r is not None and est.result is not None
+    s = est.force_weight
+    S, Si = np.diag([1.0, 1.0, 1.0, s]), np.diag([1.0, 1.0, 1.0, 1.0 / s])
+    sw = est.data.weighted(s)
+    N = weighted_normal_equations(est.sums, s, layout)[0]
+    Q, interior = np.zeros((0, 4, 4)), None
+    if prior.bounds is not None:
+        Q = Si @ prior.bounds.Q @ Si
+        interior = S @ np.array(prior.bounds.interior).reshape(4, 4) @ S
+    out, Z0 = [], None
+    for g in grid:
+        lam = 10.0**g
+        terms = Terms(Q, interior, S @ r.H0 @ S, lam * r.sigma2)
+        c = consistent_solve(sw, Z0, layout=layout, settings=est.settings.solver,
+                             unconstrained=S @ est.result.Z @ S, terms=terms)  # fmt: skip
+        Z0 = c.Z
+        H = Si @ c.H @ Si
+        A = N / r.sigma2 + lam * bregman_hessian(H, layout.basis)
+        out.append(
+            -sw.J(c.Z) / r.sigma2 - lam * bregman(H, r.H0) - 0.5 * np.linalg.slogdet(A)[1]
+            - log_wishart_normaliser(lam)
+        )  # fmt: skip
+    return np.array(out)
+
+
+def evidence_maximum(est: Estimator, *, fine: bool = True) -> tuple[float, float]:
+    """(log10 lam, log evidence) of the maximum over the weights the estimator may choose
+    (1e-2 .. 1e8): every half decade, then (``fine``) every 0.02 decade within half a decade
+    of the best."""
+    coarse = np.arange(-2.0, 8.0 + 1e-9, 0.5)
+    values = log_evidence(est, coarse)
+    best = int(np.argmax(values))
+    if not fine:
+        return float(coarse[best]), float(values[best])
+    grid = np.arange(max(coarse[best] - 0.5, -2.0), min(coarse[best] + 0.5, 8.0) + 1e-9, 0.02)
+    values = log_evidence(est, grid)
+    return float(grid[int(np.argmax(values))]), float(values.max())
+
+
+# The evidence-chosen weight must be the evidence's maximum to within what the evidence can
+# tell apart: a difference of its logarithm below 1 is "not worth more than a bare mention"
+# (Kass and Raftery); half of that
+EVIDENCE_TOLERANCE = 0.5
+
+
+def test_the_evidence_weight_is_the_brute_force_maximum():
+    # the mallet: the data inform the inertia, the maximum is inside the grid (near 60)
+    tool = TOOLS['mallet']
+    _, est = identify(tool_recording(tool, 1), mesh_prior(tool))
+    r = est.prior_result
+    assert r is not None and r.auto and r.lam is not None
+    # the brute force computes the estimator's evidence (at the weight it chose)
+    (at_lam,) = log_evidence(est, np.array([np.log10(r.lam)]))
+    assert at_lam == pytest.approx(r.log_evidence, abs=1e-3)
+    g_best, best = evidence_maximum(est)
+    assert -2.0 < g_best < 8.0, g_best
+    assert r.log_evidence >= best - EVIDENCE_TOLERANCE, (
+        np.log10(r.lam),
+        g_best,
+        r.log_evidence,
+        best,
+    )
+
+
 def test_the_node_finds_the_weights_a_cold_solve_finds_after_a_start_at_rest():
     # stop-and-go starts with 1 s at rest: the first window's forces are fitted exactly, the
     # force weight went to its clip (1e4 m) and stayed there; the thin ruler's estimate at
     # the eigenvalue floor stopped every warm Newton step, and the prior's weight walked to
-    # the bottom of its grid (1e-2, where a cold search finds 1e8)
+    # the bottom of its grid (1e-2, where a cold search finds 1e8). Both weights are the ones
+    # of least variance and of most evidence on the same sums (the ruler's evidence is flat
+    # above 1e5, 32 below its maximum at 1e-2: the half-decade grid tells them apart).
     tool = TOOLS['ruler']
     rec = tool_recording(tool, 1)
     _, cold = identify(rec, mesh_prior(tool))
     e, warm = windowed(rec, mesh_prior(tool))
     assert abs(np.log(warm.force_weight / cold.force_weight)) < 0.02
-    assert warm.prior_result.lam == pytest.approx(cold.prior_result.lam, rel=0.5)
+    for est in (cold, warm):
+        r = est.prior_result
+        assert r is not None and r.lam is not None
+        _, best = evidence_maximum(est, fine=False)
+        assert r.log_evidence >= best - EVIDENCE_TOLERANCE, (r.lam, r.log_evidence, best)
     assert inertia_error(e.parameters, tool.body) < 0.05
 
 

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from support import NOISY, estimate, preprocess, recording_of, sums_of
+from support import GRAVITY, NOISY, estimate, preprocess, recording_of, sums_of
 
 from fayet_ros import simulate, solvers
+from fayet_ros.inertia import InertialParameters
 from fayet_ros.sums import FayetSums
 
 
@@ -33,6 +34,91 @@ def test_two_sigma_coverage_over_50_noise_draws():
     inside = np.array(inside)
     # README: 97.2 % of the ten true parameters within ±2σ over these 50 draws
     assert 0.90 <= inside.mean() <= 0.99, f'{inside.mean():.3f} inside ±2σ'
+
+
+# ---------------------------------------------------------------------------- Fisher oracle
+# A known case: the payload under the robot excitation, the pose exact, the wrench with the
+# simulator's noise (white, Gaussian, SIGMA_FORCE and SIGMA_TORQUE per component at each
+# wrench sample). Its Fisher information is built apart from the estimator: the Jacobian of
+# the Newton–Euler wrench (simulate.inverse_dynamics) in the reported parameters
+# (m, c, upper triangle of I_G) by central differences, weighted by the inverse noise
+# variances. 300 s: about 300 blocks, so that the reported standard deviations, themselves
+# estimates from the data, are within a few percent of their expectation.
+SIGMA_FORCE, SIGMA_TORQUE = 0.2, 0.01
+FISHER_SECONDS, FISHER_POSE_RATE, FISHER_WRENCH_RATE = 300.0, 125.0, 250.0
+IU = np.triu_indices(3)
+
+
+def _parameters(v):
+    inertia = np.zeros((3, 3))
+    inertia[IU] = v[4:]
+    return InertialParameters(v[0], v[1:4], inertia + np.triu(inertia, 1).T)
+
+
+@pytest.fixture(scope='module')
+def fisher_case():
+    body = simulate.payload_body()
+    motion = simulate.SumOfSines.robot_excitation(np.random.default_rng(0))
+    rec = simulate.record(
+        body, motion.sample, duration=FISHER_SECONDS, pose_rate=FISHER_POSE_RATE,
+        wrench_rate=FISHER_WRENCH_RATE, gravity=GRAVITY,
+        noise=simulate.Noise(force=SIGMA_FORCE, torque=SIGMA_TORQUE),
+        rng=np.random.default_rng(7),
+    )  # fmt: skip
+    # the wrench samples' motion, as the simulator sampled it
+    t = (rec.wrench_stamps - rec.wrench_stamps[0]) / 1e9
+    samples = motion.sample(t)
+    v0 = _vector(body)
+    columns = []  # d wrench / d parameter: (force, torque) of every sample, per parameter
+    for i in range(10):
+        h = 1e-6 * max(abs(v0[i]), 1e-3)
+        step = np.zeros(10)
+        step[i] = h
+        up = simulate.inverse_dynamics(_parameters(v0 + step), samples, GRAVITY)
+        down = simulate.inverse_dynamics(_parameters(v0 - step), samples, GRAVITY)
+        columns.append([(a - b) / (2 * h) for a, b in zip(up, down, strict=True)])
+    A_force = np.stack([c[0].ravel() for c in columns], axis=1)
+    A_torque = np.stack([c[1].ravel() for c in columns], axis=1)
+    return body, estimate(preprocess(rec)), A_force.T @ A_force, A_torque.T @ A_torque
+
+
+def _weighted_covariance(force_normal, torque_normal, s):
+    """Covariance of least squares with the force residual weighted by s (m) against the
+    torque residual, under the case's noise: (A^T W A)^-1 A^T W Σ W A (A^T W A)^-1."""
+    N = torque_normal + s**2 * force_normal
+    meat = SIGMA_TORQUE**2 * torque_normal + s**4 * SIGMA_FORCE**2 * force_normal
+    Ni = np.linalg.inv(N)
+    return Ni @ meat @ Ni
+
+
+@pytest.mark.slow
+def test_standard_deviations_are_the_inverse_fisher_information(fisher_case):
+    body, est, force_normal, torque_normal = fisher_case
+    # the Cramér–Rao bound of the case: the inverse of its Fisher information
+    fisher = force_normal / SIGMA_FORCE**2 + torque_normal / SIGMA_TORQUE**2
+    crb = np.sqrt(np.diag(np.linalg.inv(fisher)))
+    u = est.uncertainty()
+    std = np.concatenate([[u.std_mass], u.std_com, u.std_inertia[IU]])
+    ratio = std / crb
+    # each within the spread of a 300-block estimate, and no common factor off
+    assert np.all((ratio > 0.8) & (ratio < 1.25)), ratio
+    assert abs(np.mean(np.log(ratio))) < 0.06, ratio
+    # (the estimate is efficient: least squares with the weight of least variance, below)
+    assert np.all(np.abs(_vector(est.parameters) - _vector(body)) <= 4 * crb)
+
+
+@pytest.mark.slow
+def test_the_force_weight_is_the_one_of_least_variance(fisher_case):
+    _, est, force_normal, torque_normal = fisher_case
+    # brute force: the covariance of the weighted least squares over a fine grid of weights;
+    # every variance is least at the same weight (Gauss–Markov), the one the estimator must
+    # find from the residuals
+    grid = np.geomspace(1e-3, 1.0, 601)  # 1.2 % steps
+    crb = np.diag(np.linalg.inv(force_normal / SIGMA_FORCE**2 + torque_normal / SIGMA_TORQUE**2))
+    cost = [np.sum(np.diag(_weighted_covariance(force_normal, torque_normal, s)) / crb)
+            for s in grid]  # fmt: skip
+    best = float(grid[int(np.argmin(cost))])
+    assert abs(np.log(est.force_weight / best)) <= 0.03, (est.force_weight, best)
 
 
 def test_weighted_sums_equal_sums_of_weighted_samples(noisy_recording):

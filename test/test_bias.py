@@ -11,8 +11,8 @@ import pytest
 from support import NOISY, errors, estimate, payload_body, payload_recording, preprocess, run_cli
 
 from fayet_ros import simulate
-from fayet_ros.estimator import EstimatorSettings
-from fayet_ros.pipeline import Identifier, PipelineSettings, PoseBatch, WrenchBatch
+from fayet_ros.estimator import Estimator, EstimatorSettings
+from fayet_ros.pipeline import PipelineSettings
 
 BIAS_FORCE = (2.0, -1.5, 3.0)  # N: an un-zeroed sensor
 BIAS_TORQUE = (0.1, -0.05, 0.08)  # N m
@@ -78,27 +78,26 @@ def test_a_zeroed_sensor_loses_little_inertia_accuracy():
 def test_forgetting_tracks_a_drifting_bias():
     # 3 minutes, the offset drifting 2 mN/s (0.36 N in all: a sensor warming up). With a
     # half-life of 15 s the estimate lags by about drift x half_life / ln 2 = 0.04 N; without
-    # forgetting by half the recording, 0.18 N.
+    # forgetting by half the recording, 0.18 N. The samples go into the estimator 1 s at a
+    # time, as the pipeline's windows put them (forgetting acts at each update), and are
+    # solved once at the end.
     drift = (0.002, -0.001, 0.0015)
     rec = payload_recording(seed=4, duration=180.0, noise=NOISY)
     sensor = simulate.Sensor(bias_force=BIAS_FORCE, bias_torque=BIAS_TORQUE, drift_force=drift)
     rec = simulate.measured(rec, sensor)
     end_force = sensor.bias_at(np.array([180.0]))[0][0]
+    samples = preprocess(rec)
+    seconds = (samples.stamps - rec.pose_stamps[0]) // 1_000_000_000
     lag = {}
     for half_life in (0.0, 15.0):
-        settings = PipelineSettings(estimator=EstimatorSettings(bias=True, half_life=half_life))
-        ident = Identifier(settings)
-        for i in range(0, rec.pose_stamps.size, 200):  # 1 s of poses at a time
-            j = slice(5 * i, 5 * (i + 200))
-            ident.push(
-                PoseBatch(rec.pose_stamps[i : i + 200], rec.positions[i : i + 200],
-                          rec.quaternions[i : i + 200]),
-                WrenchBatch(rec.wrench_stamps[j], rec.forces[j], rec.torques[j]),
-            )  # fmt: skip
-        final = ident.flush()
-        assert final is not None and final.bias is not None
-        lag[half_life] = float(np.linalg.norm(final.bias[0] - end_force))
-        e = errors(final.parameters, rec.truth)
+        est = Estimator(EstimatorSettings(bias=True, half_life=half_life))
+        for second in np.unique(seconds):
+            k = seconds == second
+            est.update(samples.Psi[k], samples.Gamma[k], samples.weights[k])
+        est.solve()
+        assert est.bias is not None and est.parameters is not None
+        lag[half_life] = float(np.linalg.norm(est.bias[0] - end_force))
+        e = errors(est.parameters, rec.truth)
         assert e['mass'] <= 2e-3 and e['inertia'] <= 2e-2, (half_life, e)
     assert lag[15.0] <= 0.08 < lag[0.0], lag
 

@@ -681,5 +681,5 @@ def test_two_hundred_recordings(tmp_path):
     # payloads (200 numbers) it is below 2.74 with probability < 1e-3 (chi-square)
     acc = bench_fleet.accuracy(doc, truth)
     assert acc['rms_ratio'] >= 2.5, acc['rms_ratio']
-    serial = bench_fleet.serial_merge(manifest)
-    assert bench_fleet.max_rel_diff(doc, serial) <= RTOL
+    # (that the merge is exact, the same as one process merging the same bags in bag order,
+    # is test_fleet_rows_errors_and_the_exact_merge's, on the small fleet)

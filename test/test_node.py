@@ -280,18 +280,32 @@ class Harness:
             self.publish(poses, wrenches)
             ip, iw = jp, jw
 
-    def wait_for_flush(self, flushes: int = 1, timeout: float = WAIT) -> dict[str, str]:
-        """Spin until the node has flushed the stream end (``flushes`` times) and its
-        estimates have all arrived; the diagnostics values of then."""
+    def flushed_end(self) -> dict[str, str] | None:
+        """Diagnostics values of the node's idle flush after it took every message sent, or
+        None while it has not come: the newest status that counts them all and more flushes
+        than the last status that did not (on a loaded machine this process can stall for
+        longer than flush_after between two batches, and a flush then is not the end)."""
+        before, end = 0, None
+        for msg in self.diagnostics:
+            values = status_values(msg)
+            if values is None:
+                continue
+            got = [int(values[f'{k} messages received']) for k in ('pose', 'wrench')]
+            if got != self.sent:
+                before, end = int(values['flushes']), None
+            elif int(values['flushes']) > before:
+                end = values
+        return end
+
+    def wait_for_flush(self, timeout: float = WAIT) -> dict[str, str]:
+        """Spin until the node has flushed the end of the stream (:meth:`flushed_end`) and
+        its estimates have all arrived; the diagnostics values of then."""
         self.spin_until(
-            lambda: (
-                bool(self.diagnostics)
-                and int((status_values(self.diagnostics[-1]) or {}).get('flushes', 0)) >= flushes
-            ),
+            lambda: self.flushed_end() is not None,
             timeout,
-            f'fayet_node to flush the end of the stream ({flushes})',
+            f'fayet_node to flush the end of the stream ({self.sent} messages sent)',
         )
-        values = status_values(self.diagnostics[-1])
+        values = self.flushed_end()
         assert values is not None
         published = int(values['estimates published'])
         self.spin_until(

@@ -52,6 +52,7 @@ from fayet_ros.estimator import Estimator  # noqa: E402
 from fayet_ros.inertia import InertialParameters  # noqa: E402
 from fayet_ros.kinematics import Preprocessor, PreprocessSettings  # noqa: E402
 from fayet_ros.pipeline import state_meta  # noqa: E402
+from fayet_ros.play import BagSource, Player, PlaySettings  # noqa: E402
 from fayet_ros.sums import FayetSums  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -198,35 +199,51 @@ def test_play_publishes_the_recorded_messages(short_bag: Any, listeners: list) -
     assert f'/pose {rec.pose_stamps.size}' in err and f'/wrench {rec.wrench_stamps.size}' in err
 
 
-def test_play_paces_by_log_time(short_bag: Any, listeners: list) -> None:
-    # Pacing puts every message at or after its deadline, start + (log time - first) / rate:
-    # a lower bound on when it can arrive that no load of the machine can break (a late
-    # player is late, never early). How near the deadlines messages arrive is a figure of
-    # make bench (bench/bench_play.py), not a pass or fail here.
+class _Timed:
+    """A publisher that notes when each message went out (then publishes it)."""
+
+    def __init__(self, publisher: Any, name: str, log: list[tuple[float, str]]) -> None:
+        self.publisher, self.name, self.log = publisher, name, log
+
+    def publish(self, raw: Any) -> None:
+        self.log.append((time.perf_counter(), self.name))
+        self.publisher.publish(raw)
+
+    def __getattr__(self, attribute: str) -> Any:
+        return getattr(self.publisher, attribute)
+
+
+def test_play_paces_by_log_time(short_bag: Any) -> None:
+    # Pacing puts every message at or after its deadline, first + (log time - first log
+    # time) / rate, on the player's clock: a bound no load of the machine can break (a late
+    # player is late, never early). The player's own publishers, timed in this process; how
+    # near their deadlines messages arrive is a figure of make bench (bench/bench_play.py).
     path, (rec, wrench_log) = short_bag
-    ns = new_namespace()
-    listener = Listener(ns, _stream_topics())
-    listeners.append(listener)
     rate = 2.0
-    launched = time.monotonic()  # before the player's clock can start
-    proc = play(path, ns, '--rate', f'{rate:g}')
-    listener.spin_until(lambda: proc.poll() is not None, WAIT, 'fayet_play to end')
-    _, err = finish(proc, WAIT, 'fayet_play')
-    assert proc.returncode == 0, err
-    listener.spin_until(
-        lambda: len(listener.got['pose']) >= rec.pose_stamps.size, WAIT, 'every pose'
-    )
-    arrivals = np.array([t for t, _ in listener.got['pose']]) - launched
-    stamps = np.array([stamp_ns(m) for m in listener.messages('pose')])
-    # (poses are logged at their stamps) no message before its deadline
-    deadlines = (stamps - stamps[0]) / NS / rate
-    early = deadlines - arrivals
-    assert early.max() <= 0.0, f'{np.sum(early > 0)} poses before their deadline'
-    # the player's own time: at least the bag's log span at the rate
-    log_span = (max(rec.pose_stamps[-1], wrench_log.max()) - rec.pose_stamps[0]) / NS
-    match = re.search(r'published \d+ messages in ([0-9.]+) s', err)
-    assert match is not None, err
-    assert float(match.group(1)) >= log_span / rate, (match.group(1), log_span / rate)
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    published: list[tuple[float, str]] = []
+    try:
+        node = rclpy.create_node('fayet_play_paced', namespace=new_namespace(), context=context)
+        source = BagSource(str(path), topics=['/pose', '/wrench'])
+        player = Player(node, source, PlaySettings(rate=rate, wait_subscribers=0))
+        for name, publisher in list(player.publishers.items()):
+            player.publishers[name] = _Timed(publisher, name, published)
+        player.run()
+        played = [(topic, log_ns) for topic, log_ns, _ in source.messages()]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert [name for _, name in published] == [topic for topic, _ in played]
+    assert len(published) == rec.pose_stamps.size + rec.wrench_stamps.size
+    logs = np.array([log_ns for _, log_ns in played])
+    assert np.all(np.diff(logs) >= 0), 'not in log-time order'
+    times = np.array([t for t, _ in published])
+    early = (logs - logs[0]) / NS / rate - (times - times[0])
+    assert early.max() <= 1e-6, f'{np.sum(early > 1e-6)} messages before their deadline'
+    # (the whole bag took at least its log span at the rate)
+    span = (max(rec.pose_stamps[-1], wrench_log.max()) - rec.pose_stamps[0]) / NS
+    assert times[-1] - times[0] >= span / rate - 1e-6
 
 
 def test_play_clock_and_start(short_bag: Any, listeners: list) -> None:

@@ -239,11 +239,12 @@ def test_play_paces_by_log_time(short_bag: Any) -> None:
     logs = np.array([log_ns for _, log_ns in played])
     assert np.all(np.diff(logs) >= 0), 'not in log-time order'
     times = np.array([t for t, _ in published])
+    # (a message due within 1 ms is sent at once, play._AHEAD: sleeps are not finer)
     early = (logs - logs[0]) / NS / rate - (times - times[0])
-    assert early.max() <= 1e-6, f'{np.sum(early > 1e-6)} messages before their deadline'
+    assert early.max() <= 1.1e-3, f'{np.sum(early > 1.1e-3)} messages before their deadline'
     # (the whole bag took at least its log span at the rate)
     span = (max(rec.pose_stamps[-1], wrench_log.max()) - rec.pose_stamps[0]) / NS
-    assert times[-1] - times[0] >= span / rate - 1e-6
+    assert times[-1] - times[0] >= span / rate - 1.1e-3
 
 
 def test_play_clock_and_start(short_bag: Any, listeners: list) -> None:

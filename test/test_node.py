@@ -176,6 +176,11 @@ class Harness:
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         overrides = [Parameter(k, value=v) for k, v in parameters.items()]
+        # the idle flush (flush_after s of wall time without a message) is held while this
+        # client publishes (a stall of this process is no end of the stream) and comes back
+        # in wait_for_flush
+        self.flush_after = parameters.get('flush_after')
+        self._flush_held = False
         ns = self.namespace = new_namespace()
         self.node = FayetNode(
             context=self.context,
@@ -228,8 +233,17 @@ class Harness:
                 pytest.fail(f'timed out after {timeout:g} s waiting for {what}')
             self.executor.spin_once(timeout_sec=0.01)
 
+    def _hold_flush(self, hold: bool) -> None:
+        if self.flush_after is None or self.flush_after == 0 or hold == self._flush_held:
+            return
+        value = 0.0 if hold else float(self.flush_after)
+        (result,) = self.node.set_parameters([Parameter('flush_after', value=value)])
+        assert result.successful, result.reason
+        self._flush_held = hold
+
     def publish(self, pose: list[Any], wrench: list[Any]) -> None:
         """Publish, then spin until the node has taken every message sent so far."""
+        self._hold_flush(True)
         for msg in pose:
             self.pose_pub.publish(msg)
         for msg in wrench:
@@ -300,6 +314,7 @@ class Harness:
     def wait_for_flush(self, timeout: float = WAIT) -> dict[str, str]:
         """Spin until the node has flushed the end of the stream (:meth:`flushed_end`) and
         its estimates have all arrived; the diagnostics values of then."""
+        self._hold_flush(False)
         self.spin_until(
             lambda: self.flushed_end() is not None,
             timeout,

@@ -41,11 +41,12 @@ $(LINKED): $(STAMP) FORCE
 
 FORCE:
 
-# two workers (pytest-xdist), each file on one worker (its module fixtures set up once), each
-# worker on a DDS domain of its own (test/conftest.py: ROS_DOMAIN_ID + the worker's number);
-# the fresh `pip install .` of test/test_install.py is `make test-install`, its own CI step
+# two workers (pytest-xdist), tests dealt one by one (test_fleet.py alone outlasts the rest
+# when whole files are dealt), each worker on a DDS domain of its own (test/conftest.py:
+# ROS_DOMAIN_ID + the worker's number); the fresh `pip install .` of test/test_install.py is
+# `make test-install`, its own CI step
 test: $(LINKED)
-	$(PY) -m pytest -q -n 2 --dist loadfile -m 'not install'
+	$(PY) -m pytest -q -n 2 -m 'not install'
 
 test-install: $(LINKED)
 	$(PY) -m pytest -q test/test_install.py

@@ -13,6 +13,8 @@ from support import BAGS
 
 REPO = Path(__file__).resolve().parents[1]
 START = ('0', '-1.7', '1.6', '-1.5', '-1.4', '0')  # the bundled arm recording's
+# minutes of downloads and builds: its own step (make test-install), not part of make test
+pytestmark = pytest.mark.install
 
 
 @pytest.fixture(scope='module')

@@ -1,5 +1,5 @@
-"""`make bench`: speed and memory of the offline path (and of the node, bench_node.py, and
-of the fleet, bench_fleet.py).
+"""`make bench`: speed and memory of the offline path (and of the node, bench_node.py, of
+large meshes as priors, bench_meshes.py, and of the fleet, bench_fleet.py).
 
 Prints figures; asserts nothing (the targets are stated beside the figures).
 """
@@ -92,6 +92,8 @@ def main() -> int:
     subprocess.run([sys.executable, str(REPO / 'bench' / 'bench_contact.py')], check=False)
     print('\n# priors on light and multi-material tools (bench/bench_priors.py)', flush=True)
     subprocess.run([sys.executable, str(REPO / 'bench' / 'bench_priors.py')], check=False)
+    print('\n# large meshes as --prior and --shape (bench/bench_meshes.py)', flush=True)
+    subprocess.run([sys.executable, str(REPO / 'bench' / 'bench_meshes.py')], check=False)
 
     node_bench = REPO / 'bench' / 'bench_node.py'
     if node_bench.exists():

@@ -407,10 +407,19 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
     ) as err:
         sys.stderr.write(f'error: {err}\n')
         return 1
+    except MemoryError as err:
+        sys.stderr.write(f'error: {out_of_memory(err)}\n')
+        return 1
     except KeyboardInterrupt:
         sys.stderr.write('error: interrupted\n')
         return 130
     return 0
+
+
+def out_of_memory(err: MemoryError) -> str:
+    """The error line for an input too large for the memory here (a bag, a mesh)."""
+    detail = ' '.join(str(err).split()) or 'no detail'
+    return f'out of memory: the input is too large to process here ({detail})'
 
 
 def _formatted(res: Identification, fmt: str, args: argparse.Namespace) -> str:

@@ -1,5 +1,6 @@
 """The console scripts' entry points: each adapter imported only when its script runs, and a
-dependency that is not installed said in one line, not as a traceback.
+dependency that is not installed said in one line, not as a traceback; so is an input too
+large for the memory here.
 
 ``pip install .`` installs what ``fayet_identify`` and ``fayet_simulate`` need; matplotlib
 (``--plot``), trimesh (``--shape``, mesh priors), ROS 2 (``fayet_node``, ``fayet_play``) and
@@ -70,6 +71,10 @@ def _run(prog: str, module: str, function: str) -> int:
         if hint is None:
             raise
         print(f'error: {prog} needs {hint}', file=sys.stderr)
+        return 1
+    except MemoryError as err:  # whatever input the script read was too large for this machine
+        detail = ' '.join(str(err).split()) or 'no detail'
+        print(f'error: {prog}: out of memory ({detail})', file=sys.stderr)
         return 1
 
 

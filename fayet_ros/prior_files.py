@@ -8,15 +8,19 @@ and the JSON of an earlier run, turned into the :mod:`fayet_ros.priors` settings
   given), or an earlier ``fayet_identify --json`` (its ``pseudo_inertia``, as given)
 
 Meshes are read with trimesh (imported here only, when a mesh is read: it costs 0.7 s of
-start-up); its loaders cover the three formats, binary and ASCII, and it merges duplicate
-vertices so that a closed STL is recognised as closed. The pseudo-inertia itself is computed
+start-up); its loaders cover the three formats, binary and ASCII. Duplicate vertices are
+merged here (:func:`merge_vertices`, to trimesh's tolerance, in a fraction of the memory of
+trimesh's own processing) so that a closed STL is recognised as closed; a file too large
+for the memory is a PriorError too. The pseudo-inertia itself is computed
 by :func:`fayet_ros.priors.mesh_pseudo_inertia` (exact for the polyhedron). Every failure
 is a :class:`~fayet_ros.priors.PriorError` that says which file and why.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+import gc
 import json
 import os
 from typing import Any
@@ -40,6 +44,7 @@ __all__ = [
     'read_shape',
     'read_prior',
     'read_mesh',
+    'merge_vertices',
     'write_mesh',
     'parse_prior_weight',
     'build_prior',
@@ -53,8 +58,19 @@ def _suffix(path: str) -> str:
     return os.path.splitext(path)[1].lower()
 
 
+@contextmanager
+def _in_memory(path: str) -> Iterator[None]:
+    """A file too large for the memory here is a bad input (one line), not a crash."""
+    try:
+        yield
+    except MemoryError as err:
+        detail = str(err) or 'out of memory'
+        raise PriorError(f'{path!r} is too large to read in the memory here ({detail})') from None
+
+
 def _loaded(path: str) -> Any:
-    """trimesh's object for the file (a Trimesh, a PointCloud, or a Scene of them)."""
+    """trimesh's object for the file (a Trimesh, a PointCloud, or a Scene of them), as read
+    (its vertices merged by :func:`_geometry`)."""
     if not os.path.isfile(path):
         raise PriorError(f'no such file {path!r}')
     if _suffix(path) not in MESH_SUFFIXES:
@@ -65,30 +81,93 @@ def _loaded(path: str) -> Any:
     import trimesh  # only here: a mesh is being read
 
     try:
-        return trimesh.load(path, force=None, process=True)
+        return trimesh.load(path, force=None, process=False)
+    except MemoryError:
+        raise
     except Exception as err:  # noqa: BLE001 - whatever the loader raises, the file is bad
         raise PriorError(f'{path!r} does not load as a mesh: {err}') from err
 
 
-def read_mesh(path: str) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Vertices (n, 3) [m] and triangles (m, 3) of a mesh file (a scene's meshes joined)."""
+def _geometry(path: str) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """The file's points (n, 3) and triangles (m, 3; none for a point cloud), a scene's
+    geometry joined in the scene's frame, merged by :func:`merge_vertices`."""
     import trimesh
 
     obj = _loaded(path)
-    if isinstance(obj, trimesh.Scene):
-        meshes = [g for g in obj.dump() if isinstance(g, trimesh.Trimesh)]
-        obj = trimesh.util.concatenate(meshes) if meshes else None
-    if not isinstance(obj, trimesh.Trimesh) or len(obj.faces) == 0:
-        raise PriorError(f'{path!r} has no triangles (a point cloud?): a prior body needs a mesh')
-    faces = np.asarray(obj.faces, dtype=np.int64)
-    holes = open_edges(faces)
+    parts = obj.dump() if isinstance(obj, trimesh.Scene) else [obj]
+    points: list[NDArray[np.float64]] = []
+    triangles: list[NDArray[np.int64]] = []
+    offset = 0
+    while parts:
+        g = parts.pop(0)
+        V = np.asarray(getattr(g, 'vertices', np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
+        F = np.asarray(g.faces if isinstance(g, trimesh.Trimesh) else np.zeros((0, 3)))
+        F = F.astype(np.int64, copy=False).reshape(-1, 3)
+        points.append(V)
+        triangles.append(F + offset if offset else F)
+        offset += len(V)
+        del g
+    del obj
+    gc.collect()  # trimesh's objects hold their caches in reference cycles: free them now
+    if len(points) == 1:
+        V, F = points.pop(), triangles.pop()
+    else:
+        V = np.concatenate(points or [np.zeros((0, 3))])
+        F = np.concatenate(triangles or [np.zeros((0, 3), np.int64)])
+    del points, triangles
+    return merge_vertices(V, F)
+
+
+def merge_vertices(
+    vertices: NDArray[np.float64], faces: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """The vertices that round to the same multiple of 1e-8 made one (trimesh's merge
+    tolerance; an STL repeats each vertex in every triangle), the non-finite ones dropped
+    with their triangles, and, when there are triangles, the vertices none uses (as
+    trimesh's processing does). One lexicographic sort: its memory is a few copies of the
+    vertices, not of the mesh."""
+    V, F = vertices, faces
+    keep = np.asarray(np.isfinite(V).all(axis=1))
+    if F.size:
+        if not keep.all():
+            F = F[keep[F].all(axis=1)]
+        keep = np.zeros(len(V), bool)
+        keep[F] = True
+    if not keep.all():
+        index = np.cumsum(keep) - 1
+        V, F = V[keep], index[F]
+    if not len(V):
+        return V, F
+    key = np.round(V * 1e8).astype(np.int64)
+    order = np.lexsort(key.T[::-1])
+    first = np.zeros(len(order), bool)  # the first of each run of equal keys in that order
+    first[0] = True
+    for column in key.T:
+        sorted_column = column[order]
+        first[1:] |= sorted_column[1:] != sorted_column[:-1]
+    del key, sorted_column
+    group = np.cumsum(first) - 1
+    inverse = np.empty_like(group)
+    inverse[order] = group
+    return V[order[first]], inverse[F]
+
+
+def read_mesh(path: str) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Vertices (n, 3) [m] and triangles (m, 3) of a mesh file (a scene's meshes joined)."""
+    with _in_memory(path):
+        V, F = _geometry(path)
+        if len(F) == 0:
+            raise PriorError(
+                f'{path!r} has no triangles (a point cloud?): a prior body needs a mesh'
+            )
+        holes = open_edges(F)
     if holes:
         raise PriorError(
             f'{path!r} is not a closed, consistently oriented surface ({holes} of the edges of '
-            f'its {len(faces)} triangles are open): a uniform-density prior needs a closed '
+            f'its {len(F)} triangles are open): a uniform-density prior needs a closed '
             'mesh; use it as --shape instead'
         )
-    return np.asarray(obj.vertices, dtype=np.float64), faces
+    return V, F
 
 
 def write_mesh(path: str, vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> None:
@@ -101,14 +180,12 @@ def write_mesh(path: str, vertices: NDArray[np.float64], faces: NDArray[np.int64
 def read_shape(path: str) -> Bounds:
     """The bounding conditions of a shape file: the minimum-volume ellipsoid of its points
     (a mesh's vertices or a point cloud) and their axis-aligned box (body frame)."""
-    import trimesh
+    with _in_memory(path):
+        return _read_shape(path)
 
-    obj = _loaded(path)
-    if isinstance(obj, trimesh.Scene):
-        points = [np.asarray(g.vertices) for g in obj.dump() if hasattr(g, 'vertices')]
-        P = np.concatenate(points) if points else np.zeros((0, 3))
-    else:
-        P = np.asarray(getattr(obj, 'vertices', np.zeros((0, 3))), dtype=np.float64)
+
+def _read_shape(path: str) -> Bounds:
+    P, _ = _geometry(path)
     try:
         return Bounds.points(P, source=f'shape {path}: {len(P)} points')
     except PriorError as err:
@@ -122,7 +199,8 @@ def read_prior(path: str) -> PriorBody:
     suffix = _suffix(path)
     if suffix in MESH_SUFFIXES:
         V, F = read_mesh(path)
-        H = mesh_pseudo_inertia(V, F)
+        with _in_memory(path):
+            H = mesh_pseudo_inertia(V, F)
         return PriorBody(tuple(H.ravel().tolist()), True, 'mesh', path)
     if not os.path.isfile(path):
         raise PriorError(f'no such file {path!r}')

@@ -9,7 +9,7 @@ import json
 
 import numpy as np
 import pytest
-from support import GRAVITY, run_cli
+from support import BAGS, GRAVITY, run_cli
 
 from fayet_ros import fayet, prior_files, simulate
 from fayet_ros.estimator import Estimator
@@ -28,6 +28,7 @@ from fayet_ros.priors import (
     log_wishart_normaliser,
     mesh_pseudo_inertia,
     min_volume_ellipsoid,
+    open_edges,
 )
 from fayet_ros.solvers import Terms, consistent_solve, solve
 from fayet_ros.uncertainty import uncertainty
@@ -116,8 +117,10 @@ def test_min_volume_ellipsoid_recovers_a_known_one():
     inside = c + (u * axes * rng.uniform(0, 0.9, (400, 1))) @ R.T
     centre, A = min_volume_ellipsoid(np.concatenate([surface, inside]))
     A_true = R @ np.diag(axes**-2) @ R.T
-    np.testing.assert_allclose(centre, c, atol=1e-4 * axes.max())
-    np.testing.assert_allclose(A, A_true, rtol=2e-3, atol=2e-3 * np.abs(A_true).max())
+    # to the solver's tolerance (1e-9 in log det): the iteration converges, it does not stop
+    # at a cap short of the optimum
+    np.testing.assert_allclose(centre, c, atol=1e-8 * axes.max())
+    np.testing.assert_allclose(A, A_true, rtol=1e-7, atol=1e-7 * np.abs(A_true).max())
     q = np.einsum('ij,jk,ik->i', surface - centre, A, surface - centre)
     assert q.max() <= 1 + 1e-12  # every point enclosed
     # the uniform ellipsoid: tr(Q H) = m (1 - 3/5)
@@ -125,6 +128,114 @@ def test_min_volume_ellipsoid_recovers_a_known_one():
     assert b.margins(np.array(b.interior).reshape(4, 4))[0] == pytest.approx(0.4, rel=1e-12)
     with pytest.raises(PriorError, match='plane'):
         min_volume_ellipsoid(np.c_[rng.normal(size=(10, 2)), np.zeros(10)])
+
+
+def test_min_volume_ellipsoid_of_a_prism_and_a_box_is_the_closed_form():
+    trimesh = pytest.importorskip('trimesh')
+    # a regular 256-gon prism (radius r, height h, far from the origin and turned): its
+    # vertices touch the ellipsoid all round both rims (an optimum of tied points, where
+    # coordinate ascent stalls); minimising a^2 b under r^2 / a^2 + (h/2)^2 / b^2 = 1 gives
+    # a^2 = 3 r^2 / 2, b^2 = 3 (h/2)^2
+    r, h = 0.015, 0.3
+    R = simulate.rotation_vector_to_matrix(np.array([0.4, 0.1, -0.7]))
+    offset = np.array([2.0, -1.0, 0.5])
+    V = trimesh.creation.cylinder(radius=r, height=h, sections=256).vertices @ R.T + offset
+    centre, A = min_volume_ellipsoid(V)
+    A_true = R @ np.diag([2 / (3 * r**2), 2 / (3 * r**2), 4 / (3 * h**2)]) @ R.T
+    np.testing.assert_allclose(centre, offset, atol=1e-9 * h)
+    np.testing.assert_allclose(A, A_true, rtol=1e-7, atol=1e-7 * np.abs(A_true).max())
+    # a box's finely tessellated surface: the ellipsoid through its corners, semi-axes
+    # sqrt(3) times the half sides
+    half = np.array([0.05, 0.1, 0.15])
+    V = trimesh.creation.box(extents=2 * half).subdivide_to_size(0.01).vertices
+    centre, A = min_volume_ellipsoid(V)
+    np.testing.assert_allclose(centre, 0.0, atol=1e-12)
+    A_true = np.diag(1 / (3 * half**2))
+    np.testing.assert_allclose(A, A_true, rtol=1e-7, atol=1e-7 * A_true.max())
+
+
+def test_min_volume_ellipsoid_is_that_of_the_convex_hull():
+    # only the hull's vertices can touch it: fitted to all points or to the hull's vertices
+    # (scipy's qhull, another implementation of what can touch), the same ellipsoid
+    spatial = pytest.importorskip('scipy.spatial')
+    rng = np.random.default_rng(4)
+    clouds = [tool.mesh()[0] for tool in simulate.TOOLS]
+    clouds.append(rng.normal(size=(3000, 3)) * [0.1, 0.03, 0.01] + [0.2, 0.0, -0.1])
+    clouds.append(rng.uniform(-1.0, 1.0, size=(3000, 3)) ** 3)
+    for P in clouds:
+        hull = P[spatial.ConvexHull(P).vertices]
+        c_all, A_all = min_volume_ellipsoid(P)
+        c_hull, A_hull = min_volume_ellipsoid(hull)
+        scale = np.abs(P).max()
+        np.testing.assert_allclose(c_all, c_hull, atol=1e-8 * scale)
+        np.testing.assert_allclose(A_all, A_hull, rtol=1e-7, atol=1e-7 * np.abs(A_all).max())
+
+
+def _open_edges_oracle(F: np.ndarray) -> int:
+    # |#(a -> b) - #(b -> a)| summed over all pairs, counted in an n x n table (small n only)
+    n = int(F.max()) + 1
+    table = np.zeros((n, n), int)
+    for a, b in np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]):
+        table[a, b] += 1
+    return int(np.abs(table - table.T).sum()) // 2
+
+
+def _cube(corner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # a closed unit cube, outward triangles
+    V = corner + np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    F = np.array([
+        [0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+        [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3],
+    ])  # fmt: skip
+    return V, F
+
+
+def test_open_edges_of_closed_open_and_touching_bodies():
+    V, F = _cube(np.zeros(3))
+    assert mesh_pseudo_inertia(V, F)[3, 3] == pytest.approx(1.0, rel=1e-12)  # outward
+    assert open_edges(F) == 0
+    assert open_edges(F[1:]) == 3  # a missing triangle: its three edges
+    flipped = F.copy()
+    flipped[0] = flipped[0, ::-1]  # one triangle the wrong way round: its edges doubled
+    assert open_edges(flipped) == _open_edges_oracle(flipped) == 6
+    # two cubes that touch along the face x = 1 (a multi-part CAD export): the shared face's
+    # triangles, once per body and opposite, cancel; the solid is both cubes
+    V2, F2 = _cube(np.array([1.0, 0.0, 0.0]))
+    joined = np.concatenate([V, V2])
+    F_all = np.concatenate([F, F2 + len(V)])
+    V_m, F_m = prior_files.merge_vertices(joined, F_all)
+    assert len(V_m) == 12
+    assert open_edges(F_m) == _open_edges_oracle(F_m) == 0
+    assert mesh_pseudo_inertia(V_m, F_m)[3, 3] == pytest.approx(2.0, rel=1e-12)
+    assert open_edges(F_m[:-1]) == 3
+    # against the table on every tool's mesh, damaged at random, and on random triangles
+    rng = np.random.default_rng(6)
+    for tool in simulate.TOOLS:
+        V, F = tool.mesh()
+        assert open_edges(F) == 0
+        for _ in range(3):
+            damaged = F[rng.permutation(len(F))[: len(F) - rng.integers(1, 6)]]
+            k = rng.integers(0, 4)
+            damaged[:k] = damaged[:k, ::-1]
+            assert open_edges(damaged) == _open_edges_oracle(damaged)
+    for _ in range(20):
+        F = rng.integers(0, 12, size=(rng.integers(1, 40), 3))
+        assert open_edges(F) == _open_edges_oracle(F)
+
+
+def test_open_edges_and_pseudo_inertia_of_a_large_mesh():
+    # 327 680 triangles: the table would need 2.7e10 entries; the sort needs a few arrays of
+    # the edges. The icosphere's solid against trimesh's mass properties
+    trimesh = pytest.importorskip('trimesh')
+    mesh = trimesh.creation.icosphere(7)
+    F = np.asarray(mesh.faces)
+    assert open_edges(F) == 0
+    assert open_edges(F[:-1]) == 3
+    H = mesh_pseudo_inertia(mesh.vertices, F)
+    p = from_pseudo_inertia(H)
+    assert H[3, 3] == pytest.approx(mesh.volume, rel=1e-12)
+    np.testing.assert_allclose(p.com, mesh.center_mass, atol=1e-15)
+    np.testing.assert_allclose(p.inertia, mesh.moment_inertia, rtol=1e-9, atol=1e-15)
 
 
 def test_bregman_divergence_and_its_hessian():
@@ -414,6 +525,74 @@ def test_bad_priors_are_one_line_errors(tool_bag, options, message):
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith('error: ') and message in lines[0]
+
+
+@pytest.fixture(scope='module')
+def big_mesh(tmp_path_factory):
+    """An icosphere of 163 842 vertices (327 680 triangles, binary STL, 16 MB) of radius
+    0.2 m about the payload: a CAD export's size."""
+    trimesh = pytest.importorskip('trimesh')
+    path = tmp_path_factory.mktemp('big') / 'sphere.stl'
+    mesh = trimesh.creation.icosphere(7, radius=0.2)
+    mesh.apply_translation([0.0, 0.0, 0.05])
+    mesh.export(path)
+    return path, len(mesh.vertices)
+
+
+def test_a_mesh_of_100k_vertices_as_shape_and_prior(big_mesh):
+    path, vertices = big_mesh
+    assert vertices > 100_000
+    proc = run_cli('fayet_identify', str(BAGS / 'payload_noisy'), '--json',
+                   '--shape', str(path), '--prior', str(path))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    p = out['prior']
+    assert p['bounds']['satisfied'] is True and f'{vertices} points' in p['bounds']['source']
+    assert p['body']['kind'] == 'mesh' and p['body']['mass'] == pytest.approx(out['mass'])
+    # a sphere is a wrong prior for the payload's inertia; the data outweigh it
+    assert out['error']['mass_rel'] < 1e-3 and out['error']['com_m'] < 1e-3
+    # the uniform ball's pseudo-inertia: K = m r^2 / 5 about its centre
+    H = np.array(p['body']['pseudo_inertia'])
+    c = H[:3, 3] / H[3, 3]
+    K = H[:3, :3] / H[3, 3] - np.outer(c, c)
+    np.testing.assert_allclose(c, [0.0, 0.0, 0.05], atol=1e-9)
+    np.testing.assert_allclose(K, np.eye(3) * 0.2**2 / 5, rtol=1e-3, atol=1e-12)
+
+
+def _one_error_line(text: str) -> str:
+    lines = text.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('error: '), text
+    return lines[0]
+
+
+def test_out_of_memory_is_one_error_line(tool_bag, monkeypatch, capsys):
+    # (the allocation failing is simulated: the mapping of MemoryError is what is tested)
+    trimesh = pytest.importorskip('trimesh')
+    from fayet_ros import bag, cli, console
+
+    folder, _ = tool_bag
+
+    def no_memory(*args, **kwargs):
+        raise MemoryError('Unable to allocate 25.0 GiB for an array with shape (3364000000,)')
+
+    mesh = str(folder / 'mallet.stl')
+    with monkeypatch.context() as m:  # a mesh: the file named, also for the node's parameters
+        m.setattr(trimesh, 'load', no_memory)
+        assert cli.identify_main([str(folder / 'bag'), '--prior', mesh]) == 1
+        line = _one_error_line(capsys.readouterr().err)
+        assert mesh in line and 'too large' in line and '25.0 GiB' in line
+        values = {name: default for name, (default, _) in PARAMETERS.items()}
+        with pytest.raises(PriorError, match='too large'):
+            settings_from({**values, 'shape_file': mesh})
+    with monkeypatch.context() as m:  # a bag
+        m.setattr(bag.Bag, 'iter_chunks', no_memory)
+        assert cli.identify_main([str(folder / 'bag')]) == 1
+        line = _one_error_line(capsys.readouterr().err)
+        assert 'out of memory' in line and '25.0 GiB' in line
+    with monkeypatch.context() as m:  # anything else a console script reads
+        m.setattr(cli, 'simulate_main', no_memory)
+        assert console.simulate() == 1
+        assert 'out of memory' in _one_error_line(capsys.readouterr().err)
 
 
 def test_node_parameters_make_the_prior(tool_bag):

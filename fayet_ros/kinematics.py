@@ -62,7 +62,7 @@ from fayet_ros.stages.fir import LowPass, lowpass_taps
 from fayet_ros.stages.poses import PoseRuns
 from fayet_ros.stages.records import AlignedSamples, PoseSamples, Samples, WrenchSamples
 from fayet_ros.stages.reorder import ReorderBuffer
-from fayet_ros.stages.spikes import SpikeGate
+from fayet_ros.stages.spikes import WRENCH_GROUPS, SpikeGate
 from fayet_ros.stages.validate import valid_poses, valid_wrenches
 
 __all__ = [
@@ -107,9 +107,10 @@ class PreprocessSettings:
     - ``spike_gate``: a wrench sample further than this many robust standard deviations from
       the medians of its 3 neighbours before and its 3 after (in any component), and
       predicted by neither side, is rejected as a spike; 0 = off. A step (an abrupt change of
-      acceleration) is predicted by one side and kept. The threshold never goes below 2
-      resolution steps of the readings nor 10 % of the component's spread, so noise-free and
-      quantised data pass (:mod:`fayet_ros.stages.spikes`).
+      acceleration) is predicted by one side and kept, so is a sample on the signal's own
+      curve. The tolerance never goes below 2 resolution steps of the readings nor the
+      threshold below 10 % of the component's spread, so noise-free and quantised data pass
+      (:mod:`fayet_ros.stages.spikes`).
     - ``edges``: ``'valid'`` keeps only filter outputs whose window lies in one unbroken run
       of samples; ``'full'`` keeps every output, windows across a break or the start and the
       filter's tail at the end of the stream included (both are exact; at a break the
@@ -186,7 +187,7 @@ class Preprocessor:
             'pose': ReorderBuffer(_POSE_VALUES, latency_ns, rejected, 'pose'),
             'wrench': ReorderBuffer(_WRENCH_VALUES, latency_ns, rejected, 'wrench'),
         }
-        self._gate = SpikeGate(settings.spike_gate, 6)
+        self._gate = SpikeGate(settings.spike_gate, 6, groups=WRENCH_GROUPS)
         self._poses = PoseRuns(settings.stencil, settings.max_gap, settings.gravity, self.events)
         self._windows = WrenchWindows(
             settings.max_gap, settings.wrench_sign, settings.wrench_frame == 'world', rejected

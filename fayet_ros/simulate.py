@@ -734,17 +734,31 @@ def stop_and_go(
     ramp_time: float = 0.6,
     rest_time: float = 0.5,
     initial_rest: float = 1.0,
+    turns: str = 'body',
 ) -> StopAndGo:
     """A point-to-point program of ``moves`` moves: each translates by ``distance`` m in a
     random direction and rotates by ``angle`` rad about a principal axis of B (x, y, z in
     turn, random sign) tilted by a random rotation of up to 0.3 rad, so the moves excite all
     ten parameters. The defaults last 9 s (901 samples at 100 Hz): 1 s at rest, then four
-    moves of 1.5 s (0.6 s ramps), each followed by 0.5 s at rest."""
+    moves of 1.5 s (0.6 s ramps), each followed by 0.5 s at rest.
+
+    ``turns='world'``: each turn about an axis of W instead (x, y, z in turn, the same random
+    sign, untilted), as a robot jogged axis by axis turns a tool: channels of the wrench stay
+    exactly constant through a move, others start from exactly constant readings."""
     directions = rng.normal(size=(moves, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     axes = _AXES[np.arange(moves) % 3] * rng.choice([-1.0, 1.0], size=(moves, 1))
     tilt = rotation_vector_to_matrix(rng.uniform(-0.3, 0.3, size=(moves, 3)))
-    rotations = angle * (tilt @ axes[..., None])[..., 0]
+    if turns == 'body':
+        rotations = angle * (tilt @ axes[..., None])[..., 0]
+    elif turns == 'world':  # the rotation vector in B at the start of the move: R_k^T axis
+        R, turned = np.eye(3), []
+        for axis in axes:
+            turned.append(angle * R.T @ axis)
+            R = R @ rotation_vector_to_matrix(turned[-1])
+        rotations = np.array(turned)
+    else:
+        raise ValueError(f"Expected turns 'body' or 'world', got {turns!r}.")
     return StopAndGo(
         distance * directions,
         rotations,

@@ -2,11 +2,13 @@
 
 Usage: python scripts/stop_and_go_report.py
 
-For the wrench in body and in world axes, exact or quantised (fine: 0.01 N / 0.0005 N m,
-coarse: 0.1 N / 0.005 N m), rests of 0.5 s and 3 s between the moves, seeds 7 and 8, pose
-and wrench at 100 Hz: the wrench samples the spike gate rejects and the inertia error of the
-identification, with the gate on (default settings) and off (``spike_gate=0``). A gate that
-tells moves from spikes loses nothing, and then both columns agree.
+For turns about tilted body axes and about world axes (``turns='world'``), the wrench in
+body and in world axes, exact or quantised (fine: 0.01 N / 0.0005 N m, coarse: 0.1 N /
+0.005 N m), rests of 0.5 s and 3 s between the moves, seeds 7 and 8, pose and wrench at
+100 Hz, fed whole (offline) and 10 samples a step (as a node is fed): the wrench samples the
+spike gate rejects and the inertia error of the identification, with the gate on (default
+settings) and off (``spike_gate=0``). A gate that tells moves from spikes loses nothing, and
+then both columns agree.
 """
 
 from __future__ import annotations
@@ -22,13 +24,23 @@ GRAVITY = (0.0, 0.0, -9.81)
 QUANTA = {'exact': None, 'fine': (0.01, 0.0005), 'coarse': (0.1, 0.005)}
 
 
-def identify(rec: simulate.Recording, settings: PreprocessSettings) -> tuple[float, int, int]:
-    """Inertia error (Frobenius, relative), samples used, wrench samples rejected as spikes."""
+def identify(
+    rec: simulate.Recording, settings: PreprocessSettings, step: int | None
+) -> tuple[float, int, int]:
+    """Inertia error (Frobenius, relative), samples used, wrench samples rejected as spikes;
+    ``step``: samples per call (None: all at once)."""
     pre = Preprocessor(settings)
     est = estimator.Estimator()
-    pre.push_poses(rec.pose_stamps, rec.positions, rec.quaternions)
-    pre.push_wrenches(rec.wrench_stamps, rec.forces, rec.torques)
-    for out in (pre.step(), pre.finish()):
+    n = rec.pose_stamps.size
+    size = step or n
+    outs = []
+    for a in range(0, n, size):
+        b = a + size
+        pre.push_poses(rec.pose_stamps[a:b], rec.positions[a:b], rec.quaternions[a:b])
+        pre.push_wrenches(rec.wrench_stamps[a:b], rec.forces[a:b], rec.torques[a:b])
+        outs.append(pre.step())
+    outs.append(pre.finish())
+    for out in outs:
         est.update(out.Psi, out.Gamma, out.weights)
     est.solve()
     p, truth = est.parameters, rec.truth
@@ -37,10 +49,13 @@ def identify(rec: simulate.Recording, settings: PreprocessSettings) -> tuple[flo
 
 
 def main() -> int:
-    print('frame  quanta  rest  seed  wrench  spikes  inertia error (gate on / off)')
-    for frame, label, rest, seed in product(('body', 'world'), QUANTA, (0.5, 3.0), (7, 8)):
+    print('turns  frame  quanta  rest  seed  wrench  fed    spikes  inertia error (gate on / off)')
+    total = 0
+    for turns, frame, label, rest, seed, step in product(
+        ('body', 'world'), ('body', 'world'), QUANTA, (0.5, 3.0), (7, 8), (None, 10)
+    ):
         q = QUANTA[label]
-        motion = simulate.stop_and_go(np.random.default_rng(seed), rest_time=rest)
+        motion = simulate.stop_and_go(np.random.default_rng(seed), rest_time=rest, turns=turns)
         rec = simulate.stop_and_go_experiment(
             gravity=GRAVITY,
             wrench_frame=frame,
@@ -49,13 +64,18 @@ def main() -> int:
         )
         if q is not None:
             rec = simulate.quantise(rec, force_step=q[0], torque_step=q[1])
-        on = identify(rec, PreprocessSettings(wrench_frame=frame))
-        off = identify(rec, PreprocessSettings(wrench_frame=frame, spike_gate=0.0))
+        on = identify(rec, PreprocessSettings(wrench_frame=frame), step)
+        off = identify(rec, PreprocessSettings(wrench_frame=frame, spike_gate=0.0), step)
+        total += on[2]
+        fed = 'whole' if step is None else f'{step}/step'
         print(
-            f'{frame:5s}  {label:6s}  {rest:4.1f}  {seed:4d}  {rec.wrench_stamps.size:6d}  '
-            f'{on[2]:6d}  {100 * on[0]:.3f} % / {100 * off[0]:.3f} %'
-            f'  (samples {on[1]} / {off[1]})'
+            f'{turns:5s}  {frame:5s}  {label:6s}  {rest:4.1f}  {seed:4d}  '
+            f'{rec.wrench_stamps.size:6d}  {fed:7s}  {on[2]:5d}  '
+            f'{100 * on[0]:.3f} % / {100 * off[0]:.3f} %'
+            f'  (samples {on[1]} / {off[1]})',
+            flush=True,
         )
+    print(f'rejected as spikes in all: {total}')
     return 0
 
 

@@ -13,11 +13,12 @@ GRAVITY = (0.0, 0.0, -9.81)
 NOISY = simulate.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
 # quantisation: none, 0.01 N / 0.0005 N m (a good F/T sensor), 0.1 N / 0.005 N m (a plate)
 QUANTA = {'exact': None, 'fine': (0.01, 0.0005), 'coarse': (0.1, 0.005)}
+TOOLS = simulate.TOOLS
 
 
 def _flagged(v: np.ndarray, pieces: int = 1, gate: float = 8.0) -> np.ndarray:
     """Indices of the samples of v (n, 6) that the gate rejects, fed in ``pieces`` calls."""
-    g = spikes.SpikeGate(gate, v.shape[1])
+    g = spikes.SpikeGate(gate, v.shape[1], groups=spikes.WRENCH_GROUPS)
     t = np.arange(v.shape[0], dtype=float)
     cuts = np.linspace(0, v.shape[0], pieces + 1).astype(int)
     pairs = zip(cuts[:-1], cuts[1:], strict=True)
@@ -66,6 +67,71 @@ def test_stop_and_go_loses_no_sample(frame, quanta, rest):
     for a, b in zip(on, off, strict=True):
         np.testing.assert_array_equal(a.Gamma, b.Gamma)
         np.testing.assert_array_equal(a.stamps, b.stamps)
+
+
+def _world_axis_stop_and_go(
+    frame: str, quanta: str, rest: float, seed: int, body=None
+) -> simulate.Recording:
+    """Turns about world axes (simulate.stop_and_go(turns='world')): channels that stay
+    exactly constant through a move, others that start moving abruptly from exactly constant
+    readings."""
+    motion = simulate.stop_and_go(np.random.default_rng(seed), rest_time=rest, turns='world')
+    rec = simulate.stop_and_go_experiment(
+        gravity=GRAVITY, wrench_frame=frame, rng=np.random.default_rng(seed), motion=motion,
+        body=body,
+    )  # fmt: skip
+    q = QUANTA[quanta]
+    return rec if q is None else simulate.quantise(rec, force_step=q[0], torque_step=q[1])
+
+
+@pytest.mark.parametrize('frame', ['body', 'world'])
+@pytest.mark.parametrize('quanta', list(QUANTA))
+def test_world_axis_stop_and_go_streamed_loses_no_sample(frame, quanta):
+    """Noise-free, as a node receives it: in calls of 1 and 10 samples as well as all at
+    once. The readings at rest are exactly constant (MAD 0), and the first move starts
+    abruptly before the gate has seen the signal move at all: no sample is a spike."""
+    for rest, seed, tool in ((0.5, 7, None), (3.0, 8, TOOLS[6])):  # the payload, the mallet
+        rec = _world_axis_stop_and_go(frame, quanta, rest, seed, tool and tool.body)
+        v = np.c_[rec.forces, rec.torques]
+        for size in (1, 10, v.shape[0]):
+            assert _flagged(v, pieces=-(-v.shape[0] // size)).size == 0, (rest, seed, size)
+    # through the preprocessor, 10 samples a step: the output is that without a gate (the
+    # same samples; to rounding, as the gate hands on the first ones in other chunks)
+    outputs, stamps = [], []
+    for gate in (8.0, 0.0):
+        pre = Preprocessor(PreprocessSettings(wrench_frame=frame, spike_gate=gate))
+        out = []
+        for a in range(0, rec.pose_stamps.size, 10):
+            pre.push_poses(rec.pose_stamps[a : a + 10], rec.positions[a : a + 10],
+                           rec.quaternions[a : a + 10])  # fmt: skip
+            pre.push_wrenches(rec.wrench_stamps[a : a + 10], rec.forces[a : a + 10],
+                              rec.torques[a : a + 10])  # fmt: skip
+            out.append(pre.step())
+        out.append(pre.finish())
+        outputs.append(np.concatenate([o.Gamma for o in out]))
+        stamps.append(np.concatenate([o.stamps for o in out]))
+        assert pre.rejected['wrench_spike'] == 0
+    np.testing.assert_array_equal(*stamps)
+    np.testing.assert_allclose(*outputs, rtol=1e-12, atol=1e-12 * np.abs(outputs[1]).max())
+
+
+@pytest.mark.parametrize('frame', ['body', 'world'])
+@pytest.mark.parametrize('quanta', list(QUANTA))
+def test_world_axis_stop_and_go_spikes_are_caught_streamed(frame, quanta):
+    rec = _world_axis_stop_and_go(frame, quanta, 3.0, seed=8)
+    v0 = np.c_[rec.forces, rec.torques]
+    # after the first second, so that the gate has seen the signal move (before that no
+    # scale of it is known: a spike on the first move is a step to a side that predicts it),
+    # and 4 samples or more from a switch of the acceleration (noise-free, a spike right
+    # before one leaves neither side of the samples between them a clean prediction)
+    v, idx = _inject(v0[150:], np.random.default_rng(3), 20, force=(3.0, 50.0), pairs=5)
+    idx += 150
+    switch = np.flatnonzero(np.abs(np.diff(v0, 2, axis=0)).max(axis=1) > 1e-3) + 1
+    far = np.abs(idx[:, None] - switch[None]).min(axis=1) > 3
+    v = np.concatenate([v0[:150], v[:, :]])
+    v[idx[~far]] = v0[idx[~far]]
+    for pieces in (1, 7, v.shape[0] // 10):
+        np.testing.assert_array_equal(_flagged(v, pieces=pieces), idx[far])
 
 
 @pytest.mark.parametrize('frame', ['body', 'world'])
@@ -150,9 +216,12 @@ def test_noisy_data_keeps_its_sensitivity():
     sigma = np.array([0.2, 0.2, 0.2, 0.01, 0.01, 0.01])
     # white noise on a slow sine of 10 sigma: the threshold is the noise's, not the floors'
     v0 = (rng.normal(size=(30000, 6)) + 10 * np.sin(np.arange(30000) / 400.0)[:, None]) * sigma
-    assert _flagged(v0, pieces=3).size == 0  # no false alarm at 8 sigma in 180 000 values
     v, idx = _inject(v0, rng, 300, force=(3.0, 40.0))  # 15..200 sigma
-    np.testing.assert_array_equal(_flagged(v, pieces=3), idx)
+    # in 3 calls, and in calls of 10 samples as a node makes them (the scale from the
+    # samples of several calls: the first ones wait for enough of them)
+    for pieces in (3, 3000):
+        assert _flagged(v0, pieces=pieces).size == 0  # no false alarm at 8 sigma in 180 000
+        np.testing.assert_array_equal(_flagged(v, pieces=pieces), idx)
     # the scale is the robust sigma of d = v - (b + a) / 2: 1.107 sigma for white noise
     g = spikes.SpikeGate(8.0, 6)
     g(np.arange(30000.0), v0, flush=True)

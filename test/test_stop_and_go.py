@@ -69,6 +69,22 @@ def test_rests_and_moves(motion):
     np.testing.assert_allclose(ramp.alpha_b, motion.rotations * v / motion.ramp_time, rtol=1e-14)
 
 
+def test_world_axis_turns():
+    body = simulate.stop_and_go(np.random.default_rng(7))
+    world = simulate.stop_and_go(np.random.default_rng(7), turns='world')
+    np.testing.assert_array_equal(world.translations, body.translations)  # the same draws
+    starts = _switches(world)[::4]
+    begin, end = world.sample(starts), world.sample(starts + world.move_time)
+    for k, (R0, R1) in enumerate(zip(begin.R, end.R, strict=True)):
+        # R1 R0^T = exp(angle e×): a turn of 1.5 rad about the world axis k mod 3
+        turn = simulate.rotation_vector_to_matrix(np.eye(3)[k % 3] * 1.5)
+        assert np.allclose(R1 @ R0.T, turn, atol=1e-14) or np.allclose(
+            R1 @ R0.T, turn.T, atol=1e-14
+        )
+    with pytest.raises(ValueError, match='turns'):
+        simulate.stop_and_go(np.random.default_rng(7), turns='tool')
+
+
 @pytest.mark.parametrize('frame', ['body', 'world'])
 def test_newton_euler_equals_the_fayet_form(frame):
     rec = simulate.stop_and_go_experiment(

@@ -481,6 +481,9 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
     ) as err:
         sys.stderr.write(f'error: {err}\n')
         return EXIT_ERROR
+    except MemoryError as err:
+        sys.stderr.write(f'error: {out_of_memory(err)}\n')
+        return EXIT_ERROR
     except KeyboardInterrupt:
         sys.stderr.write('error: interrupted\n')
         return 130
@@ -502,6 +505,12 @@ def _not_trusted(res: Identification) -> str:
         else 'too little excitation: see excitation.unexcited and std'
     )
     return f'{" and ".join(missing)} not identified ({why})'
+
+
+def out_of_memory(err: MemoryError) -> str:
+    """The error line for an input too large for the memory here (a bag, a mesh)."""
+    detail = ' '.join(str(err).split()) or 'no detail'
+    return f'out of memory: the input is too large to process here ({detail})'
 
 
 def _formatted(res: Identification, fmt: str, args: argparse.Namespace) -> str:

@@ -432,10 +432,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 class _Stop(Exception):
-    """SIGTERM: stop playing."""
+    """SIGINT or SIGTERM: stop playing."""
 
 
-def _on_sigterm(signum: int, frame: FrameType | None) -> None:
+def _on_signal(signum: int, frame: FrameType | None) -> None:
     raise _Stop()
 
 
@@ -469,7 +469,8 @@ def main(args: list[str] | None = None) -> int:
             f'fayet_play: not played (type not installed): {", ".join(source.skipped)}',
             file=sys.stderr,
         )
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    # both taken here: a process started in the background inherits SIGINT ignored
+    previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node: Any = None
     player: Player | None = None
@@ -494,7 +495,8 @@ def main(args: list[str] | None = None) -> int:
         print(f'\nerror: {err}', file=sys.stderr)
         status = 1
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         if player is not None and not ns.quiet and status == 0:
             print(player.summary(), file=sys.stderr)
         if node is not None:

@@ -107,7 +107,8 @@ def remaps(ns: str) -> list[str]:
     return out
 
 
-def play(bag_path: Path, ns: str, *args: str) -> subprocess.Popen:
+def play(bag_path: Path, ns: str, *args: str, background: bool = False) -> subprocess.Popen:
+    """``background``: started as a shell starts ``cmd &``, with SIGINT ignored."""
     return subprocess.Popen(
         [sys.executable, '-m', 'fayet_ros.play', str(bag_path), *args, *remaps(ns)],
         env=ros_env(),
@@ -115,6 +116,7 @@ def play(bag_path: Path, ns: str, *args: str) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
         cwd=REPO,
+        preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if background else None,
     )
 
 
@@ -307,13 +309,19 @@ def test_play_refuses_an_unknown_topic(short_bag: Any) -> None:
     assert proc.stderr.startswith('error: ') and '/nope' in proc.stderr, proc.stderr
 
 
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
-def test_play_stops_cleanly(short_bag: Any, listeners: list, sig: signal.Signals) -> None:
+@pytest.mark.parametrize(
+    ('sig', 'background'),
+    [(signal.SIGINT, False), (signal.SIGTERM, False), (signal.SIGINT, True)],
+    ids=['SIGINT', 'SIGTERM', 'SIGINT, started in the background'],
+)
+def test_play_stops_cleanly(
+    short_bag: Any, listeners: list, sig: signal.Signals, background: bool
+) -> None:
     path, _ = short_bag
     ns = new_namespace()
     listener = Listener(ns, {'pose': (PoseStamped, BIG)})
     listeners.append(listener)
-    proc = play(path, ns, '--loop', '--topics', '/pose')
+    proc = play(path, ns, '--loop', '--topics', '/pose', background=background)
     listener.spin_until(lambda: len(listener.got['pose']) > 10, WAIT, 'poses from fayet_play')
     proc.send_signal(sig)
     _, err = finish(proc, WAIT, f'fayet_play after {sig.name}')

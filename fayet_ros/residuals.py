@@ -117,6 +117,7 @@ _AXIS = 2.0
 # Candidates this far from the measured line [deg] are not tried: they cannot fit
 _CANDIDATE = 60.0
 # A wrench is turned by the pose nearest its stamp when one lies this near [ns]
+_MAX_FORCE = 1e6  # N
 _MATCH_NS = 50_000_000
 
 
@@ -239,7 +240,9 @@ class ForceMean:
         """Poses (n,) int ns and (n, 7) positions and quaternions x, y, z, w; wrenches (m,)
         int ns and (m, 6) forces and torques, in B axes (``world``: in W axes)."""
         forces = wrenches[:, :3]
-        ok = np.all(np.isfinite(forces), axis=1)
+        # finite and of a size a sensor measures (a flipped exponent is no force; the spike
+        # gate drops it from the samples, and here it would swamp the mean)
+        ok = np.all(np.abs(forces) < _MAX_FORCE, axis=1)
         forces, ws = forces[ok], wrench_stamps[ok]
         if world:
             self._sum += forces.sum(axis=0)

@@ -1127,6 +1127,7 @@ def test_a_cutoff_too_high_found_by_the_idle_flush_is_an_error_not_a_crash(
     h = Harness(flush_after=0.3, cutoff=600.0, window=10.0)
     try:
         h.feed(noisy, stop=2.0)
+        h._hold_flush(False)  # (held while the harness publishes)
         h.spin_until(
             lambda: h.last_status().level == DiagnosticStatus.ERROR, 5.0, 'an ERROR status'
         )

@@ -189,3 +189,20 @@ def test_a_reset_forgets_the_screening_body_too():
     assert 'contact' not in ident.rejected and 'payload_change' not in ident.events
     e = errors(ident.estimate.parameters, second)
     assert e['mass'] <= 2e-3 and e['com'] <= 1e-3 and e['inertia'] <= 2e-2, e
+
+
+def test_the_measured_gravity_ignores_a_force_no_sensor_measures():
+    # a bit flipped in a recorded force's exponent (1e300 N) neither overflows the mean
+    # force (a RuntimeWarning on the user's terminal) nor turns the measured gravity
+    from fayet_ros.residuals import ForceMean
+
+    n = 400
+    stamps = np.arange(n, dtype=np.int64) * 5_000_000
+    poses = np.tile([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], (n, 1))
+    wrenches = np.tile([0.0, 0.0, 19.62, 0.0, 0.0, 0.0], (n, 1))  # 2 kg at rest, z up
+    wrenches[7, 2] = wrenches[9, 0] = 1e300
+    mean = ForceMean()
+    with np.errstate(all='raise'):
+        mean.add(stamps, poses, stamps, wrenches, world=False)
+        mean.add(stamps, poses, stamps, wrenches, world=True)
+        np.testing.assert_allclose(mean.gravity(9.81, 1.0), [0.0, 0.0, -9.81], atol=1e-12)

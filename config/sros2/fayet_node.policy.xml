@@ -33,6 +33,7 @@
             <topic>~/pseudo_inertia</topic>
             <topic>~/bias</topic>
             <topic>~/contact_wrench</topic>
+            <topic>~/markers</topic>
             <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
@@ -58,6 +59,7 @@
             <topic>inertia</topic>
             <topic>/fayet_node/pseudo_inertia</topic>
             <topic>/fayet_node/bias</topic>
+            <topic>/fayet_node/markers</topic>
             <topic>/diagnostics</topic>
           </topics>
           <topics publish="ALLOW">

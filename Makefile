@@ -18,7 +18,7 @@ export PYTHONUNBUFFERED := 1
 # deprecation warning (the "compat" mode); the note setuptools prints about the link tree
 # ("do not remove build/__editable__...") is silenced. New modules need new links: LINKED
 # re-installs when the list of modules changes, and only then.
-MODULES := $(sort $(wildcard fayet_ros/*.py fayet_ros/*/*.py))
+MODULES := $(sort $(shell find fayet_ros -name '*.py'))
 LINKED := $(VENV)/.linked
 
 venv: $(LINKED)
@@ -52,11 +52,11 @@ test-install: $(LINKED)
 	$(PY) -m pytest -q test/test_install.py
 
 demo: $(LINKED)
-	$(PY) -m fayet_ros.demo bags/payload_noisy
+	$(PY) -m fayet_ros.ros.demo bags/payload_noisy
 
 # the node takes its poses from the joint states and the URDF of a robot stack's recording
 demo-arm: $(LINKED)
-	$(PY) -m fayet_ros.demo bags/arm_noisy --rate 2
+	$(PY) -m fayet_ros.ros.demo bags/arm_noisy --rate 2
 
 # design -> simulate -> identify on the bundled arm: the motion fayet_excite designs for it
 # (30 s, the bundled recording's start, within 0.6 rad of it, at half the URDF's speeds, the

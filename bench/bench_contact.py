@@ -2,7 +2,7 @@
 pipeline as the node drives it (windows of 1 s, input in 10 ms chunks as the node's
 callbacks take it), over seeded noisy payload recordings with three pushes each:
 
-- accuracy: contact wrench minus the injected one (simulate.contact_wrench_at), RMS per axis
+- accuracy: contact wrench minus the injected one (sim.contact_wrench_at), RMS per axis
   over every wrench that got one, against the sensor's noise (0.2 N, 0.01 N m)
 - delay: data time between a wrench's arrival and its contact wrench becoming known (what a
   subscriber waits at 1x, besides DDS)
@@ -22,10 +22,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fayet_ros import simulate  # noqa: E402
-from fayet_ros.estimator import EstimatorSettings  # noqa: E402
-from fayet_ros.pipeline import Identifier, PipelineSettings, PoseBatch, WrenchBatch  # noqa: E402
-from fayet_ros.report import errors  # noqa: E402
+from fayet_ros import sim  # noqa: E402
+from fayet_ros.core.estimator import EstimatorSettings  # noqa: E402
+from fayet_ros.pipeline.identifier import Identifier, PipelineSettings  # noqa: E402
+from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch  # noqa: E402
+from fayet_ros.report.report import errors  # noqa: E402
 
 NS = 1_000_000_000
 STEP = NS // 100  # 10 ms of data per push
@@ -33,11 +34,11 @@ STEP = NS // 100  # 10 ms of data per push
 
 def one(seed: int) -> dict[str, float]:
     rng = np.random.default_rng(seed)
-    rec = simulate.payload_experiment(
-        duration=30.0, gravity=[0.0, 0.0, -9.81], noise=simulate.NOISY, rng=rng
+    rec = sim.payload_experiment(
+        duration=30.0, gravity=[0.0, 0.0, -9.81], noise=sim.NOISY, rng=rng
     )
-    contacts = simulate.pushes(30.0, np.random.default_rng([seed, 1]))
-    rec = simulate.with_contacts(rec, contacts)
+    contacts = sim.pushes(30.0, np.random.default_rng([seed, 1]))
+    rec = sim.with_contacts(rec, contacts)
     ident = Identifier(
         PipelineSettings(window=1.0, estimator=EstimatorSettings(bias=True, lag=True))
     )
@@ -61,7 +62,7 @@ def one(seed: int) -> dict[str, float]:
             continue
         ready = np.all(np.isfinite(c), axis=1)
         idx = queue[ready]
-        F, M = simulate.contact_wrench_at(contacts, (rec.wrench_stamps[idx] - t0) / NS)
+        F, M = sim.contact_wrench_at(contacts, (rec.wrench_stamps[idx] - t0) / NS)
         errs.append(c[ready] - np.concatenate([F, M], axis=1))
         delays += ((end - rec.wrench_stamps[idx]) / NS).tolist()
         queue = queue[~ready]
@@ -97,8 +98,8 @@ def main() -> int:
     worst_f = max(r['force'] for r in rows)
     worst_m = max(r['torque'] for r in rows)
     print(
-        f'worst: force {worst_f:.3f} N = {worst_f / simulate.NOISY.force:.2f}x the sensor noise, '
-        f'torque {worst_m:.4f} N m = {worst_m / simulate.NOISY.torque:.2f}x (target <= 2x)'
+        f'worst: force {worst_f:.3f} N = {worst_f / sim.NOISY.force:.2f}x the sensor noise, '
+        f'torque {worst_m:.4f} N m = {worst_m / sim.NOISY.torque:.2f}x (target <= 2x)'
     )
     return 0
 

@@ -25,16 +25,18 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
-from fayet_ros import report, simulate, solvers  # noqa: E402
-from fayet_ros.estimator import Estimator, EstimatorSettings  # noqa: E402
-from fayet_ros.inertia import InertialParameters, check_consistency  # noqa: E402
-from fayet_ros.kinematics import Preprocessor, Samples  # noqa: E402
+from fayet_ros import sim  # noqa: E402
+from fayet_ros.core import solvers  # noqa: E402
+from fayet_ros.core.estimator import Estimator, EstimatorSettings  # noqa: E402
+from fayet_ros.core.inertia import InertialParameters, check_consistency  # noqa: E402
+from fayet_ros.preprocess.preprocessor import Preprocessor, Samples  # noqa: E402
+from fayet_ros.report import report  # noqa: E402
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 IU = np.triu_indices(3)
 
 
-def samples_of(rec: simulate.Recording) -> Samples:
+def samples_of(rec: sim.Recording) -> Samples:
     pre = Preprocessor()
     pre.push_poses(rec.pose_stamps, rec.positions, rec.quaternions)
     pre.push_wrenches(rec.wrench_stamps, rec.forces, rec.torques)
@@ -49,8 +51,8 @@ def solved(samples: Samples, settings: EstimatorSettings = EstimatorSettings()) 
 
 
 def warm_and_cold() -> None:
-    rec = simulate.payload_experiment(
-        duration=20.0, gravity=GRAVITY, noise=simulate.NOISY, rng=np.random.default_rng(11)
+    rec = sim.payload_experiment(
+        duration=20.0, gravity=GRAVITY, noise=sim.NOISY, rng=np.random.default_rng(11)
     )
     s = samples_of(rec)
     est = Estimator(EstimatorSettings(force_weight=1.0, consistent=False))
@@ -69,14 +71,14 @@ def warm_and_cold() -> None:
 
 
 def light_tools() -> None:
-    noise = simulate.Noise(position=1e-4, orientation=1e-3, force=0.05, torque=0.002)
+    noise = sim.Noise(position=1e-4, orientation=1e-3, force=0.05, torque=0.002)
     for name, body in (
-        ('tool 10 g', simulate.light_tool_body()),
-        ('file 20 g', simulate.needle_file_body()),
+        ('tool 10 g', sim.light_tool_body()),
+        ('file 20 g', sim.needle_file_body()),
     ):
         errors, unconstrained, inconsistent = [], [], 0
         for seed in range(1, 6):
-            rec = simulate.payload_experiment(
+            rec = sim.payload_experiment(
                 duration=20.0, gravity=GRAVITY, noise=noise, rng=np.random.default_rng(seed),
                 body=body,
             )  # fmt: skip
@@ -98,13 +100,13 @@ def light_tools() -> None:
 
 
 def std_against_the_bound() -> None:
-    body = simulate.payload_body()
-    motion = simulate.SumOfSines.robot_excitation(np.random.default_rng(0))
+    body = sim.payload_body()
+    motion = sim.SumOfSines.robot_excitation(np.random.default_rng(0))
     sf, st = 0.2, 0.01
     for seconds in (30.0, 300.0):
-        rec = simulate.record(
+        rec = sim.record(
             body, motion.sample, duration=seconds, pose_rate=125.0, wrench_rate=250.0,
-            gravity=GRAVITY, noise=simulate.Noise(force=sf, torque=st),
+            gravity=GRAVITY, noise=sim.Noise(force=sf, torque=st),
             rng=np.random.default_rng(7),
         )  # fmt: skip
         samples = motion.sample((rec.wrench_stamps - rec.wrench_stamps[0]) / 1e9)
@@ -120,7 +122,7 @@ def std_against_the_bound() -> None:
                 inertia = np.zeros((3, 3))
                 inertia[IU] = v[4:]
                 p = InertialParameters(v[0], v[1:4], inertia + np.triu(inertia, 1).T)
-                cols.append(simulate.inverse_dynamics(p, samples, GRAVITY))
+                cols.append(sim.inverse_dynamics(p, samples, GRAVITY))
             columns.append(
                 np.concatenate(
                     [

@@ -22,7 +22,7 @@ Figures printed:
 - a separately started ``dask scheduler`` and two ``dask worker`` processes (127.0.0.1,
   free ports): the same result; then one worker killed (SIGKILL) mid-run: the same result
 - memory: the client's peak RSS (its own, not its workers') with 50 and with 200 bags
-- start-up: import times of fayet_ros.cli (fayet_identify) and fayet_ros.fleet
+- start-up: import times of fayet_ros.cli.identify (fayet_identify) and fayet_ros.cli.fleet
 
 Prints figures; asserts nothing (the targets are stated beside them).
 """
@@ -49,9 +49,10 @@ BIN = Path(sys.executable).parent
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-from fayet_ros import report, simulate  # noqa: E402
-from fayet_ros.inertia import InertialParameters, box, composite  # noqa: E402
-from fayet_ros.offline import write_recording  # noqa: E402
+from fayet_ros import sim  # noqa: E402
+from fayet_ros.core.inertia import InertialParameters, box, composite  # noqa: E402
+from fayet_ros.pipeline.offline import write_recording  # noqa: E402
+from fayet_ros.report import report  # noqa: E402
 
 GRAVITY = (0.0, 0.0, -9.81)
 #: Payloads whose recording is damaged (one each), and how.
@@ -66,7 +67,7 @@ def _rotation(rotvec: np.ndarray) -> np.ndarray:
 def payload_bodies(n: int, rng: np.random.Generator) -> list[InertialParameters]:
     """n different payloads: the simulator's tool scaled by 0.5 - 2, turned and shifted
     (up to about 1 cm), with a box of 0.2 - 1.2 kg added off its axis."""
-    base = simulate.payload_body()
+    base = sim.payload_body()
     bodies = []
     for _ in range(n):
         f = 0.5 + 1.5 * rng.random()
@@ -112,10 +113,10 @@ def make_fleet(
         truth[name] = body
         for r in range(recordings):
             path = folder / name / f'r{r:02d}'
-            rec = simulate.payload_experiment(
+            rec = sim.payload_experiment(
                 duration=duration,
                 gravity=GRAVITY,
-                noise=simulate.NOISY,
+                noise=sim.NOISY,
                 rng=np.random.default_rng([seed, j, r]),
                 body=body,
             )
@@ -127,10 +128,10 @@ def make_fleet(
                 continue
             name = f'p{j:02d}'
             path = folder / name / f'damaged_{how}'
-            rec = simulate.payload_experiment(
+            rec = sim.payload_experiment(
                 duration=duration,
                 gravity=GRAVITY,
-                noise=simulate.NOISY,
+                noise=sim.NOISY,
                 rng=np.random.default_rng([seed, j, 99]),
                 body=bodies[j],
             )
@@ -180,9 +181,9 @@ def _params(p: InertialParameters) -> np.ndarray:
 def serial_merge(manifest: Path) -> dict[str, np.ndarray]:
     """Each payload's H from its bags' sums computed and merged in this process, in the
     manifest's order, with fayet_fleet's settings (the reference of the fleet's exactness)."""
-    from fayet_ros.estimator import Estimator
-    from fayet_ros.fleet import fleet_parser, jobs_of
-    from fayet_ros.offline import bag_sums
+    from fayet_ros.cli.fleet import fleet_parser, jobs_of
+    from fayet_ros.core.estimator import Estimator
+    from fayet_ros.pipeline.offline import bag_sums
 
     acc: dict[str, Estimator] = {}
     for job in jobs_of(fleet_parser().parse_args(['--manifest', str(manifest)])):
@@ -238,7 +239,7 @@ FLEET = [str(BIN / 'fayet_fleet')]
 # the high-water mark of the bench process it was forked from, across exec)
 PEAK = (
     'import sys\n'
-    'from fayet_ros.fleet import main\n'
+    'from fayet_ros.cli.fleet import main\n'
     'code = main(sys.argv[1:])\n'
     'hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1]\n'
     'print("peak_rss_kb", hwm, file=sys.stderr)\n'
@@ -270,7 +271,7 @@ def processing(jobs_args: list[str], workers: int) -> tuple[float, int, int, flo
     workers and the client share too few cores)."""
     from distributed import get_task_stream
 
-    from fayet_ros.fleet import fleet_parser, identify_fleet, jobs_of, local_client
+    from fayet_ros.cli.fleet import fleet_parser, identify_fleet, jobs_of, local_client
 
     args = fleet_parser().parse_args(jobs_args)
     jobs = jobs_of(args)
@@ -481,10 +482,11 @@ def _bench(work: Path) -> int:
             times.append(time.perf_counter() - t)
         return statistics.median(times)
 
-    print(f'\n# start-up: import fayet_ros.cli {import_time("fayet_ros.cli"):.3f} s, '
-          f'import fayet_ros.node {import_time("fayet_ros.node"):.3f} s, '
-          f'import fayet_ros.fleet + distributed '
-          f'{import_time("fayet_ros.fleet, distributed"):.3f} s (median of 5); '
+    cli = import_time('fayet_ros.cli.identify')
+    print(f'\n# start-up: import fayet_ros.cli.identify {cli:.3f} s, '
+          f'import fayet_ros.ros.node {import_time("fayet_ros.ros.node"):.3f} s, '
+          f'import fayet_ros.cli.fleet + distributed '
+          f'{import_time("fayet_ros.cli.fleet, distributed"):.3f} s (median of 5); '
           'test_architecture keeps dask, pyarrow and tqdm out of the others')  # fmt: skip
     return 0
 

@@ -36,7 +36,7 @@ LIMITED = 'import os, resource, sys; n = int(sys.argv[1]); '
 LIMITED += 'resource.setrlimit(resource.RLIMIT_AS, (n, n)); os.execv(sys.argv[2], sys.argv[2:])'
 READ = """
 import sys
-from fayet_ros.prior_files import build_prior
+from fayet_ros.pipeline.prior_files import build_prior
 what, path = sys.argv[1], sys.argv[2]
 try:
     build_prior(**{what + '_file': path})

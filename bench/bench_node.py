@@ -35,15 +35,15 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
-from fayet_ros import bag, simulate  # noqa: E402
+from fayet_ros import bag, sim  # noqa: E402
 
 POSE_RATE, WRENCH_RATE = 500.0, 1000.0
-NOISE = simulate.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
+NOISE = sim.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 
 
 def write_recording(path: Path, seconds: float) -> None:
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=seconds,
         pose_rate=POSE_RATE,
         wrench_rate=WRENCH_RATE,
@@ -93,7 +93,7 @@ def run(
     rss_at: dict[float, float] = {}
     node = subprocess.Popen(
         [
-            sys.executable, '-m', 'fayet_ros.node', '--ros-args', '-r', f'__ns:={ns}',
+            sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-r', f'__ns:={ns}',
             '-r', '/diagnostics:=diagnostics', '--log-level', 'warn',
         ],
         env=env(),
@@ -128,7 +128,7 @@ def run(
             rclpy.spin_once(listener, timeout_sec=0.05)
         player = subprocess.Popen(
             [
-                sys.executable, '-m', 'fayet_ros.play', str(bag_path), '--rate', str(rate),
+                sys.executable, '-m', 'fayet_ros.ros.play', str(bag_path), '--rate', str(rate),
                 '--duration', str(seconds), '--topics', '/pose', '/wrench', '--wait-timeout',
                 '10', '--ros-args', '-r', f'/pose:={ns}/pose', '-r', f'/wrench:={ns}/wrench',
             ],

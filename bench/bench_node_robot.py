@@ -38,8 +38,9 @@ sys.path.insert(0, str(REPO / 'bench'))
 from bench_node import cpu_seconds, env  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fayet_ros import bag, report, simulate, simulate_arm  # noqa: E402
-from fayet_ros.offline import write_arm_recording  # noqa: E402
+from fayet_ros import bag, sim  # noqa: E402
+from fayet_ros.pipeline.offline import write_arm_recording  # noqa: E402
+from fayet_ros.report import report  # noqa: E402
 
 SECONDS = 40.0
 
@@ -49,12 +50,12 @@ def joint_state_path_share(seconds: float = 20.0) -> float:
     states (6 joints) in batches of 5 messages, in this process."""
     from rosbags.typesys import Stores, get_typestore
 
-    from fayet_ros import cdr
-    from fayet_ros.live_robot import LiveJointStates
+    from fayet_ros.bag import cdr
+    from fayet_ros.robot.live import LiveJointStates
 
     store = get_typestore(Stores.ROS2_JAZZY)
     types = store.types
-    rec = simulate_arm.arm_experiment(duration=seconds, rng=np.random.default_rng(1))
+    rec = sim.arm_experiment(duration=seconds, rng=np.random.default_rng(1))
     js = rec.joint_states
     raws = []
     for i in range(len(js)):
@@ -70,8 +71,8 @@ def joint_state_path_share(seconds: float = 20.0) -> float:
         )
         raws.append(bytes(store.serialize_cdr(msg, 'sensor_msgs/msg/JointState')))
     live = LiveJointStates(hold=5000)
-    live.set_description(simulate_arm.urdf_text())
-    live.set_sensor(simulate_arm.SENSOR)
+    live.set_description(sim.urdf_text())
+    live.set_sensor(sim.SENSOR)
     started = time.process_time()
     poses = 0
     for k in range(0, len(raws), 5):
@@ -90,7 +91,7 @@ def run(path: Path, topics: list[str], parameters: list[str], rate: float, ns: s
 
     args = [x for p in parameters for x in ('-p', p)]
     node = subprocess.Popen(
-        [sys.executable, '-m', 'fayet_ros.node', '--ros-args', '-r', f'__ns:={ns}',
+        [sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-r', f'__ns:={ns}',
          '-r', '/diagnostics:=diagnostics', '--log-level', 'warn', *args],
         env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
@@ -109,7 +110,7 @@ def run(path: Path, topics: list[str], parameters: list[str], rate: float, ns: s
             rclpy.spin_once(listener, timeout_sec=0.05)
         remap = ['--ros-args'] + [x for t in topics for x in ('-r', f'{t}:={ns}{t}')]
         player = subprocess.Popen(
-            [sys.executable, '-m', 'fayet_ros.play', str(path), '--rate', str(rate),
+            [sys.executable, '-m', 'fayet_ros.ros.play', str(path), '--rate', str(rate),
              '--topics', *topics, '--wait-timeout', '10', *remap],
             env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
@@ -141,17 +142,17 @@ def main() -> int:
         f'{100 * share:.2f} % of a core (target < 5 %)'
     )
     with tempfile.TemporaryDirectory() as tmp:
-        rec = simulate_arm.arm_experiment(
+        rec = sim.arm_experiment(
             duration=SECONDS,
-            noise=simulate_arm.ARM_NOISY,
-            sensor=simulate_arm.ARM_SENSOR,
+            noise=sim.ARM_NOISY,
+            sensor=sim.ARM_SENSOR,
             rng=np.random.default_rng(1),
         )
         arm_bag = Path(tmp) / 'arm'
         write_arm_recording(rec, str(arm_bag))
-        pose = simulate.payload_experiment(
+        pose = sim.payload_experiment(
             duration=SECONDS, pose_rate=500.0, wrench_rate=1000.0, gravity=[0, 0, -9.81],
-            noise=simulate.NOISY, rng=np.random.default_rng(11),
+            noise=sim.NOISY, rng=np.random.default_rng(11),
         )  # fmt: skip
         pose_bag = Path(tmp) / 'pose'
         bag.write_bag(

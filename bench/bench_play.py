@@ -33,7 +33,7 @@ sys.path.insert(0, str(REPO / 'bench'))
 from bench_node import env  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fayet_ros import bag, simulate  # noqa: E402
+from fayet_ros import bag, sim  # noqa: E402
 
 SECONDS = 10.0
 CLOCK = 50.0
@@ -41,10 +41,10 @@ _NS = 1_000_000_000
 
 
 def write_recording(path: Path) -> None:
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=SECONDS,
         gravity=[0.0, 0.0, -9.81],
-        noise=simulate.NOISY,
+        noise=sim.NOISY,
         rng=np.random.default_rng(4),
     )
     bag.write_bag(
@@ -79,7 +79,7 @@ def run(path: Path, rate: float, ns: str) -> dict[str, Any]:
     ]
     try:
         player = subprocess.Popen(
-            [sys.executable, '-m', 'fayet_ros.play', str(path), '--rate', f'{rate:g}',
+            [sys.executable, '-m', 'fayet_ros.ros.play', str(path), '--rate', f'{rate:g}',
              '--clock', f'{CLOCK:g}', '--wait-timeout', '30', '--quiet', *remap],
             env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip

@@ -1,6 +1,6 @@
 """Priors on light, slender and multi-material tools (docs/method.md §3.14): figures.
 
-Each tool of :data:`fayet_ros.simulate.TOOLS` (boxes and cylinders of per-part densities;
+Each tool of :data:`fayet_ros.sim.simulate.TOOLS` (boxes and cylinders of per-part densities;
 the multi-material ones make a uniform-density prior wrong by 14-29 %) is held by an F/T
 sensor (body-frame wrench, its offset estimated) under a stop-and-go program of 4 moves
 (10 s at 100 Hz: 1 s at rest, then moves of 1.5 s each followed by 0.75 s at rest), wrench
@@ -40,32 +40,34 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fayet_ros import fayet, simulate  # noqa: E402
-from fayet_ros.inertia import InertialParameters  # noqa: E402
-from fayet_ros.layout import WITH_BIAS  # noqa: E402
-from fayet_ros.offline import OFFLINE  # noqa: E402
-from fayet_ros.pipeline import Identifier, PoseBatch, WrenchBatch  # noqa: E402
-from fayet_ros.prior_files import build_prior, write_mesh  # noqa: E402
-from fayet_ros.priors import Prior  # noqa: E402
+from fayet_ros import sim  # noqa: E402
+from fayet_ros.core import fayet  # noqa: E402
+from fayet_ros.core.inertia import InertialParameters  # noqa: E402
+from fayet_ros.core.layout import WITH_BIAS  # noqa: E402
+from fayet_ros.core.priors import Prior  # noqa: E402
+from fayet_ros.pipeline.identifier import Identifier  # noqa: E402
+from fayet_ros.pipeline.offline import OFFLINE  # noqa: E402
+from fayet_ros.pipeline.prior_files import build_prior, write_mesh  # noqa: E402
+from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch  # noqa: E402
 
 GRAVITY = (0.0, 0.0, -9.81)
-NOISE = simulate.Noise(force=0.2, torque=0.01)
+NOISE = sim.Noise(force=0.2, torque=0.01)
 RATE = 100.0
 
 
-def motion(rng: np.random.Generator) -> simulate.StopAndGo:
-    return simulate.stop_and_go(rng, rest_time=0.75)  # 1 + 4 x (1.5 + 0.75) = 10 s
+def motion(rng: np.random.Generator) -> sim.StopAndGo:
+    return sim.stop_and_go(rng, rest_time=0.75)  # 1 + 4 x (1.5 + 0.75) = 10 s
 
 
-def recording(tool: simulate.Tool, seed: int, noise: simulate.Noise) -> simulate.Recording:
+def recording(tool: sim.Tool, seed: int, noise: sim.Noise) -> sim.Recording:
     rng = np.random.default_rng(seed)
-    return simulate.stop_and_go_experiment(
+    return sim.stop_and_go_experiment(
         rate=RATE, gravity=GRAVITY, wrench_frame='body', noise=noise, rng=rng,
         body=tool.body, motion=motion(rng),
     )  # fmt: skip
 
 
-def identify(rec: simulate.Recording, prior: Prior | None, window: float | None = None):
+def identify(rec: sim.Recording, prior: Prior | None, window: float | None = None):
     settings = replace(OFFLINE, estimator=replace(OFFLINE.estimator, prior=prior), window=window)
     ident = Identifier(settings)
     batches = (
@@ -83,7 +85,7 @@ def inertia_error(p: InertialParameters | None, truth: InertialParameters) -> fl
     return float(np.linalg.norm(p.inertia - truth.inertia) / np.linalg.norm(truth.inertia))
 
 
-def crb_median(tool: simulate.Tool, seed: int, draws: int = 4000) -> float:
+def crb_median(tool: sim.Tool, seed: int, draws: int = 4000) -> float:
     """Median relative inertia error of the unconstrained problem's Cramér–Rao bound."""
     rng = np.random.default_rng(seed)
     m = motion(rng)
@@ -105,14 +107,14 @@ def crb_median(tool: simulate.Tool, seed: int, draws: int = 4000) -> float:
     return float(np.median(errs))
 
 
-def exact_change(tool: simulate.Tool, prior: Prior | None) -> tuple[float, float]:
+def exact_change(tool: sim.Tool, prior: Prior | None) -> tuple[float, float]:
     """Noise-free samples with the simulator's exact derivatives (no finite differences): the
     data-only error and how much the prior changes the estimate (relative inertia)."""
-    from fayet_ros.estimator import Estimator
+    from fayet_ros.core.estimator import Estimator
 
     m = motion(np.random.default_rng(1))
     s = m.sample(np.arange(int(round(m.duration * RATE)) + 1) / RATE)
-    force, torque = simulate.inverse_dynamics(tool.body, s, GRAVITY)
+    force, torque = sim.inverse_dynamics(tool.body, s, GRAVITY)
     Psi, Gamma = fayet.psi(s.R, s.R_dd, s.T_dd, GRAVITY), fayet.gamma_body(torque, force)
     out = []
     for p in (None, prior):
@@ -145,7 +147,7 @@ def main() -> int:
     times = []
     exact_rows: list[tuple[float, float]] = []
     print(
-        f'# priors: {len(simulate.TOOLS)} tools x {len(seeds)} seeds, stop-and-go 10 s at '
+        f'# priors: {len(sim.TOOLS)} tools x {len(seeds)} seeds, stop-and-go 10 s at '
         f'100 Hz, wrench noise {NOISE.force} N / {NOISE.torque} N m, offset estimated'
     )
     print(
@@ -153,7 +155,7 @@ def main() -> int:
         f'{"prior":>7s} {"alone":>7s} | {"lambda":>8s} {"free":>7s}   (median inertia error)'
     )
     with tempfile.TemporaryDirectory() as tmp:
-        for tool in simulate.TOOLS:
+        for tool in sim.TOOLS:
             mesh = str(Path(tmp) / f'{tool.name}.stl')
             write_mesh(mesh, *tool.mesh())
             lo, hi = tool.bounding_box
@@ -184,7 +186,7 @@ def main() -> int:
                     cover[name][0] += inside
                     cover[name][1] += n
             # noise-free: how much the prior moves the estimate (the data win)
-            free = recording(tool, 1, simulate.Noise())
+            free = recording(tool, 1, sim.Noise())
             f_none, _, _ = identify(free, None)
             f_prior, _, _ = identify(free, body)
             change = inertia_error(f_prior.parameters, f_none.parameters)

@@ -61,7 +61,7 @@ def main() -> int:
     )
     print(f'(plain)                 {timed([*plain, str(BAG30)])[2].strip()}')
     t_import = statistics.median(
-        timed([sys.executable, '-c', 'import fayet_ros.cli'])[0] for _ in range(5)
+        timed([sys.executable, '-c', 'import fayet_ros.cli.identify'])[0] for _ in range(5)
     )
     print(f'of which start-up       {t_import:.3f} s (python + numpy + rosbags imports)')
 

@@ -1,5 +1,5 @@
-"""Offline accuracy on the noisy arm (fayet_ros.simulate_arm): 40 s, joint states 500 Hz
-(σ 2e-5 rad), wrench 1 kHz (σ 0.2 N / 0.01 N m, the bias of simulate_arm.ARM_SENSOR), from
+"""Offline accuracy on the noisy arm (fayet_ros.sim.arm): 40 s, joint states 500 Hz
+(σ 2e-5 rad), wrench 1 kHz (σ 0.2 N / 0.01 N m, the bias of sim.ARM_SENSOR), from
 /joint_states + the bag's URDF and from /tf + /tf_static, with the wrench stamps on time and
 4 ms late (undone by the clock-offset estimate, --time-offset auto), over several seeds.
 
@@ -22,8 +22,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
-from fayet_ros import report, simulate_arm  # noqa: E402
-from fayet_ros.offline import OFFLINE, RobotInput, identify_bag, write_arm_recording  # noqa: E402
+from fayet_ros import sim  # noqa: E402
+from fayet_ros.pipeline.offline import OFFLINE, RobotInput, identify_bag, write_arm_recording  # noqa: E402
+from fayet_ros.report import report  # noqa: E402
 
 
 def main() -> int:
@@ -39,9 +40,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as folder:
         for offset in args.offsets:
             for seed in args.seeds:
-                rec = simulate_arm.arm_experiment(
-                    noise=simulate_arm.ARM_NOISY,
-                    sensor=replace(simulate_arm.ARM_SENSOR, stamp_offset=offset),
+                rec = sim.arm_experiment(
+                    noise=sim.ARM_NOISY,
+                    sensor=replace(sim.ARM_SENSOR, stamp_offset=offset),
                     rng=np.random.default_rng(seed),
                 )
                 for kind in ('joint_states', 'tf'):

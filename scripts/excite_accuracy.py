@@ -28,24 +28,24 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
-from fayet_ros import simulate_arm  # noqa: E402
-from fayet_ros.cli import identify_parser, pipeline_settings, robot_input  # noqa: E402
+from fayet_ros import sim  # noqa: E402
+from fayet_ros.cli.identify import identify_parser, pipeline_settings, robot_input  # noqa: E402
 from fayet_ros.excite import design as de  # noqa: E402
 from fayet_ros.excite import trajectory  # noqa: E402
-from fayet_ros.offline import identify_bag, write_arm_recording  # noqa: E402
-from fayet_ros.urdf import parse_urdf  # noqa: E402
+from fayet_ros.pipeline.offline import identify_bag, write_arm_recording  # noqa: E402
+from fayet_ros.robot.urdf import parse_urdf  # noqa: E402
 
 #: The bundled recording's motion (scripts/make_bags.py: seed 1)
 BASELINE_SEED = 1
 START = np.array([0.0, -1.7, 1.6, -1.5, -1.4, 0.0])
 
 
-def chain():  # noqa: ANN201 - fayet_ros.robot.Chain
-    return parse_urdf(simulate_arm.urdf_text()).chain('world', simulate_arm.SENSOR)
+def chain():  # noqa: ANN201 - fayet_ros.robot.model.Chain
+    return parse_urdf(sim.urdf_text()).chain('world', sim.SENSOR)
 
 
-def baseline() -> simulate_arm.FourierTrajectory:
-    return simulate_arm.FourierTrajectory.random(np.random.default_rng(BASELINE_SEED))
+def baseline() -> sim.FourierTrajectory:
+    return sim.FourierTrajectory.random(np.random.default_rng(BASELINE_SEED))
 
 
 def baseline_limits(ch) -> de.Limits:  # noqa: ANN001
@@ -79,7 +79,7 @@ class Errors:
         }
 
 
-def identify(rec: simulate_arm.ArmRecording, folder: str, name: str):  # noqa: ANN201
+def identify(rec: sim.ArmRecording, folder: str, name: str):  # noqa: ANN201
     """fayet_identify's estimate (its defaults) of a recording written as a bag."""
     path = os.path.join(folder, name)
     write_arm_recording(rec, path, compress=False)
@@ -90,15 +90,15 @@ def identify(rec: simulate_arm.ArmRecording, folder: str, name: str):  # noqa: A
 
 
 def monte_carlo(
-    motion: simulate_arm.JointMotion, duration: float, seeds: list[int], folder: str, tag: str
+    motion: sim.JointMotion, duration: float, seeds: list[int], folder: str, tag: str
 ) -> Errors:
     """The errors of fayet_identify on the arm recorded along ``motion`` over the seeds."""
     out = Errors([], [], [])
     for seed in seeds:
-        rec = simulate_arm.arm_experiment(
+        rec = sim.arm_experiment(
             duration=duration,
-            noise=simulate_arm.ARM_NOISY,
-            sensor=simulate_arm.ARM_SENSOR,
+            noise=sim.ARM_NOISY,
+            sensor=sim.ARM_SENSOR,
             rng=np.random.default_rng(seed),
             trajectory=motion,
         )
@@ -109,14 +109,14 @@ def monte_carlo(
     return out
 
 
-def spline_of(motion: de.Sampled, rate: float, folder: str) -> simulate_arm.SplineTrajectory:
+def spline_of(motion: de.Sampled, rate: float, folder: str) -> sim.SplineTrajectory:
     """The motion as fayet_simulate --trajectory records it: its CSV at ``rate``, read back."""
-    names = simulate_arm.JOINT_NAMES
+    names = sim.JOINT_NAMES
     path = os.path.join(folder, 'designed.csv')
     trajectory.write(trajectory.sample(motion, names, rate), path)
     t, read_names, q = trajectory.read_csv(path)
     assert read_names == names
-    return simulate_arm.SplineTrajectory(t, q)
+    return sim.SplineTrajectory(t, q)
 
 
 def design(duration: float, criterion: str = 'inertia') -> tuple[de.Design, float]:
@@ -144,7 +144,7 @@ def main() -> int:
     print('peak speed / limit       ', np.round(d.check.velocity / limits.velocity, 3))
     print('peak acceleration / limit', np.round(d.check.acceleration / limits.acceleration, 3))
     print(f'lowest height {d.check.height:.4f} m (limit {limits.min_height:.4f} m)')
-    truth = simulate_arm.arm_payload()
+    truth = sim.arm_payload()
     rows = {}
     with tempfile.TemporaryDirectory() as folder:
         motions = {'hand-tuned': baseline(), 'designed': spline_of(d.motion, 100.0, folder)}

@@ -11,34 +11,32 @@ import sys
 
 import numpy as np
 
-from fayet_ros import bag, simulate, simulate_arm
-from fayet_ros.offline import write_arm_recording, write_recording
+from fayet_ros import bag, sim
+from fayet_ros.pipeline.offline import write_arm_recording, write_recording
 
 GRAVITY = (0.0, 0.0, -9.81)
-NOISY = simulate.NOISY  # pose 0.1 mm / 1 mrad at 200 Hz, wrench 0.2 N / 0.01 N m at 1 kHz
+NOISY = sim.NOISY  # pose 0.1 mm / 1 mrad at 200 Hz, wrench 0.2 N / 0.01 N m at 1 kHz
 
 
 def bags() -> dict[str, tuple[object, str]]:
     out = {}
-    for force in simulate.PAPER_FORCES:
+    for force in sim.PAPER_FORCES:
         out[f'paper_{force:g}N'] = (
-            lambda force=force: simulate.paper_experiment(
+            lambda force=force: sim.paper_experiment(
                 force, gravity=GRAVITY, rng=np.random.default_rng(0)
             ),
             'mcap',
         )
     out['payload_clean'] = (
-        lambda: simulate.payload_experiment(gravity=GRAVITY, rng=np.random.default_rng(1)),
+        lambda: sim.payload_experiment(gravity=GRAVITY, rng=np.random.default_rng(1)),
         'mcap',
     )
     out['payload_noisy'] = (
-        lambda: simulate.payload_experiment(
-            gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(1)
-        ),
+        lambda: sim.payload_experiment(gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(1)),
         'mcap',
     )
     out['payload_world_noisy'] = (
-        lambda: simulate.payload_experiment(
+        lambda: sim.payload_experiment(
             gravity=GRAVITY, noise=NOISY, wrench_frame='world', rng=np.random.default_rng(2)
         ),
         'sqlite3',
@@ -57,20 +55,20 @@ def write_arm(path: Path) -> None:
     """The UR5e with its F/T sensor and payload as a robot stack records it: /joint_states
     (500 Hz, σ 2e-5 rad), /wrench (1 kHz, σ 0.2 N / 0.01 N m, biased), /robot_description,
     /ground_truth/inertia (the payload in the sensor frame)."""
-    rec = simulate_arm.arm_experiment(
+    rec = sim.arm_experiment(
         duration=ARM_SECONDS,
         gravity=GRAVITY,
-        noise=simulate_arm.ARM_NOISY,
-        sensor=simulate_arm.ARM_SENSOR,
+        noise=sim.ARM_NOISY,
+        sensor=sim.ARM_SENSOR,
         rng=np.random.default_rng(1),
     )
     write_arm_recording(rec, str(path), compress=True)
 
 
 def write_damaged(path: Path) -> None:
-    """payload_noisy with every defect of real streams (simulate.damage), log order kept."""
-    rec = simulate.payload_experiment(gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(1))
-    d = simulate.damage(rec, np.random.default_rng(5))
+    """payload_noisy with every defect of real streams (sim.damage), log order kept."""
+    rec = sim.payload_experiment(gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(1))
+    d = sim.damage(rec, np.random.default_rng(5))
     bag.write_bag(
         path,
         pose=bag.PoseArrays(d.pose_stamps, d.positions, d.quaternions, 'world'),

@@ -10,7 +10,7 @@ from pathlib import Path
 import sys
 import textwrap
 
-from fayet_ros.parameters import PARAMETERS
+from fayet_ros.pipeline.parameters import PARAMETERS
 
 HEAD = """\
 # fayet_node parameters: every one, at its default (ros2 run fayet_ros fayet_node

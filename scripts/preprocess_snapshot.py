@@ -4,10 +4,10 @@ Usage:
     python scripts/preprocess_snapshot.py save DIR      # today's outputs into DIR/*.npz
     python scripts/preprocess_snapshot.py compare DIR   # this checkout's against DIR
 
-Each case streams a recording through ``fayet_ros.kinematics.Preprocessor`` (bags chunk by
-chunk as ``fayet_ros.bag.iter_chunks`` yields them, ``step()`` after each, ``finish()`` at
-the end) and keeps the concatenated samples (Psi, Gamma, weights, stamps), the length of
-every step's output, and the ``rejected`` / ``events`` counters. ``compare`` reports, per
+Each case streams a recording through ``fayet_ros.preprocess.preprocessor.Preprocessor`` (bags
+chunk by chunk as ``fayet_ros.bag.reader.iter_chunks`` yields them, ``step()`` after each,
+``finish()`` at the end) and keeps the concatenated samples (Psi, Gamma, weights, stamps), the
+length of every step's output, and the ``rejected`` / ``events`` counters. ``compare`` reports, per
 case, whether the arrays are bitwise equal, else the largest difference relative to each
 array's largest magnitude, and fails (exit 1) above 1e-12 or on any counter or length that
 differs. The snapshot depends on the CPU's rounding, so it is kept out of the repository.
@@ -22,11 +22,12 @@ import sys
 
 import numpy as np
 
-from fayet_ros import bag, kinematics, simulate
-from fayet_ros.kinematics import Preprocessor, PreprocessSettings
+from fayet_ros import bag, sim
+from fayet_ros.preprocess import preprocessor
+from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings
 
 BAGS = Path(__file__).resolve().parent.parent / 'bags'
-NOISY = simulate.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
+NOISY = sim.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
 GRAVITY = (0.0, 0.0, -9.81)
 REL_TOL = 1e-12
 
@@ -58,21 +59,21 @@ def split(poses: tuple, wrenches: tuple, chunks: int) -> Callable[[], Iterator[P
 
 def jitter_dropout_slow_wrench() -> Callable[[], Iterator[Piece]]:
     rng = np.random.default_rng(9)
-    motion = simulate.SumOfSines.robot_excitation(np.random.default_rng(3))
+    motion = sim.SumOfSines.robot_excitation(np.random.default_rng(3))
     t = np.arange(4001) / 200.0 + rng.uniform(-5e-4, 5e-4, size=4001)
     t[0] = 0.0
     m = motion.sample(t)
     keep = (t < 7.0) | (t > 7.5)
-    stamps = simulate.STAMP_ORIGIN_NS + np.round(t * 1e9).astype(np.int64)
-    poses = (stamps[keep], m.T[keep], kinematics.matrix_to_quaternion(m.R)[keep])
+    stamps = sim.STAMP_ORIGIN_NS + np.round(t * 1e9).astype(np.int64)
+    poses = (stamps[keep], m.T[keep], preprocessor.matrix_to_quaternion(m.R)[keep])
     tw = np.arange(3001) / 150.0
-    fw, tq = simulate.inverse_dynamics(simulate.payload_body(), motion.sample(tw), GRAVITY)
-    wrenches = (simulate.STAMP_ORIGIN_NS + np.round(tw * 1e9).astype(np.int64), fw, tq)
+    fw, tq = sim.inverse_dynamics(sim.payload_body(), motion.sample(tw), GRAVITY)
+    wrenches = (sim.STAMP_ORIGIN_NS + np.round(tw * 1e9).astype(np.int64), fw, tq)
     return split(poses, wrenches, 5)
 
 
 def holes_and_reorder() -> Callable[[], Iterator[Piece]]:
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=12.0, gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(3)
     )
     rng = np.random.default_rng(4)
@@ -90,7 +91,7 @@ def holes_and_reorder() -> Callable[[], Iterator[Piece]]:
 
 
 def jump_one_stream() -> Callable[[], Iterator[Piece]]:
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=12.0, gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(3)
     )
     ps = rec.pose_stamps.copy()

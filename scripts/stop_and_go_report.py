@@ -1,4 +1,4 @@
-"""Spike-gate losses on noise-free stop-and-go recordings (simulate.stop_and_go_experiment).
+"""Spike-gate losses on noise-free stop-and-go recordings (sim.stop_and_go_experiment).
 
 Usage: python scripts/stop_and_go_report.py
 
@@ -17,15 +17,16 @@ from itertools import product
 
 import numpy as np
 
-from fayet_ros import estimator, simulate
-from fayet_ros.kinematics import Preprocessor, PreprocessSettings
+from fayet_ros import sim
+from fayet_ros.core import estimator
+from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings
 
 GRAVITY = (0.0, 0.0, -9.81)
 QUANTA = {'exact': None, 'fine': (0.01, 0.0005), 'coarse': (0.1, 0.005)}
 
 
 def identify(
-    rec: simulate.Recording, settings: PreprocessSettings, step: int | None
+    rec: sim.Recording, settings: PreprocessSettings, step: int | None
 ) -> tuple[float, int, int]:
     """Inertia error (Frobenius, relative), samples used, wrench samples rejected as spikes;
     ``step``: samples per call (None: all at once)."""
@@ -55,15 +56,15 @@ def main() -> int:
         ('body', 'world'), ('body', 'world'), QUANTA, (0.5, 3.0), (7, 8), (None, 10)
     ):
         q = QUANTA[label]
-        motion = simulate.stop_and_go(np.random.default_rng(seed), rest_time=rest, turns=turns)
-        rec = simulate.stop_and_go_experiment(
+        motion = sim.stop_and_go(np.random.default_rng(seed), rest_time=rest, turns=turns)
+        rec = sim.stop_and_go_experiment(
             gravity=GRAVITY,
             wrench_frame=frame,
             rng=np.random.default_rng(seed),
             motion=motion,
         )
         if q is not None:
-            rec = simulate.quantise(rec, force_step=q[0], torque_step=q[1])
+            rec = sim.quantise(rec, force_step=q[0], torque_step=q[1])
         on = identify(rec, PreprocessSettings(wrench_frame=frame), step)
         off = identify(rec, PreprocessSettings(wrench_frame=frame, spike_gate=0.0), step)
         total += on[2]

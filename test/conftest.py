@@ -26,14 +26,14 @@ from support import (  # noqa: E402, F401 - re-exported for the tests that impor
     run_cli,
 )
 
-from fayet_ros import simulate  # noqa: E402
+from fayet_ros import sim  # noqa: E402
 
 
 @pytest.fixture(scope='session')
-def clean_recording() -> simulate.Recording:
+def clean_recording() -> sim.Recording:
     return payload_recording()
 
 
 @pytest.fixture(scope='session')
-def noisy_recording() -> simulate.Recording:
+def noisy_recording() -> sim.Recording:
     return payload_recording(noise=NOISY)

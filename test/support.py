@@ -14,21 +14,22 @@ import sys
 
 import numpy as np
 
-from fayet_ros import bag, report, simulate
-from fayet_ros.cli import identify_parser, pipeline_settings, robot_input
-from fayet_ros.estimator import Estimator, EstimatorSettings
-from fayet_ros.inertia import InertialParameters
-from fayet_ros.kinematics import Preprocessor, PreprocessSettings, Samples
-from fayet_ros.offline import Identification, identify_bag
-from fayet_ros.sums import FayetSums
+from fayet_ros import bag, sim
+from fayet_ros.cli.identify import identify_parser, pipeline_settings, robot_input
+from fayet_ros.core.estimator import Estimator, EstimatorSettings
+from fayet_ros.core.inertia import InertialParameters
+from fayet_ros.core.sums import FayetSums
+from fayet_ros.pipeline.offline import Identification, identify_bag
+from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings, Samples
+from fayet_ros.report import report
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = REPO / 'bags'
 GRAVITY = np.array([0.0, 0.0, -9.81])
-NOISY = simulate.NOISY
+NOISY = sim.NOISY
 NS = 1_000_000_000
 
-payload_body = simulate.payload_body
+payload_body = sim.payload_body
 #: The node's estimator on a body-frame wrench (bias 'auto': estimated)
 NODE_ESTIMATOR = EstimatorSettings(bias=True)
 
@@ -37,11 +38,11 @@ def payload_recording(
     *,
     seed: int = 1,
     duration: float = 30.0,
-    noise: simulate.Noise = simulate.Noise(),
+    noise: sim.Noise = sim.Noise(),
     wrench_frame: str = 'body',
-) -> simulate.Recording:
+) -> sim.Recording:
     """The payload under the robot excitation (the bundled payload bags' scenario)."""
-    return simulate.payload_experiment(
+    return sim.payload_experiment(
         duration=duration,
         gravity=GRAVITY,
         wrench_frame=wrench_frame,
@@ -51,18 +52,18 @@ def payload_recording(
 
 
 def recording_of(
-    motion: simulate.SumOfSines,
+    motion: sim.SumOfSines,
     *,
     duration: float,
     seed: int,
     body: InertialParameters | None = None,
-    noise: simulate.Noise = NOISY,
+    noise: sim.Noise = NOISY,
     wrench_offset: float = 0.0,
-) -> simulate.Recording:
+) -> sim.Recording:
     """The payload (or ``body``) under ``motion``: pose 200 Hz, wrench 1 kHz, noise drawn
     with ``seed``."""
-    return simulate.record(
-        simulate.payload_body() if body is None else body,
+    return sim.record(
+        sim.payload_body() if body is None else body,
         motion.sample,
         duration=duration,
         pose_rate=200.0,
@@ -74,9 +75,7 @@ def recording_of(
     )
 
 
-def preprocess(
-    rec: simulate.Recording, settings: PreprocessSettings = PreprocessSettings()
-) -> Samples:
+def preprocess(rec: sim.Recording, settings: PreprocessSettings = PreprocessSettings()) -> Samples:
     """A recording through the preprocessor in one piece (push all, finish)."""
     pre = Preprocessor(settings)
     pre.push_poses(rec.pose_stamps, rec.positions, rec.quaternions)
@@ -100,7 +99,7 @@ def estimate(samples: Samples, **settings: object) -> Estimator:
 
 def errors(est: InertialParameters, truth: InertialParameters) -> dict[str, float]:
     """``mass`` [relative], ``com`` [m], ``inertia`` [Frobenius relative] errors
-    (:func:`fayet_ros.report.errors` under short names)."""
+    (:func:`fayet_ros.report.report.errors` under short names)."""
     e = report.errors(est, truth)
     return {'mass': e['mass_rel'], 'com': e['com_m'], 'inertia': e['inertia_rel']}
 
@@ -122,7 +121,7 @@ class BagRecording:
         return (int(max(self.pose.stamps[-1], self.wrench.stamps[-1])) - self.t0) / NS
 
     @classmethod
-    def of(cls, rec: simulate.Recording) -> BagRecording:
+    def of(cls, rec: sim.Recording) -> BagRecording:
         return cls(
             bag.PoseArrays(rec.pose_stamps, rec.positions, rec.quaternions, 'world'),
             bag.WrenchArrays(rec.wrench_stamps, rec.forces, rec.torques, 'body'),
@@ -153,11 +152,11 @@ def load_bag(path: Path) -> BagRecording:
 
 
 _ENTRIES = {
-    'fayet_identify': 'fayet_ros.cli:identify_main',
-    'fayet_simulate': 'fayet_ros.cli:simulate_main',
-    'fayet_play': 'fayet_ros.play:main',
-    'fayet_node': 'fayet_ros.node:main',
-    'fayet_excite': 'fayet_ros.excite.cli:main',
+    'fayet_identify': 'fayet_ros.cli.identify:identify_main',
+    'fayet_simulate': 'fayet_ros.cli.identify:simulate_main',
+    'fayet_play': 'fayet_ros.ros.play:main',
+    'fayet_node': 'fayet_ros.ros.node:main',
+    'fayet_excite': 'fayet_ros.cli.excite:main',
 }
 
 
@@ -186,24 +185,24 @@ def run_cli(name: str, *args: str, timeout: float = 120.0) -> subprocess.Complet
 
 
 #: An un-zeroed sensor
-BIAS = simulate.Sensor(bias_force=(2.0, -1.5, 3.0), bias_torque=(0.1, -0.05, 0.08))
+BIAS = sim.Sensor(bias_force=(2.0, -1.5, 3.0), bias_torque=(0.1, -0.05, 0.08))
 
 
-def static_poses(seed: int) -> simulate.Recording:
+def static_poses(seed: int) -> sim.Recording:
     """The body at rest at 12 orientations, 3 s each, the robot turning it slowly between them
     (3 s moves), pose 200 Hz, wrench 1 kHz, noise, the sensor's offset."""
     rng = np.random.default_rng(seed)
     axes = rng.normal(size=(11, 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     turns = axes * rng.uniform(0.6, 1.2, size=(11, 1))
-    motion = simulate.StopAndGo(
+    motion = sim.StopAndGo(
         np.zeros((11, 3)), turns, move_time=3.0, ramp_time=1.0, rest_time=3.0, initial_rest=3.0
     )
-    rec = simulate.record(
+    rec = sim.record(
         payload_body(), motion.sample, duration=motion.duration, pose_rate=200.0,
         wrench_rate=1000.0, gravity=GRAVITY, noise=NOISY, rng=rng,
     )  # fmt: skip
-    return simulate.measured(rec, BIAS)
+    return sim.measured(rec, BIAS)
 
 
 def message_spans(path: Path) -> list[tuple[int, int]]:

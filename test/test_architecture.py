@@ -1,116 +1,117 @@
-"""Layering: the import graph of the package is acyclic and layered, the numeric core imports
-neither ROS nor rosbags, and the offline path stays lean."""
+"""Layering: the package's subpackages are its architecture. Imports go one way, down the list
+below, the graph is acyclic, ROS, rosbags and the fleet's engine stay in their subpackages, the
+numeric core needs numpy alone, and docs/architecture.md lists what is here."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
+import re
 import subprocess
 import sys
 
 import pytest
-from support import BAGS
+from support import BAGS, REPO
 
-PACKAGE = Path(__file__).resolve().parents[1] / 'fayet_ros'
+PACKAGE = REPO / 'fayet_ros'
 
-# docs/architecture.md: each module's layer; a module imports only from its own layer or
-# below (the adapters never import each other, except the demo starting the others, the
-# fleet taking fayet_identify's pipeline options from the cli, and fayet_excite its parser);
-# a subpackage's modules are in the subpackage's layer unless named on their own
-LAYERS = {
-    'core': ['layout', 'inertia', 'fayet', 'rotations', 'sums', 'priors', 'solvers',
-             'uncertainty', 'estimator', 'residuals', 'stages', 'kinematics', 'cdr', 'simulate',
-             'transforms', 'robot', 'tf', 'simulate_arm', 'excite', 'excite.motion',
-             'excite.fourier', 'excite.design', 'excite.static', 'excite.markers'],
-    'pipeline': ['pipeline'],
-    'io': ['damage', 'bag_fast', 'salvage', 'bag_source', 'bag', 'bag_robot', 'urdf',
-           'offline', 'prior_files', 'live_robot', 'saving', 'parameters', 'excite.trajectory'],
-    'report': ['report'],
-    'adapters': ['console', 'cli', 'node', 'play', 'demo', 'fleet', 'excite.cli',
-                 'excite.publish'],
-}  # fmt: skip
-RANK = {module: rank for rank, names in enumerate(LAYERS.values()) for module in names}
-ROS = (
-    'rclpy',
-    'rosbags',
-    'geometry_msgs',
-    'std_msgs',
-    'diagnostic_msgs',
-    'rcl_interfaces',
-    'builtin_interfaces',
-    'std_srvs',
-    'rosgraph_msgs',
-    'sensor_msgs',
-)
-
-
-# the fleet's engine, tables and progress bar: nothing else may load them
+#: bottom to top; a module imports only from its own subpackage or from one listed before it
+LAYERS = ['core', 'preprocess', 'bag', 'robot', 'sim', 'excite', 'pipeline', 'report', 'ros',
+          'cli']  # fmt: skip
+#: modules directly in fayet_ros/: the shared words of errors and the lazy exports (below
+#: everything), the public API and the console scripts' entry points (above everything)
+ROOT_BELOW = ['_exports', 'errors']
+ROOT_ABOVE = ['__init__', 'console']
+ROS = ('rclpy', 'geometry_msgs', 'std_msgs', 'diagnostic_msgs', 'rcl_interfaces',
+       'builtin_interfaces', 'std_srvs', 'rosgraph_msgs', 'sensor_msgs', 'trajectory_msgs',
+       'visualization_msgs', 'rosidl_runtime_py')  # fmt: skip
 FLEET_ONLY = ('dask', 'distributed', 'pyarrow', 'tqdm')
-# the only ROS in fayet_excite: the --publish module, which its command line imports for
-# --publish alone
-EXCITE_ROS = 'excite.publish'
-ROS_MESSAGES = ('trajectory_msgs', 'visualization_msgs')
+STDLIB = set(sys.stdlib_module_names)
 
 
 def _modules() -> list[str]:
-    """Every module of the package, dotted below it (``stages.align``)."""
+    """Every module of the package, dotted below it (``core.sums``, ``bag`` for its
+    ``__init__``, ``__init__`` for the package's own)."""
     names = []
     for path in PACKAGE.rglob('*.py'):
         parts = path.relative_to(PACKAGE).with_suffix('').parts
-        if parts[-1] == '__init__':
+        if parts[-1] == '__init__' and len(parts) > 1:
             parts = parts[:-1]
-        if parts:
-            names.append('.'.join(parts))
+        names.append('.'.join(parts))
     return sorted(names)
 
 
-def _layer(module: str) -> int:
-    """A module's own layer, else its subpackage's."""
-    return RANK[module] if module in RANK else RANK[module.split('.')[0]]
+def _rank(module: str) -> float:
+    top = module.split('.')[0]
+    if top in ROOT_BELOW:
+        return -1
+    if top in ROOT_ABOVE:
+        return len(LAYERS)
+    return LAYERS.index(top)
+
+
+def _path(module: str) -> Path:
+    path = PACKAGE / (module.replace('.', '/') + '.py')
+    return path if path.exists() else PACKAGE / module.replace('.', '/') / '__init__.py'
 
 
 def _imports(module: str) -> set[str]:
-    """Every module imported anywhere in the file (top level or inside functions)."""
-    path = PACKAGE / (module.replace('.', '/') + '.py')
-    if not path.exists():
-        path = PACKAGE / module.replace('.', '/') / '__init__.py'
-    tree = ast.parse(path.read_text())
+    """Every module imported anywhere in the file (top level, inside functions, under
+    TYPE_CHECKING), with ``from a import b`` also as ``a.b``."""
     names = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(_path(module).read_text())):
         if isinstance(node, ast.Import):
             names |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module:
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
             names.add(node.module)
             names |= {f'{node.module}.{a.name}' for a in node.names}
     return names
 
 
 def _internal(module: str) -> set[str]:
-    """The package's modules that ``module`` imports."""
+    """The package's modules that ``module`` imports (``from fayet_ros.bag import cdr`` names
+    the module ``bag.cdr``, not the package ``bag``)."""
     known = set(_modules())
     deps = set()
-    for name in _imports(module):
-        if name.startswith('fayet_ros.'):
-            dotted = name[len('fayet_ros.') :]
-            # `from fayet_ros.stages import align` names a module; `... import Foo` does not
-            while dotted and dotted not in known:
-                dotted = dotted.rpartition('.')[0]
-            if dotted:
-                deps.add(dotted)
+    for node in ast.walk(ast.parse(_path(module).read_text())):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            subs = [f'{node.module}.{a.name}' for a in node.names]
+            modules = [n for n in subs if n.removeprefix('fayet_ros.') in known]
+            names = modules if len(modules) == len(subs) else [node.module, *modules]
+        else:
+            continue
+        for name in names:
+            if name.startswith('fayet_ros.'):
+                dotted = name[len('fayet_ros.') :]
+                while dotted and dotted not in known:
+                    dotted = dotted.rpartition('.')[0]
+                if dotted:
+                    deps.add(dotted)
     return deps - {module}
 
 
-def test_every_module_has_a_layer():
-    named = {m if m in RANK else m.split('.')[0] for m in _modules()}
-    assert named == set(RANK), named ^ set(RANK)
+def _third_party(module: str) -> set[str]:
+    tops = {n.split('.')[0] for n in _imports(module)}
+    return tops - STDLIB - {'fayet_ros', '__future__'}
+
+
+def test_every_module_is_in_a_layer():
+    for module in _modules():
+        top = module.split('.')[0]
+        assert top in LAYERS or top in ROOT_BELOW + ROOT_ABOVE, module
+
+
+def test_at_most_six_modules_directly_in_the_package():
+    assert len(list(PACKAGE.glob('*.py'))) <= 6
 
 
 def test_the_import_graph_is_acyclic_and_layered():
     graph = {m: _internal(m) for m in _modules()}
     for module, deps in graph.items():
         for dep in deps:
-            assert _layer(dep) <= _layer(module), f'{module} imports {dep}, a layer above'
-    # depth-first search for a cycle, imports inside functions included
+            assert _rank(dep) <= _rank(module), f'{module} imports {dep}, a layer above'
     state: dict[str, int] = {}
 
     def visit(m: str, path: list[str]) -> None:
@@ -126,70 +127,97 @@ def test_the_import_graph_is_acyclic_and_layered():
             visit(m, [])
 
 
-BELOW_ADAPTERS = [m for m in _modules() if _layer(m) < RANK['cli'] and not m.startswith('bag')]
+@pytest.mark.parametrize('module', _modules())
+def test_each_dependency_in_its_room(module):
+    tops = _third_party(module)
+    top = module.split('.')[0]
+    if top != 'ros':
+        assert not tops & set(ROS), f'{module}: rclpy and messages are for fayet_ros.ros'
+    if top != 'bag':
+        assert not tops & {'rosbags', 'mcap', 'apsw'}, f'{module}: storage is for fayet_ros.bag'
+    if module != 'cli.fleet':
+        assert not tops & set(FLEET_ONLY), f'{module}: the fleet engine is for cli.fleet'
+    if top == 'core':
+        assert tops <= {'numpy'}, f'{module}: the core is numpy alone ({tops})'
 
 
-@pytest.mark.parametrize('module', BELOW_ADAPTERS)
-def test_no_ros_below_the_adapters(module):
-    # rosbags only in fayet_ros.bag, rclpy and messages only in the adapters
-    assert not {n for n in _imports(module) if n.split('.')[0] in ROS}
+#: rosbags' internals until the MCAP reader is rebuilt on mcap's public index (issue 18)
+KNOWN_PRIVATE = {'bag.mcap_index'}
 
 
-@pytest.mark.parametrize('module', [m for m in _modules() if m != 'fleet'])
-def test_dask_is_imported_by_the_fleet_alone(module):
-    assert not {n for n in _imports(module) if n.split('.')[0] in FLEET_ONLY}
+@pytest.mark.parametrize(
+    'module', [m for m in _modules() if m.split('.')[0] == 'bag' and m not in KNOWN_PRIVATE]
+)
+def test_no_private_rosbags_module(module):
+    private = [
+        n
+        for n in _imports(module)
+        if n.startswith('rosbags.')
+        and (any(part.startswith('_') for part in n.split('.')) or '.storage' in n)
+    ]
+    assert not private, f'{module} imports rosbags internals: {private}'
 
 
 def _modules_after(code: str) -> set[str]:
     out = subprocess.run(
         [sys.executable, '-c', f'{code}\nimport sys\nprint(" ".join(sorted(sys.modules)))'],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
     return set(out.stdout.split())
 
 
-@pytest.mark.parametrize('module', LAYERS['core'] + LAYERS['pipeline'] + ['report'])
-def test_core_module_loads_no_ros(module):
-    mods = _modules_after(f'import fayet_ros.{module}')
-    assert not {m for m in mods if m.split('.')[0] in ROS}
-
-
-@pytest.mark.parametrize('module', [m for m in _modules() if m.startswith('excite')])
-def test_excite_imports_rclpy_in_its_publish_module_alone(module):
-    ros = {n for n in _imports(module) if n.split('.')[0] in ROS + ROS_MESSAGES}
-    if module == EXCITE_ROS:
-        assert {'rclpy', 'trajectory_msgs.msg', 'sensor_msgs.msg'} <= ros
-    else:
-        assert not ros, f'{module} imports {ros}'
-
-
-def test_fayet_excite_designs_without_ros():
-    # the whole command line up to the files, without --publish: no rclpy nor messages loaded
-    # (rosbags is: --robot-description reads a bag)
-    mods = _modules_after('import fayet_ros.excite.cli')
-    rclpy = set(ROS + ROS_MESSAGES) - {'rosbags'}
-    assert not {m for m in mods if m.split('.')[0] in rclpy}
+@pytest.mark.parametrize('package', ['core', 'preprocess', 'robot', 'pipeline', 'report'])
+def test_a_subpackage_loads_no_ros(package):
+    mods = _modules_after(
+        '\n'.join(f'import fayet_ros.{m}' for m in _modules() if m.split('.')[0] == package)
+    )
+    assert not {m for m in mods if m.split('.')[0] in (*ROS, 'rosbags')}
 
 
 def test_an_offline_run_stays_lean():
-    # scipy.signal alone costs 1.4 s of start-up here, longer than a whole offline run;
-    # numpy.ma (imported by the first numpy.median/unique call) 13 ms; matplotlib 0.3 s
     code = (
         'import contextlib, io\n'
-        'from fayet_ros.cli import identify_main\n'
+        'from fayet_ros.cli.identify import identify_main\n'
         'with contextlib.redirect_stdout(io.StringIO()):\n'
         f'    assert identify_main([{str(BAGS / "payload_noisy")!r}, "--json"]) == 0'
     )
     mods = _modules_after(code)
     assert not {m for m in mods if m.split('.')[0] in ('scipy', 'rclpy', 'matplotlib', 'trimesh')}
     assert 'numpy.ma' not in mods
-    # the fleet's dependencies cost fayet_identify nothing (distributed alone: 0.3 s)
     assert not {m for m in mods if m.split('.')[0] in FLEET_ONLY}
 
 
-def test_the_node_starts_without_the_fleet():
-    mods = _modules_after('import fayet_ros.node, fayet_ros.play')
-    assert 'rclpy' in mods  # what it needs, and not what the fleet needs
+def test_the_node_starts_without_the_fleet_or_rosbags():
+    mods = _modules_after('import fayet_ros.ros.node, fayet_ros.ros.play')
+    assert 'rclpy' in mods
     assert not {m for m in mods if m.split('.')[0] in FLEET_ONLY}
+
+
+def test_exports_resolve_and_match_their_type_checking_imports():
+    for init in PACKAGE.rglob('__init__.py'):
+        tree = ast.parse(init.read_text())
+        typed = {
+            a.asname or a.name
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom)
+            and node.module
+            and node.module.startswith('fayet_ros.')
+            for a in node.names
+        }
+        dotted = '.'.join(('fayet_ros', *init.relative_to(PACKAGE).parent.parts))
+        mod = __import__(dotted, fromlist=['__all__'])
+        for name in getattr(mod, '__all__', []):
+            assert getattr(mod, name) is not None, f'{dotted}.{name}'
+            assert name in typed, f'{dotted}.{name} is exported but not imported for mypy'
+
+
+def test_the_architecture_page_lists_every_subpackage_and_module():
+    page = (REPO / 'docs' / 'architecture.md').read_text()
+    listed = set(re.findall(r'`(?:fayet_ros/)?([a-z_]+(?:/[a-z_]+)*\.py)`', page))
+    for module in _modules():
+        if _path(module).name == '__init__.py':
+            continue
+        path = module.replace('.', '/') + '.py'
+        assert path in listed, f'docs/architecture.md does not list {path}'
+    order = [m for m in re.findall(r'^\| `([a-z]+)/` \|', page, re.M)]
+    assert order == LAYERS, f'docs/architecture.md lists the layers as {order}'

@@ -1,5 +1,5 @@
 """Offline identification from a robot stack's recording: the simulated UR5e with a wrist F/T
-sensor carrying a payload (fayet_ros.simulate_arm), written as /joint_states +
+sensor carrying a payload (fayet_ros.sim.arm), written as /joint_states +
 /robot_description or /tf + /tf_static (rosbags, tmp_path), identified by fayet_identify.
 
 The issue's bars on 40 s of the noisy arm (joints σ 2e-5 rad, wrench σ 0.2 N / 0.01 N m, a
@@ -19,11 +19,10 @@ import numpy as np
 import pytest
 from support import errors, run_cli
 
-from fayet_ros import bag, bag_robot, simulate_arm
-from fayet_ros.estimator import EstimatorSettings
-from fayet_ros.offline import OFFLINE, RobotInput, identify_bag, write_arm_recording
-from fayet_ros.robot import JointStates
-from fayet_ros.tf import TfTransforms
+from fayet_ros import bag, sim
+from fayet_ros.bag.arrays import JointStates, TfTransforms
+from fayet_ros.core.estimator import EstimatorSettings
+from fayet_ros.pipeline.offline import OFFLINE, RobotInput, identify_bag, write_arm_recording
 
 BAR = {'mass': 0.002, 'com': 1e-3, 'inertia': 0.02}
 BIAS_BAR = (0.1, 0.01)  # N, N m
@@ -31,17 +30,17 @@ SEEDS = (1, 2, 3)
 WITH_BIAS = replace(OFFLINE, estimator=EstimatorSettings(bias=True))
 
 
-def arm(seed: int, **kw) -> simulate_arm.ArmRecording:
-    return simulate_arm.arm_experiment(
-        noise=kw.pop('noise', simulate_arm.ARM_NOISY),
-        sensor=kw.pop('sensor', simulate_arm.ARM_SENSOR),
+def arm(seed: int, **kw) -> sim.ArmRecording:
+    return sim.arm_experiment(
+        noise=kw.pop('noise', sim.ARM_NOISY),
+        sensor=kw.pop('sensor', sim.ARM_SENSOR),
         rng=np.random.default_rng(seed),
         **kw,
     )
 
 
 @pytest.fixture(scope='module')
-def arm_bags(tmp_path_factory) -> dict[int, tuple[simulate_arm.ArmRecording, Path, Path]]:
+def arm_bags(tmp_path_factory) -> dict[int, tuple[sim.ArmRecording, Path, Path]]:
     out = {}
     for seed in SEEDS:
         rec = arm(seed)
@@ -52,7 +51,7 @@ def arm_bags(tmp_path_factory) -> dict[int, tuple[simulate_arm.ArmRecording, Pat
     return out
 
 
-def assert_bars(res, rec: simulate_arm.ArmRecording, what: str) -> None:
+def assert_bars(res, rec: sim.ArmRecording, what: str) -> None:
     e = errors(res.parameters, res.truth)
     assert e['mass'] <= BAR['mass'], f'{what}: mass {100 * e["mass"]:.3f} %'
     assert e['com'] <= BAR['com'], f'{what}: COM {1e3 * e["com"]:.3f} mm'
@@ -77,7 +76,7 @@ def test_noisy_arm_from_joint_states_and_from_tf_meets_the_bars(arm_bags, seed):
 
 
 def test_noise_free_arm_recovers_the_payload_and_the_bias(tmp_path):
-    rec = arm(4, duration=12.0, noise=simulate_arm.ArmNoise())
+    rec = arm(4, duration=12.0, noise=sim.ArmNoise())
     path = str(tmp_path / 'js')
     write_arm_recording(rec, path, compress=False)
     res = identify_bag(path, WITH_BIAS, robot=RobotInput(joint_states='/joint_states'))
@@ -94,7 +93,7 @@ def test_another_body_frame_moves_the_wrench_and_keeps_the_bias_in_the_sensor_ax
     rec, js_bag, _ = arm_bags[1]
     robot = RobotInput(joint_states='/joint_states', body_frame='tool0')
     res = identify_bag(str(js_bag), WITH_BIAS, robot=robot)
-    X = simulate_arm.ArmSetup().tool_to_sensor()  # X_tool0_S
+    X = sim.ArmSetup().tool_to_sensor()  # X_tool0_S
     np.testing.assert_allclose(res.source.wrench_transform.X, X, atol=1e-15)
     truth = rec.truth.transformed(X[:3, :3], X[:3, 3])  # the payload in tool0
     np.testing.assert_allclose(res.truth.com, truth.com, atol=1e-15)
@@ -129,7 +128,7 @@ def test_the_command_line_with_joint_states_and_tf(tmp_path):
         'body_frame': 'ft_sensor',
         'sensor_frame': 'ft_sensor',
         'wrench_transform': None,
-        'joints': list(simulate_arm.JOINT_NAMES),
+        'joints': list(sim.JOINT_NAMES),
         'robot_description': '/robot_description',
     }
     assert js['bias']['estimated'] and js['pose_topic'] == '/joint_states'
@@ -141,7 +140,7 @@ def test_the_command_line_with_joint_states_and_tf(tmp_path):
     assert tf['pose_source']['kind'] == 'tf' and tf['pose_source']['body_frame'] == 'tool0'
     assert tf['pose_source']['moving_frames'][-1] == 'wrist_3_link'
     np.testing.assert_allclose(
-        tf['pose_source']['wrench_transform'], simulate_arm.ArmSetup().tool_to_sensor(),
+        tf['pose_source']['wrench_transform'], sim.ArmSetup().tool_to_sensor(),
         atol=1e-15,
     )  # fmt: skip
     assert tf['error']['mass_rel'] < BAR['mass'] and tf['error']['com_m'] < BAR['com']
@@ -168,19 +167,19 @@ def bad_bags(tmp_path_factory) -> dict[str, Path]:
     paths = {name: folder / name for name in ('good', 'tf', 'five', 'no_urdf', 'no_static')}
     write_arm_recording(rec, str(paths['good']))
     write_arm_recording(rec, str(paths['tf']), tf=True)
-    bag_robot.write_robot_bag(
+    bag.write_robot_bag(
         paths['five'], wrench=wrench, joint_states=five, robot_description=rec.urdf
     )
-    bag_robot.write_robot_bag(paths['no_urdf'], wrench=wrench, joint_states=js)
+    bag.write_robot_bag(paths['no_urdf'], wrench=wrench, joint_states=js)
     # /tf_static without base_link -> base_link_inertia: the arm hangs in the air
-    chunk = next(bag_robot.iter_robot_chunks(paths['tf'], wrench_topic='/wrench', tf=True))
+    chunk = next(bag.iter_robot_chunks(paths['tf'], wrench_topic='/wrench', tf=True))
     s = chunk.tf_static
     keep = [i for i, c in enumerate(s.children) if c != 'base_link_inertia']
     static = TfTransforms(
         s.stamps[keep], [s.parents[i] for i in keep], [s.children[i] for i in keep],
         s.translations[keep], s.rotations[keep],
     )  # fmt: skip
-    bag_robot.write_robot_bag(paths['no_static'], wrench=wrench, tf=chunk.tf, tf_static=static)
+    bag.write_robot_bag(paths['no_static'], wrench=wrench, tf=chunk.tf, tf_static=static)
     bad = folder / 'bad.urdf'
     bad.write_text(rec.urdf.replace('</robot>', ''))
     paths['bad_urdf'] = bad
@@ -261,13 +260,13 @@ def test_the_simulator_writes_the_arm_scenario(tmp_path):
     assert out.stdout.strip() == f'wrote {tmp_path / "a"}: 1001 joint states, 2000 wrenches (mcap)'
     topics = {t.name: (t.msgtype, t.count) for t in bag.list_topics(tmp_path / 'a')}
     assert topics == {
-        '/joint_states': (bag_robot.JOINT_STATE_TYPE, 1001),
+        '/joint_states': (bag.JOINT_STATE_TYPE, 1001),
         '/wrench': (bag.WRENCH_TYPE, 2000),
-        '/robot_description': (bag_robot.STRING_TYPE, 1),
+        '/robot_description': (bag.STRING_TYPE, 1),
         '/ground_truth/inertia': (bag.INERTIA_TYPE, 1),
     }
-    rec = arm(3, duration=2.0, sensor=replace(simulate_arm.ARM_SENSOR))
-    chunk = next(bag_robot.iter_robot_chunks(tmp_path / 'a', wrench_topic='/wrench'))
+    rec = arm(3, duration=2.0, sensor=replace(sim.ARM_SENSOR))
+    chunk = next(bag.iter_robot_chunks(tmp_path / 'a', wrench_topic='/wrench'))
     # stamped 4 ms after the joint states' clock
     np.testing.assert_array_equal(chunk.wrench.stamps, rec.wrench_stamps + 4_000_000)
     out = run_cli('fayet_simulate', str(tmp_path / 'b'), '--scenario', 'arm', '--tf',
@@ -295,7 +294,7 @@ def test_the_bundled_arm_bag_is_what_make_bags_regenerates(tmp_path):
     make_bags.write_arm(tmp_path / 'arm')
 
     def arrays(path: Path) -> dict[str, np.ndarray]:
-        chunks = list(bag_robot.iter_robot_chunks(path, wrench_topic='/wrench',
+        chunks = list(bag.iter_robot_chunks(path, wrench_topic='/wrench',
                                                   joint_states_topic='/joint_states'))  # fmt: skip
         return {
             'js.stamps': np.concatenate([c.joint_states.stamps for c in chunks]),
@@ -313,7 +312,7 @@ def test_the_bundled_arm_bag_is_what_make_bags_regenerates(tmp_path):
             np.testing.assert_array_equal(new[key], value, err_msg=key)
         else:  # by value (another CPU rounds sin/cos differently), as test_damaged does
             np.testing.assert_allclose(new[key], value, rtol=0, atol=1e-10 * np.abs(value).max())
-    assert bag_robot.read_string(ARM_BAG) == bag_robot.read_string(tmp_path / 'arm')
+    assert bag.read_string(ARM_BAG) == bag.read_string(tmp_path / 'arm')
 
 
 def test_the_bundled_arm_bag_meets_the_bars_from_its_20_s():

@@ -1,4 +1,4 @@
-"""Tests of fayet_ros.bag: round trips, the vectorised CDR codec, chunking, errors."""
+"""Tests of fayet_ros.bag.reader: round trips, the vectorised CDR codec, chunking, errors."""
 
 from __future__ import annotations
 
@@ -11,8 +11,12 @@ import pytest
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from fayet_ros import bag, bag_fast, bag_source
-from fayet_ros.bag import (
+from fayet_ros import bag
+from fayet_ros.bag import cdr
+from fayet_ros.bag import mcap_index as bag_fast
+from fayet_ros.bag import reader as bag_reader
+from fayet_ros.bag import source as bag_source
+from fayet_ros.bag.reader import (
     BagError,
     Chunk,
     InertiaRecord,
@@ -341,7 +345,7 @@ def test_encoder_equals_serialize_cdr(tmp_path: Path) -> None:
         stamps = T0 + rng.integers(-(10**12), 10**12, 5)
         stamps[0] = -1  # before the epoch: sec = -1, nanosec = 999999999
         values = rng.normal(size=(5, 7))
-        raw, length = bag._encode_stamped(stamps, values, fid, 'pose')
+        raw, length = bag_reader._encode_stamped(stamps, values, fid, 'pose')
         assert len(raw) == 5 * length
         for k in range(5):
             ref = TYPESTORE.serialize_cdr(pose_msg(int(stamps[k]), fid, values[k]), bag.POSE_TYPE)
@@ -350,7 +354,9 @@ def test_encoder_equals_serialize_cdr(tmp_path: Path) -> None:
 
 def test_decoder_refuses_garbage_with_bag_error() -> None:
     with pytest.raises(BagError, match='not a valid geometry_msgs/msg/PoseStamped'):
-        bag._decode_stamped([b'\x00\x01\x00\x00\x01'], 7, bag.POSE_TYPE, bag.pose_floats, '/p')
+        bag_reader._decode_stamped(
+            [b'\x00\x01\x00\x00\x01'], 7, bag.POSE_TYPE, cdr.pose_floats, '/p'
+        )
 
 
 # ---------------------------------------------------------------------------- chunking
@@ -393,7 +399,7 @@ def write_raw_mcap(
         ]
         stamps = np.array([t for t, _ in events], np.int64)
         raws = [
-            bag._encode_stamped(stamps, rng.normal(size=(stamps.size, n)), 'f' * n, 'x')
+            bag_reader._encode_stamped(stamps, rng.normal(size=(stamps.size, n)), 'f' * n, 'x')
             for n in (7, 6)
         ]
         for k, (t, code) in enumerate(events):
@@ -436,8 +442,8 @@ def test_fast_mcap_path_equals_rosbags_iteration(
     assert fast == slow
 
     for chunk_size in (5000, 100000):
-        a = concat(list(bag._iter_chunks(out, '/pose', '/wrench', chunk_size, fast=True)))
-        b = concat(list(bag._iter_chunks(out, '/pose', '/wrench', chunk_size, fast=False)))
+        a = concat(list(bag_reader._iter_chunks(out, '/pose', '/wrench', chunk_size, fast=True)))
+        b = concat(list(bag_reader._iter_chunks(out, '/pose', '/wrench', chunk_size, fast=False)))
         assert_pose_equal(a[0], b[0])
         assert_wrench_equal(a[1], b[1])
 
@@ -640,7 +646,7 @@ def test_arrays_check_their_shapes() -> None:
 
 
 def test_raw_messages_and_time_range(tmp_path: Path) -> None:
-    from fayet_ros.bag import iter_raw, time_range
+    from fayet_ros.bag.reader import iter_raw, time_range
 
     rng = np.random.default_rng(3)
     pose, wrench = make_streams(rng, 30, 50)

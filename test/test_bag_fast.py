@@ -1,4 +1,4 @@
-"""The fence around rosbags' internals (fayet_ros.bag_fast): the indexed MCAP path gives what
+"""The fence around rosbags' internals (fayet_ros.bag.mcap_index): the indexed MCAP path gives what
 rosbags' public Reader.messages gives, is taken on the bundled bags, and steps aside (the same
 arrays, only slower) when the internals are not what it expects."""
 
@@ -11,7 +11,10 @@ import numpy as np
 import pytest
 from test_bag import reader_messages
 
-from fayet_ros import bag, bag_fast, bag_source
+from fayet_ros import bag
+from fayet_ros.bag import mcap_index as bag_fast
+from fayet_ros.bag import reader as bag_reader
+from fayet_ros.bag import source as bag_source
 
 BAGS = Path(__file__).resolve().parents[1] / 'bags'
 # the bags of pose and wrench (bags/arm_noisy is a robot stack's: joint states, no /pose)
@@ -49,7 +52,7 @@ def assert_same(a: dict[str, Any], b: dict[str, Any]) -> None:
 
 
 def read(path: Path, fast: bool = True, chunk_size: int = 7000) -> tuple[dict[str, Any], list]:
-    it = bag._iter_chunks(path, '/pose', '/wrench', chunk_size, fast=fast)
+    it = bag_reader._iter_chunks(path, '/pose', '/wrench', chunk_size, fast=fast)
     chunks = list(it)
     return arrays(chunks), it.paths
 
@@ -313,5 +316,5 @@ def test_an_intact_read_loads_no_salvage_code() -> None:
     )
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
     mods = set(out.stdout.split())
-    assert 'fayet_ros.bag_fast' in mods and 'fayet_ros.damage' in mods
-    assert not {m for m in mods if m == 'fayet_ros.salvage' or m.split('.')[0] == 'mcap'}
+    assert 'fayet_ros.bag.mcap_index' in mods and 'fayet_ros.bag.damage' in mods
+    assert not {m for m in mods if m == 'fayet_ros.bag.salvage' or m.split('.')[0] == 'mcap'}

@@ -1,5 +1,5 @@
-"""Robot-stack recordings (fayet_ros.bag_robot, fayet_ros.cdr's JointState decoder): written
-with rosbags on tmp_path and read back; the numpy decoder against rosbags' deserializer."""
+"""Robot-stack recordings (fayet_ros.bag.robot_messages, fayet_ros.bag.cdr's JointState decoder):
+written with rosbags on tmp_path and read back; the numpy decoder against rosbags' deserializer."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from fayet_ros import bag, bag_robot, cdr, simulate_arm
-from fayet_ros.robot import JointStates
-from fayet_ros.tf import TfTransforms
+from fayet_ros import bag, sim
+from fayet_ros.bag import cdr
+from fayet_ros.bag.arrays import JointStates, TfTransforms
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types
@@ -77,28 +77,26 @@ def _rows(n: int) -> TfTransforms:
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_robot_bag_round_trip(tmp_path, storage):
-    rec = simulate_arm.arm_experiment(
-        duration=2.0, noise=simulate_arm.ARM_NOISY, rng=np.random.default_rng(1)
-    )
+    rec = sim.arm_experiment(duration=2.0, noise=sim.ARM_NOISY, rng=np.random.default_rng(1))
     wrench = bag.WrenchArrays(rec.wrench_stamps, rec.forces, rec.torques, rec.wrench_frame)
     tf, static = _rows(200), _rows(2)
     path = tmp_path / 'robot'
-    bag_robot.write_robot_bag(
+    bag.write_robot_bag(
         path, wrench=wrench, joint_states=rec.joint_states, robot_description=rec.urdf,
         tf=tf, tf_static=static, storage=storage, compress=storage == 'mcap',
     )  # fmt: skip
     topics = {t.name: t.msgtype for t in bag.list_topics(path)}
     assert topics == {
         '/wrench': bag.WRENCH_TYPE,
-        '/joint_states': bag_robot.JOINT_STATE_TYPE,
-        '/robot_description': bag_robot.STRING_TYPE,
-        '/tf': bag_robot.TF_TYPE,
-        '/tf_static': bag_robot.TF_TYPE,
+        '/joint_states': bag.JOINT_STATE_TYPE,
+        '/robot_description': bag.STRING_TYPE,
+        '/tf': bag.TF_TYPE,
+        '/tf_static': bag.TF_TYPE,
     }
-    assert bag_robot.read_string(path) == rec.urdf
+    assert bag.read_string(path) == rec.urdf
     for size in (20000, 333):
         parts = list(
-            bag_robot.iter_robot_chunks(
+            bag.iter_robot_chunks(
                 path, wrench_topic='/wrench', joint_states_topic='/joint_states', tf=True,
                 chunk_size=size,
             )
@@ -108,11 +106,11 @@ def test_robot_bag_round_trip(tmp_path, storage):
         positions = []
         for p in parts:
             for g in p.joint_states.groups:
-                assert g.names == simulate_arm.JOINT_NAMES
+                assert g.names == sim.JOINT_NAMES
                 positions.append(g.positions[np.argsort(g.rows)])
         np.testing.assert_array_equal(np.concatenate(positions), rec.joint_states.positions)
         np.testing.assert_array_equal(np.concatenate([p.wrench.forces for p in parts]), rec.forces)
-        assert parts[0].wrench.frame_id == simulate_arm.SENSOR
+        assert parts[0].wrench.frame_id == sim.SENSOR
         got_tf = np.concatenate([p.tf.translations for p in parts])
         np.testing.assert_array_equal(got_tf, tf.translations)
         assert sum((p.tf.children for p in parts), []) == tf.children
@@ -124,13 +122,13 @@ def test_robot_bag_round_trip(tmp_path, storage):
 def test_robot_bag_errors(tmp_path):
     path = tmp_path / 'robot'
     js = JointStates(np.array([NS], np.int64), ('a',), np.zeros((1, 1)))
-    bag_robot.write_robot_bag(path, wrench=bag.WrenchArrays.empty('s'), joint_states=js)
+    bag.write_robot_bag(path, wrench=bag.WrenchArrays.empty('s'), joint_states=js)
     with pytest.raises(bag.BagError, match="no topic '/joints' in bag"):
-        bag_robot.iter_robot_chunks(path, wrench_topic='/wrench', joint_states_topic='/joints')
+        bag.iter_robot_chunks(path, wrench_topic='/wrench', joint_states_topic='/joints')
     with pytest.raises(bag.BagError, match=r"topic '/wrench' .* expected sensor_msgs"):
-        bag_robot.iter_robot_chunks(path, wrench_topic='/wrench', joint_states_topic='/wrench')
+        bag.iter_robot_chunks(path, wrench_topic='/wrench', joint_states_topic='/wrench')
     with pytest.raises(bag.BagError, match='no /tf or /tf_static topic'):
-        bag_robot.iter_robot_chunks(path, wrench_topic='/wrench', tf=True)
-    assert bag_robot.read_string(path) is None
+        bag.iter_robot_chunks(path, wrench_topic='/wrench', tf=True)
+    assert bag.read_string(path) is None
     with pytest.raises(bag.BagError, match='exists already'):
-        bag_robot.write_robot_bag(path, wrench=bag.WrenchArrays.empty())
+        bag.write_robot_bag(path, wrench=bag.WrenchArrays.empty())

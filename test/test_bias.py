@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from support import NOISY, errors, estimate, payload_body, payload_recording, preprocess, run_cli
 
-from fayet_ros import simulate
-from fayet_ros.estimator import Estimator, EstimatorSettings
-from fayet_ros.pipeline import PipelineSettings
+from fayet_ros import sim
+from fayet_ros.core.estimator import Estimator, EstimatorSettings
+from fayet_ros.pipeline.identifier import PipelineSettings
 
 BIAS_FORCE = (2.0, -1.5, 3.0)  # N: an un-zeroed sensor
 BIAS_TORQUE = (0.1, -0.05, 0.08)  # N m
@@ -83,8 +83,8 @@ def test_forgetting_tracks_a_drifting_bias():
     # solved once at the end.
     drift = (0.002, -0.001, 0.0015)
     rec = payload_recording(seed=4, duration=180.0, noise=NOISY)
-    sensor = simulate.Sensor(bias_force=BIAS_FORCE, bias_torque=BIAS_TORQUE, drift_force=drift)
-    rec = simulate.measured(rec, sensor)
+    sensor = sim.Sensor(bias_force=BIAS_FORCE, bias_torque=BIAS_TORQUE, drift_force=drift)
+    rec = sim.measured(rec, sensor)
     end_force = sensor.bias_at(np.array([180.0]))[0][0]
     samples = preprocess(rec)
     seconds = (samples.stamps - rec.pose_stamps[0]) // 1_000_000_000

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from support import BAGS, run_cli, static_poses
 
-from fayet_ros import bag, simulate
-from fayet_ros.offline import write_recording
+from fayet_ros import bag, sim
+from fayet_ros.pipeline.offline import write_recording
 
 JSON_FIELDS = {
     'mass': float,
@@ -79,9 +79,7 @@ def test_simulate_then_identify_sqlite(tmp_path):
 
 
 def _two_pose_topics(path):
-    rec = simulate.payload_experiment(
-        duration=2.0, gravity=[0, 0, -9.81], rng=np.random.default_rng(0)
-    )
+    rec = sim.payload_experiment(duration=2.0, gravity=[0, 0, -9.81], rng=np.random.default_rng(0))
     write_recording(rec, str(path / 'a'))
     # a bag with a second PoseStamped topic (e.g. a target pose beside the measured one)
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -106,9 +104,7 @@ def _two_pose_topics(path):
 
 
 def _no_wrench(path):
-    rec = simulate.payload_experiment(
-        duration=1.0, gravity=[0, 0, -9.81], rng=np.random.default_rng(0)
-    )
+    rec = sim.payload_experiment(duration=1.0, gravity=[0, 0, -9.81], rng=np.random.default_rng(0))
     bag.write_bag(
         path / 'nw',
         pose=bag.PoseArrays(rec.pose_stamps, rec.positions, rec.quaternions, 'world'),
@@ -169,12 +165,12 @@ def test_simulate_errors(tmp_path):
 def test_plot_changes_no_number(tmp_path):
     # an ill-posed case (a 10 g tool under F/T noise: the least-squares H is not positive
     # definite, the barrier is active): the windows --plot asks for change no estimate
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=10.0,
         gravity=[0.0, 0.0, -9.81],
-        noise=simulate.Noise(position=1e-4, orientation=1e-3, force=0.05, torque=0.002),
+        noise=sim.Noise(position=1e-4, orientation=1e-3, force=0.05, torque=0.002),
         rng=np.random.default_rng(3),
-        body=simulate.light_tool_body(),
+        body=sim.light_tool_body(),
     )
     path = str(tmp_path / 'light')
     write_recording(rec, path)
@@ -216,7 +212,7 @@ def test_an_estimate_whose_fit_fails_exits_3_and_is_printed(options):
 
 
 def test_every_format_is_printed_with_exit_3(capsys):
-    from fayet_ros.cli import identify_main
+    from fayet_ros.cli.identify import identify_main
 
     for fmt, words in (('table', 'mass [kg]'), ('urdf', '<inertial>'), ('yaml', 'tool:')):
         status = identify_main([str(BAGS / 'payload_noisy'), '--cutoff', '0', '--format', fmt])
@@ -273,7 +269,7 @@ def test_a_fit_that_holds_with_the_mass_not_identified_exits_3():
     ],
 )
 def test_a_wrong_command_line_exits_2_in_one_line(capsys, options, words):
-    from fayet_ros.cli import identify_main
+    from fayet_ros.cli.identify import identify_main
 
     try:  # in this process: the same code as the console script, without its start-up
         status = identify_main([str(BAGS / 'payload_noisy'), *options])
@@ -300,7 +296,7 @@ def test_a_cutoff_too_low_for_the_recording_names_the_smallest_that_works():
     (line,) = proc.stderr.splitlines()
     assert line.startswith('error: no usable samples: ') and 'longest unbroken run' in line, line
     assert 'more than the recording allows' in line, line
-    from fayet_ros.stages.fir import taps_count
+    from fayet_ros.preprocess.stages.fir import taps_count
 
     assert f'spans {taps_count(0.1, 200.0) / 200.0:.1f} s' in line, line  # 200 Hz poses
     cutoff = float(line.split('the smallest cutoff that works here is ')[1].split(' Hz')[0])
@@ -320,7 +316,7 @@ def _help(parser) -> str:
 
 
 def test_identify_help_says_what_a_bag_and_the_cutoff_may_be(tmp_path):
-    from fayet_ros.cli import identify_parser
+    from fayet_ros.cli.identify import identify_parser
 
     text = _help(identify_parser())
     assert 'a rosbag2 directory (mcap or sqlite3 storage), or one .mcap or .db3 file' in text
@@ -339,7 +335,7 @@ def test_identify_help_says_what_a_bag_and_the_cutoff_may_be(tmp_path):
 
 
 def test_simulate_help_gives_the_default_duration_of_each_scenario(tmp_path, capsys):
-    from fayet_ros.cli import simulate_main, simulate_parser
+    from fayet_ros.cli.identify import simulate_main, simulate_parser
 
     text = _help(simulate_parser())
     given = text.split('--duration DURATION seconds (default: ')[1].split(')')[0]

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from support import NOISY, payload_recording, preprocess, run_cli
 
-from fayet_ros import fayet, solvers
-from fayet_ros.layout import WITH_BIAS
-from fayet_ros.sums import FayetSums
+from fayet_ros.core import fayet, solvers
+from fayet_ros.core.layout import WITH_BIAS
+from fayet_ros.core.sums import FayetSums
 
 
 @pytest.fixture(scope='module')

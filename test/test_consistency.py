@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from support import estimate, preprocess, sums_of
 
-from fayet_ros import simulate
-from fayet_ros.inertia import check_consistency
-from fayet_ros.layout import INERTIAL
-from fayet_ros.solvers import consistent_solve
-from fayet_ros.uncertainty import weighted_normal_equations
+from fayet_ros import sim
+from fayet_ros.core.inertia import check_consistency
+from fayet_ros.core.layout import INERTIAL
+from fayet_ros.core.solvers import consistent_solve
+from fayet_ros.core.uncertainty import weighted_normal_equations
 
-FT_NOISE = simulate.Noise(position=1e-4, orientation=1e-3, force=0.05, torque=0.002)
+FT_NOISE = sim.Noise(position=1e-4, orientation=1e-3, force=0.05, torque=0.002)
 IU = np.triu_indices(3)
 
 
@@ -21,7 +21,7 @@ def _vector(p):
 
 
 def _samples(body, seed, duration=20.0):
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=duration,
         gravity=[0, 0, -9.81],
         noise=FT_NOISE,
@@ -33,7 +33,7 @@ def _samples(body, seed, duration=20.0):
 
 @pytest.mark.parametrize(
     ('name', 'body'),
-    [('tool 10 g', simulate.light_tool_body()), ('file 20 g', simulate.needle_file_body())],
+    [('tool 10 g', sim.light_tool_body()), ('file 20 g', sim.needle_file_body())],
 )
 def test_light_slender_tools_are_consistent(name, body):
     # what the constraint may claim: H > 0 always; and since min J s.t. H > 0 is the
@@ -61,7 +61,7 @@ def test_light_slender_tools_are_consistent(name, body):
 
 def test_constrained_solution_satisfies_kkt():
     # min J s.t. H >= 0: grad J(H*) = Z >= 0, <Z, H*> = 0 (the barrier's limit)
-    samples = _samples(simulate.light_tool_body(), seed=2)
+    samples = _samples(sim.light_tool_body(), seed=2)
     sums = sums_of(samples)
     res = consistent_solve(sums)
     assert res.active and check_consistency(res.H).positive_definite

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 from support import BAGS, NOISY, errors, message_spans, run_cli
 
-from fayet_ros import bag, report, simulate
-from fayet_ros.estimator import Estimator
-from fayet_ros.inertia import InertialParameters
-from fayet_ros.kinematics import Preprocessor
-from fayet_ros.offline import write_recording
-from fayet_ros.sums import FayetSums
+from fayet_ros import bag, sim
+from fayet_ros.core.estimator import Estimator
+from fayet_ros.core.inertia import InertialParameters
+from fayet_ros.core.sums import FayetSums
+from fayet_ros.pipeline.offline import write_recording
+from fayet_ros.preprocess.preprocessor import Preprocessor
+from fayet_ros.report import report
 
 
 def test_damaged_bag_identifies_and_counts_by_cause():
@@ -24,7 +25,7 @@ def test_damaged_bag_identifies_and_counts_by_cause():
     e = out['error']
     assert e['mass_rel'] <= 2e-3 and e['com_m'] <= 1e-3 and e['inertia_rel'] <= 2e-2
     assert out['physically_consistent']
-    # what simulate.damage injected (scripts/make_bags.py, seed 5)
+    # what sim.damage injected (scripts/make_bags.py, seed 5)
     rej = out['rejected_by_cause']
     for cause, n in [
         ('pose_nonfinite', 20),
@@ -50,7 +51,7 @@ def test_damaged_bag_identifies_and_counts_by_cause():
 
 
 def test_jump_of_one_stream_only_and_a_lone_old_stamp():
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=12.0, gravity=[0, 0, -9.81], noise=NOISY, rng=np.random.default_rng(3)
     )
     pre = Preprocessor()
@@ -86,7 +87,7 @@ def test_a_reading_a_flipped_bit_made_huge_is_a_spike_and_no_numpy_warning():
     # user's terminal as a line of its own
     import warnings
 
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=4.0, gravity=[0, 0, -9.81], noise=NOISY, rng=np.random.default_rng(3)
     )
     forces = rec.forces.copy()
@@ -198,7 +199,7 @@ def test_bundled_bags_are_what_make_bags_regenerates(tmp_path, name):
 
 def test_lone_stamps_far_off_at_the_end_of_a_batch_do_not_disturb():
     # a stamp 1 h in the past, then one 1 h in the future, each the last of its batch
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=10.0, gravity=[0, 0, -9.81], rng=np.random.default_rng(2)
     )
     ps = rec.pose_stamps.copy()
@@ -304,7 +305,7 @@ def identify_damaged(case: int, storage: str, tmp_path) -> tuple[str, str]:
     import signal
     import warnings
 
-    from fayet_ros.cli import identify_main
+    from fayet_ros.cli.identify import identify_main
 
     kind = DAMAGE[(case // 2) % len(DAMAGE)]
     rng = np.random.default_rng([17, case])

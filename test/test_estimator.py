@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from support import NOISY, payload_recording, preprocess, sums_of
 
-from fayet_ros import solvers
-from fayet_ros.estimator import Estimator, EstimatorSettings
-from fayet_ros.layout import INERTIAL, WITH_BIAS
-from fayet_ros.sums import FayetSums
+from fayet_ros.core import solvers
+from fayet_ros.core.estimator import Estimator, EstimatorSettings
+from fayet_ros.core.layout import INERTIAL, WITH_BIAS
+from fayet_ros.core.sums import FayetSums
 
 LAYOUTS = pytest.mark.parametrize('layout', [INERTIAL, WITH_BIAS], ids=['H', 'H+bias'])
 
@@ -58,12 +58,13 @@ def test_bias_is_recovered_from_exact_samples():
     # the sensor adds a constant wrench in its own axes: the 16 unknowns recover it exactly
     from support import GRAVITY, payload_body
 
-    from fayet_ros import fayet, simulate
+    from fayet_ros import sim
+    from fayet_ros.core import fayet
 
     body = payload_body()
     t = np.linspace(0.0, 20.0, 2001)
-    m = simulate.SumOfSines.robot_excitation(np.random.default_rng(7)).sample(t)
-    force, torque = simulate.inverse_dynamics(body, m, GRAVITY)
+    m = sim.SumOfSines.robot_excitation(np.random.default_rng(7)).sample(t)
+    force, torque = sim.inverse_dynamics(body, m, GRAVITY)
     b_F, b_M = np.array([2.0, -1.5, 3.0]), np.array([0.1, -0.05, 0.08])
     sums = FayetSums()
     sums.add(

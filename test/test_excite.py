@@ -14,37 +14,38 @@ import pytest
 from support import run_cli
 import yaml
 
-from fayet_ros import simulate_arm
+from fayet_ros import sim
+from fayet_ros.core.inertia import InertialParameters, box
+from fayet_ros.core.rotations import quaternion_to_matrix, rotation_vector_to_matrix
 from fayet_ros.excite import design as de
-from fayet_ros.excite import markers, trajectory
+from fayet_ros.excite import trajectory
 from fayet_ros.excite.fourier import FourierMotion, RestToRest
 from fayet_ros.excite.motion import body_motion, position_jacobian
 from fayet_ros.excite.static import static_motion, static_poses
-from fayet_ros.inertia import InertialParameters, box
-from fayet_ros.rotations import quaternion_to_matrix, rotation_vector_to_matrix
-from fayet_ros.simulate import inverse_dynamics
-from fayet_ros.urdf import parse_urdf
+from fayet_ros.report import markers
+from fayet_ros.robot.urdf import parse_urdf
+from fayet_ros.sim.simulate import inverse_dynamics
 
-ARM = parse_urdf(simulate_arm.urdf_text())
+ARM = parse_urdf(sim.urdf_text())
 START = np.array([0.0, -1.7, 1.6, -1.5, -1.4, 0.0])  # the bundled recording's q0
 
 
 @pytest.fixture(scope='module')
 def chain():
-    return ARM.chain('world', simulate_arm.SENSOR)
+    return ARM.chain('world', sim.SENSOR)
 
 
 def _baseline_limits(chain) -> de.Limits:
     """The bundled recording's motion: its range, peak speeds and accelerations, lowest
     height (sampled at 2 kHz over its 10 s period)."""
-    tr = simulate_arm.FourierTrajectory.random(np.random.default_rng(1))
+    tr = sim.FourierTrajectory.random(np.random.default_rng(1))
     t = np.linspace(0.0, 10.0, 20001)
     q, qd, qdd = tr.sample(t)
     z = chain.transforms(q)[:, 2, 3]
     return de.Limits(q.min(0), q.max(0), np.abs(qd).max(0), np.abs(qdd).max(0), float(z.min()))
 
 
-def _jerks(tr: simulate_arm.FourierTrajectory, t: np.ndarray) -> np.ndarray:
+def _jerks(tr: sim.FourierTrajectory, t: np.ndarray) -> np.ndarray:
     lw = 2 * np.pi * tr.f_base * np.arange(1, tr.a.shape[1] + 1)
     s, c = np.sin(t[:, None] * lw), np.cos(t[:, None] * lw)
     return -c @ (tr.a * lw**2).T - s @ (tr.b * lw**2).T
@@ -52,11 +53,11 @@ def _jerks(tr: simulate_arm.FourierTrajectory, t: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- kinematics
 def test_body_motion_equals_the_arms_dh_recursion(chain):
-    tr = simulate_arm.FourierTrajectory.random(np.random.default_rng(3))
+    tr = sim.FourierTrajectory.random(np.random.default_rng(3))
     t = np.linspace(0.0, 10.0, 401)
     q, qd, qdd = tr.sample(t)
     m = body_motion(chain, q, qd, qdd)
-    ref = simulate_arm.sensor_motion(t, q, qd, qdd)
+    ref = sim.sensor_motion(t, q, qd, qdd)
     np.testing.assert_allclose(m.R, ref.R, atol=1e-12)
     np.testing.assert_allclose(m.T, ref.T, atol=1e-12)
     np.testing.assert_allclose(m.acceleration, ref.T_dd, atol=1e-11)
@@ -134,18 +135,18 @@ def test_fourier_motion_rejects_bad_coefficients():
 
 # ---------------------------------------------------------------------------- information
 def test_information_from_the_estimators_sums_equals_the_regressors(chain):
-    tr = simulate_arm.FourierTrajectory.random(np.random.default_rng(1))
+    tr = sim.FourierTrajectory.random(np.random.default_rng(1))
     t = np.arange(0.0, 10.0, 0.02)
     q, qd, qdd = tr.sample(t)
     y = (q, qd, qdd, _jerks(tr, t))
     w = np.full(t.size, 0.02)
-    body, noise = simulate_arm.arm_payload(), de.WrenchNoise(0.3, 0.02, 500.0)
+    body, noise = sim.arm_payload(), de.WrenchNoise(0.3, 0.02, 500.0)
     info = de.information(chain, y, w, body, noise)
     G = de.Regressor(chain, body)(*y)
     direct = np.einsum('m,mra,r,mrb->ab', w, G, noise.weights, G)
     np.testing.assert_allclose(info, direct, rtol=1e-12, atol=1e-12 * np.abs(info).max())
     # the model wrench of the regressor is the simulator's Newton-Euler wrench (M12)
-    ref = simulate_arm.sensor_motion(t, q, qd, qdd)
+    ref = sim.sensor_motion(t, q, qd, qdd)
     force, torque = inverse_dynamics(body, ref, (0.0, 0.0, -9.81))
     x = np.concatenate([de.WITH_BIAS.pack(body.pseudo_inertia), [0.0]])  # no offset, no lag
     wrench = G @ x
@@ -289,7 +290,7 @@ def test_csv_and_yaml_files_round_trip(tmp_path, chain, short_design):
     np.testing.assert_allclose(t, np.arange(601) / 50.0, atol=1e-9)
     np.testing.assert_allclose(q, s.positions, atol=1e-10)
     header = (tmp_path / 'm.csv').read_text().splitlines()[0]
-    assert header == 't,' + ','.join(simulate_arm.JOINT_NAMES)
+    assert header == 't,' + ','.join(sim.JOINT_NAMES)
     doc = yaml.safe_load((tmp_path / 'm.yaml').read_text())
     assert doc['joint_names'] == list(chain.actuated)
     assert len(doc['points']) == 601
@@ -370,7 +371,7 @@ def test_markers_of_moments_no_box_has_and_of_no_estimate():
 @pytest.fixture(scope='module')
 def urdf_file(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp('excite') / 'arm.urdf'
-    path.write_text(simulate_arm.urdf_text())
+    path.write_text(sim.urdf_text())
     return path
 
 
@@ -379,7 +380,7 @@ def test_list_joints(urdf_file):
                   '--list-joints')  # fmt: skip
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
-    assert [ln.split('. ')[1].split(' ')[0] for ln in lines[1:]] == list(simulate_arm.JOINT_NAMES)
+    assert [ln.split('. ')[1].split(' ')[0] for ln in lines[1:]] == list(sim.JOINT_NAMES)
     assert 'position -6.28319 .. 6.28319, velocity 3.14' in lines[1]
 
 
@@ -427,5 +428,5 @@ def test_static_poses_from_the_command_line(urdf_file, tmp_path):
     assert r['limits_hold'] and r['lowest_height'] >= 0.9
     assert r['identified']['mass'] and r['identified']['com']
     t, names, q = trajectory.read_csv(str(tmp_path / 's.csv'))
-    assert t[-1] == pytest.approx(r['duration']) and names == simulate_arm.JOINT_NAMES
+    assert t[-1] == pytest.approx(r['duration']) and names == sim.JOINT_NAMES
     np.testing.assert_allclose(q[[0, -1]], [START, START], atol=1e-12)

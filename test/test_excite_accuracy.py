@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from fayet_ros import simulate_arm
+from fayet_ros import sim
 from fayet_ros.excite import design as de
 from fayet_ros.excite.fourier import RestToRest
 
@@ -25,7 +25,7 @@ acc = util.module_from_spec(_spec)
 sys.modules['excite_accuracy'] = acc  # its dataclass looks itself up there
 _spec.loader.exec_module(acc)
 
-TRUTH = simulate_arm.arm_payload()
+TRUTH = sim.arm_payload()
 
 
 @pytest.mark.slow
@@ -73,7 +73,7 @@ def test_simulate_records_the_trajectory_file(tmp_path):
     # motion (noise-free), at rest at both ends
     from support import run_cli
 
-    from fayet_ros import bag_robot
+    from fayet_ros import bag
     from fayet_ros.excite import trajectory
 
     rest = RestToRest(np.array([2.0, 3.0, 5.0]))
@@ -81,11 +81,11 @@ def test_simulate_records_the_trajectory_file(tmp_path):
     duration = 10.0
     motion = rest.motion(acc.START, theta, duration)
     csv = tmp_path / 'm.csv'
-    trajectory.write(trajectory.sample(motion, simulate_arm.JOINT_NAMES, 100.0), str(csv))
+    trajectory.write(trajectory.sample(motion, sim.JOINT_NAMES, 100.0), str(csv))
     out = run_cli('fayet_simulate', str(tmp_path / 'bag'), '--scenario', 'arm', '--trajectory',
                   str(csv))  # fmt: skip
     assert out.returncode == 0, out.stderr
-    chunks = list(bag_robot.iter_robot_chunks(tmp_path / 'bag', wrench_topic='/wrench',
+    chunks = list(bag.iter_robot_chunks(tmp_path / 'bag', wrench_topic='/wrench',
                                               joint_states_topic='/joint_states'))  # fmt: skip
     stamps = np.concatenate([c.joint_states.stamps for c in chunks])
     q = np.concatenate([g.positions for c in chunks for g in c.joint_states.groups])

@@ -27,12 +27,12 @@ from test_node import REPO, new_namespace, ros_env  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 import yaml  # noqa: E402
 
-from fayet_ros import simulate_arm  # noqa: E402
+from fayet_ros import sim  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
 START = [0.0, -1.7, 1.6, -1.5, -1.4, 0.0]
-NAMES = list(simulate_arm.JOINT_NAMES)
+NAMES = list(sim.JOINT_NAMES)
 
 
 class FakeRobot:
@@ -103,14 +103,14 @@ def robots() -> Iterator[list[FakeRobot]]:
 @pytest.fixture(scope='module')
 def urdf(tmp_path_factory: pytest.TempPathFactory) -> str:
     path = tmp_path_factory.mktemp('excite_ros') / 'arm.urdf'
-    path.write_text(simulate_arm.urdf_text())
+    path.write_text(sim.urdf_text())
     return str(path)
 
 
 def excite(ns: str, urdf: str, *args: str) -> subprocess.Popen:
     cmd = [
         sys.executable, '-c',
-        'import sys; from fayet_ros.excite.cli import main; sys.exit(main(sys.argv[1:]))',
+        'import sys; from fayet_ros.cli.excite import main; sys.exit(main(sys.argv[1:]))',
         '--urdf', urdf, '--body-frame', 'ft_sensor', '--start', *map(str, START),
         '--duration', '4', '--rate', '50', '--max-velocity', *['0.2'] * 6,
         '--publish', f'{ns}/controller', '--yes', '--joint-states', f'{ns}/joint_states',

@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 from support import GRAVITY, payload_body
 
-from fayet_ros import fayet, simulate, solvers
-from fayet_ros.layout import WITH_BIAS, vech
-from fayet_ros.sums import FayetSums
+from fayet_ros import sim
+from fayet_ros.core import fayet, solvers
+from fayet_ros.core.layout import WITH_BIAS, vech
+from fayet_ros.core.sums import FayetSums
 
 
 def _motion(t):
-    return simulate.SumOfSines.robot_excitation(np.random.default_rng(7)).sample(t)
+    return sim.SumOfSines.robot_excitation(np.random.default_rng(7)).sample(t)
 
 
 def test_simulator_derivatives_are_exact():
@@ -30,7 +31,7 @@ def test_simulator_derivatives_are_exact():
 def test_fayet_form_equals_newton_euler():
     body = payload_body()
     m = _motion(np.linspace(0.0, 30.0, 3001))
-    force, torque = simulate.inverse_dynamics(body, m, GRAVITY)
+    force, torque = sim.inverse_dynamics(body, m, GRAVITY)
     H = body.pseudo_inertia
     # body form: Psi H - H Psi^T = Gamma_B
     A = fayet.fayet_body(H, fayet.psi(m.R, m.R_dd, m.T_dd, GRAVITY))
@@ -67,7 +68,7 @@ def test_exact_samples_recover_H():
     body = payload_body()
     t = np.linspace(0.0, 20.0, 2001)
     m = _motion(t)
-    force, torque = simulate.inverse_dynamics(body, m, GRAVITY)
+    force, torque = sim.inverse_dynamics(body, m, GRAVITY)
     sums = FayetSums()
     sums.add(
         fayet.psi(m.R, m.R_dd, m.T_dd, GRAVITY),

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from support import BAGS, GRAVITY, NOISY, errors, payload_recording, run_cli
 
-from fayet_ros import simulate
-from fayet_ros.offline import OFFLINE, write_recording
+from fayet_ros import sim
+from fayet_ros.pipeline.offline import OFFLINE, write_recording
 
-UNZEROED = simulate.Sensor(bias_force=(3.0, 0.0, 0.0), bias_torque=(0.1, 0.0, 0.0))
+UNZEROED = sim.Sensor(bias_force=(3.0, 0.0, 0.0), bias_torque=(0.1, 0.0, 0.0))
 
 
 def _bag(tmp_path, rec, name='bag'):
@@ -72,7 +72,7 @@ def test_no_false_alarm_on_the_bundled_bags(name, options):
 
 @pytest.mark.parametrize('duration', [10.0, 60.0])
 def test_no_false_alarm_on_short_and_long_noisy_recordings(tmp_path, duration):
-    rec = simulate.measured(payload_recording(seed=5, duration=duration, noise=NOISY), UNZEROED)
+    rec = sim.measured(payload_recording(seed=5, duration=duration, noise=NOISY), UNZEROED)
     out, _ = _identify(_bag(tmp_path, rec))
     assert out['fit']['ok'] and out['fit']['warnings'] == [], out['fit']
     assert 0.5 < out['fit']['residual_ratio'] < 1.5
@@ -89,7 +89,7 @@ def _misfit(out, cause):
 
 
 def test_an_unzeroed_sensor_with_bias_zero_is_named(tmp_path, noisy):
-    path = _bag(tmp_path, simulate.measured(noisy, UNZEROED))
+    path = _bag(tmp_path, sim.measured(noisy, UNZEROED))
     out, stderr = _identify(path, '--bias', 'zero', status=NOT_TRUSTED)
     _misfit(out, 'offset')
     assert 'warning: the fit is' in stderr and 'not zeroed' in stderr
@@ -99,7 +99,7 @@ def test_an_unzeroed_sensor_with_bias_zero_is_named(tmp_path, noisy):
 
 
 def errors_of(out):
-    from fayet_ros.inertia import InertialParameters
+    from fayet_ros.core.inertia import InertialParameters
 
     p = InertialParameters(out['mass'], np.array(out['com']), np.array(out['inertia']))
     t = out['truth']
@@ -150,7 +150,7 @@ def test_a_tilted_base_frame_is_named_by_the_measured_force(tmp_path):
     # the base frame 16 deg off level: no axis fits, the mean measured force's direction does
     g = np.array([0.25, -0.15, -1.0])
     g *= 9.81 / np.linalg.norm(g)
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=20.0, gravity=g, noise=NOISY, rng=np.random.default_rng(11)
     )
     out = run_cli('fayet_identify', _bag(tmp_path, rec), '--json')
@@ -172,7 +172,7 @@ def test_a_tilted_base_frame_is_named_by_the_measured_force(tmp_path):
 def test_the_measured_gravity_of_good_recordings_is_the_one_set():
     # what orders the candidates and makes the node's suspect: near the gravity set on the
     # zeroed payloads, a little off with the arm's sensor offset (docs/method.md §3.16)
-    from fayet_ros.offline import RobotInput, identify_bag
+    from fayet_ros.pipeline.offline import RobotInput, identify_bag
 
     for name, robot, wrench_frame, limit in (
         ('payload_noisy', None, 'body', 0.05),
@@ -213,7 +213,7 @@ def test_a_world_frame_wrench_read_as_body_is_named(tmp_path):
 
 
 def test_the_sign_is_found_by_default_and_named_when_forced(tmp_path, noisy):
-    path = _bag(tmp_path, simulate.measured(noisy, simulate.Sensor(reaction=True)))
+    path = _bag(tmp_path, sim.measured(noisy, sim.Sensor(reaction=True)))
     out, _ = _identify(path)
     assert out['wrench_sign'] == -1 and out['fit']['ok']
     assert errors_of(out)['mass'] < 1e-3
@@ -223,14 +223,14 @@ def test_the_sign_is_found_by_default_and_named_when_forced(tmp_path, noisy):
 
 
 def test_a_clock_offset_not_estimated_is_named(tmp_path, noisy):
-    rec = simulate.measured(noisy, simulate.Sensor(stamp_offset=0.004))
+    rec = sim.measured(noisy, sim.Sensor(stamp_offset=0.004))
     out, _ = _identify(_bag(tmp_path, rec), '--time-offset', '0', status=NOT_TRUSTED)
     _misfit(out, 'clock')
 
 
 def test_gravity_fit_on_the_samples_is_the_same_offline_and_by_windows(tmp_path, noisy):
     # the fit of the windows' estimates (--plot's) and of the final one agree on a good bag
-    from fayet_ros.offline import identify_bag
+    from fayet_ros.pipeline.offline import identify_bag
 
     path = _bag(tmp_path, noisy)
     res = identify_bag(path, replace(OFFLINE, window=1.0))

@@ -22,10 +22,8 @@ import psutil
 import pytest
 from support import BAGS, NOISY, REPO, payload_recording, preprocess, run_cli
 
-from fayet_ros import bag, simulate
-from fayet_ros.cli import identify_parser, pipeline_settings, robot_input
-from fayet_ros.estimator import Estimator, EstimatorSettings
-from fayet_ros.fleet import (
+from fayet_ros import bag, sim
+from fayet_ros.cli.fleet import (
     BAG_FIELDS,
     PAYLOAD_FIELDS,
     flat_columns,
@@ -34,10 +32,18 @@ from fayet_ros.fleet import (
     jobs_of,
     local_client,
 )
-from fayet_ros.offline import OFFLINE, RecordingError, bag_sums, identify_bag, write_recording
-from fayet_ros.pipeline import Identifier
-from fayet_ros.sums import FayetSums
-from fayet_ros.uncertainty import uncertainty
+from fayet_ros.cli.identify import identify_parser, pipeline_settings, robot_input
+from fayet_ros.core.estimator import Estimator, EstimatorSettings
+from fayet_ros.core.sums import FayetSums
+from fayet_ros.core.uncertainty import uncertainty
+from fayet_ros.pipeline.identifier import Identifier
+from fayet_ros.pipeline.offline import (
+    OFFLINE,
+    RecordingError,
+    bag_sums,
+    identify_bag,
+    write_recording,
+)
 
 _spec = importlib.util.spec_from_file_location('bench_fleet', REPO / 'bench' / 'bench_fleet.py')
 assert _spec is not None and _spec.loader is not None
@@ -189,7 +195,7 @@ def test_merge_refuses_other_unknowns_and_state_arrays_are_checked(two_recording
 
 # ---------------------------------------------------------------------- offline: a bag's sums
 def _write(path: Path, *, seed: int, duration: float, body=None) -> Path:
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=duration,
         gravity=[0.0, 0.0, -9.81],
         noise=NOISY,
@@ -247,10 +253,8 @@ def test_merged_bags_equal_one_pipeline_over_both_recordings(tmp_path):
 
 
 def test_a_bag_without_usable_samples_is_a_recording_error(tmp_path):
-    rec = simulate.payload_experiment(
-        duration=3.0, gravity=[0, 0, -9.81], rng=np.random.default_rng(1)
-    )
-    late = simulate.Recording(
+    rec = sim.payload_experiment(duration=3.0, gravity=[0, 0, -9.81], rng=np.random.default_rng(1))
+    late = sim.Recording(
         rec.pose_stamps,
         rec.positions,
         rec.quaternions,
@@ -486,9 +490,9 @@ def test_poses_from_a_robot_stack(tmp_path):
 
 
 def test_manifest_wrench_frame_per_bag(tmp_path, client):
-    body = simulate.payload_body()
+    body = sim.payload_body()
     for frame in ('body', 'world'):
-        rec = simulate.payload_experiment(
+        rec = sim.payload_experiment(
             duration=SECONDS,
             gravity=[0.0, 0.0, -9.81],
             wrench_frame=frame,

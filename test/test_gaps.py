@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 from support import BAGS, NOISY, NS, payload_recording, run_cli
 
-from fayet_ros import bag, simulate
-from fayet_ros.estimator import EstimatorSettings
-from fayet_ros.kinematics import Preprocessor
-from fayet_ros.pipeline import Identifier, PipelineSettings, PoseBatch, WrenchBatch
+from fayet_ros import bag, sim
+from fayet_ros.core.estimator import EstimatorSettings
+from fayet_ros.pipeline.identifier import Identifier, PipelineSettings
+from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
+from fayet_ros.preprocess.preprocessor import Preprocessor
 
 POSE_H, WRENCH_H = 0.005, 0.001  # the simulator's 200 Hz poses and 1 kHz wrenches [s]
 MISSING = 'messages missing'  # in the warning's line
@@ -32,7 +33,7 @@ def runs_of(dropped: np.ndarray) -> np.ndarray:
 class Holes:
     """A recording with messages taken out, and what a gap counter must find in it."""
 
-    rec: simulate.Recording
+    rec: sim.Recording
     keep_pose: np.ndarray
     keep_wrench: np.ndarray
     wrench_log: np.ndarray  # log times of the kept wrenches (some late: out of order)
@@ -68,7 +69,7 @@ def holes_recording() -> Holes:
     forces = rec.forces.copy()
     nan_at = int(np.searchsorted(tw, 8.0))
     forces[nan_at : nan_at + 2, 1] = np.nan
-    rec = simulate.Recording(
+    rec = sim.Recording(
         rec.pose_stamps, rec.positions, rec.quaternions, rec.wrench_stamps, forces,
         rec.torques, rec.wrench_frame, rec.truth,
     )  # fmt: skip
@@ -170,7 +171,7 @@ def test_a_bundled_bag_has_no_gaps_and_no_warning(name: str, args: tuple[str, ..
 
 
 def test_the_damaged_bag_has_its_two_dropouts_and_the_jump_back_is_none() -> None:
-    # simulate.damage: no poses in (12.0, 12.4) s, no wrenches in (20.0, 20.3) s; its first
+    # sim.damage: no poses in (12.0, 12.4) s, no wrenches in (20.0, 20.3) s; its first
     # 3 s replayed after the end (a jump back); zero stamps, NaNs, late and duplicated
     # messages, which are rejected or put in order, not missing
     proc = run_cli('fayet_identify', str(BAGS / 'payload_damaged'), '--json')
@@ -307,7 +308,7 @@ def test_messages_rejected_for_their_values_are_not_missing() -> None:
 
 
 def test_the_pose_stage_and_the_gaps_agree() -> None:
-    from fayet_ros.stages.gaps import GAP_PERIODS
+    from fayet_ros.preprocess.stages.gaps import GAP_PERIODS
 
     # holes of 1, 2, 3, 12 and 30 poses: the pose stage fills 1 or 2 (an interval up to 3.5
     # h), splits at 12 and 30 (an interval above max_gap, 50 ms); every hole of two and more
@@ -356,7 +357,7 @@ def test_a_clock_offset_put_on_the_stamps_live_is_no_gap() -> None:
 
 
 def test_the_counter_takes_its_interval_from_the_stream() -> None:
-    from fayet_ros.stages.gaps import GapCounter
+    from fayet_ros.preprocess.stages.gaps import GapCounter
 
     # jittered stamps at 1 kHz (±0.2 ms): no gap; 2 missing: a gap of 2; 1 missing: none
     rng = np.random.default_rng(8)

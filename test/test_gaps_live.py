@@ -24,7 +24,7 @@ from test_play import (
     wait_flushed_end,
 )
 
-from fayet_ros.node import STATUS_NAME
+from fayet_ros.ros.node import STATUS_NAME
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -3,8 +3,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fayet_ros import inertia
-from fayet_ros.kinematics import rotation_vector_to_matrix
+from fayet_ros.core import inertia
+from fayet_ros.preprocess.preprocessor import rotation_vector_to_matrix
 
 
 def test_paper_parallelepiped_pseudo_inertia():

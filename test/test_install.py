@@ -96,7 +96,7 @@ def test_the_offline_scripts_run(bare_venv, tmp_path, argv):
     [
         (('fayet_node',), 'fayet_ros[ros]'),
         (('fayet_play', '{bags}/payload_noisy'), 'fayet_ros[ros]'),
-        (('python', '-m', 'fayet_ros.demo', '{bags}/payload_noisy'), 'fayet_ros[ros]'),
+        (('python', '-m', 'fayet_ros.ros.demo', '{bags}/payload_noisy'), 'fayet_ros[ros]'),
         (('fayet_identify', '{bags}/payload_noisy', '--plot', 'x.png'), 'fayet_ros[plot]'),
         (('fayet_identify', '{bags}/payload_noisy', '--prior', 'tool.stl'), 'fayet_ros[shapes]'),
         (('fayet_fleet', '{bags}/payload_noisy'), 'fayet_ros[fleet]'),

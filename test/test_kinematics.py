@@ -6,11 +6,11 @@ from conftest import errors, payload_body, payload_recording
 import numpy as np
 import pytest
 
-from fayet_ros import kinematics, solvers
-from fayet_ros.inertia import InertialParameters
-from fayet_ros.kinematics import Preprocessor, PreprocessSettings
-from fayet_ros.stages import stats
-from fayet_ros.sums import FayetSums
+from fayet_ros.core import solvers, stats
+from fayet_ros.core.inertia import InertialParameters
+from fayet_ros.core.sums import FayetSums
+from fayet_ros.preprocess import preprocessor
+from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings
 
 
 def identify(rec, settings=PreprocessSettings(), chunks=1, poses=None, wrenches=None):
@@ -33,10 +33,10 @@ def identify(rec, settings=PreprocessSettings(), chunks=1, poses=None, wrenches=
 
 def test_quaternion_round_trip_and_sign():
     rng = np.random.default_rng(5)
-    R = kinematics.rotation_vector_to_matrix(rng.normal(size=(100, 3)) * 2.0)
-    q = kinematics.matrix_to_quaternion(R)
-    np.testing.assert_allclose(kinematics.quaternion_to_matrix(q), R, atol=1e-14)
-    np.testing.assert_allclose(kinematics.quaternion_to_matrix(-3.0 * q), R, atol=1e-14)
+    R = preprocessor.rotation_vector_to_matrix(rng.normal(size=(100, 3)) * 2.0)
+    q = preprocessor.matrix_to_quaternion(R)
+    np.testing.assert_allclose(preprocessor.quaternion_to_matrix(q), R, atol=1e-14)
+    np.testing.assert_allclose(preprocessor.quaternion_to_matrix(-3.0 * q), R, atol=1e-14)
     np.testing.assert_allclose(
         np.swapaxes(R, 1, 2) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-14
     )
@@ -47,20 +47,20 @@ def test_stencil_is_exact_for_polynomials():
     for s in (2, 3, 4):
         offs = np.concatenate([np.arange(-s, 0), np.arange(1, s + 1)]).astype(float)
         offs += rng.uniform(-0.2, 0.2, size=offs.size)  # jittered stamps
-        w = kinematics.stencil_weights(0.01 * offs)
+        w = preprocessor.stencil_weights(0.01 * offs)
         coef = rng.normal(size=2 * s)
         f = np.polynomial.polynomial.polyval(0.01 * offs, coef)
         assert w @ f == pytest.approx(2 * coef[2], rel=1e-7)
     # uniform s = 2 is (1, -1, -1, 1) / (3 h^2): the centre sample is not used
     np.testing.assert_allclose(
-        kinematics.stencil_weights(np.array([-2, -1, 1, 2.0])),
+        preprocessor.stencil_weights(np.array([-2, -1, 1, 2.0])),
         np.array([1, -1, -1, 1]) / 3,
         atol=1e-14,
     )
 
 
 def test_lowpass_taps():
-    h = kinematics.lowpass_taps(4.0, 200.0)
+    h = preprocessor.lowpass_taps(4.0, 200.0)
     assert h.sum() == pytest.approx(1.0, abs=1e-14)
     f = np.fft.rfftfreq(8192, 1 / 200.0)
     gain = np.abs(np.fft.rfft(h, 8192))
@@ -68,7 +68,7 @@ def test_lowpass_taps():
     assert np.abs(gain[f <= 2.0] - 1).max() < 3e-3
     assert gain[f >= 6.0].max() < 1e-3
     with pytest.raises(ValueError, match='cutoff'):
-        kinematics.lowpass_taps(150.0, 200.0)
+        preprocessor.lowpass_taps(150.0, 200.0)
 
 
 def test_chunking_does_not_change_the_result(clean_recording):
@@ -111,20 +111,20 @@ def test_jitter_dropout_and_slow_wrench():
     rec = payload_recording(duration=20.0, seed=3)
     rng = np.random.default_rng(9)
     # pose stamps jittered by up to ±0.5 ms (the poses are re-sampled at the jittered times)
-    from fayet_ros import simulate
+    from fayet_ros import sim
 
-    motion = simulate.SumOfSines.robot_excitation(np.random.default_rng(3))
+    motion = sim.SumOfSines.robot_excitation(np.random.default_rng(3))
     t = np.arange(4001) / 200.0 + rng.uniform(-5e-4, 5e-4, size=4001)
     t[0] = 0.0
     m = motion.sample(t)
     keep = (t < 7.0) | (t > 7.5)  # a 0.5 s dropout of the pose stream
-    stamps = simulate.STAMP_ORIGIN_NS + np.round(t * 1e9).astype(np.int64)
-    poses = (stamps[keep], m.T[keep], kinematics.matrix_to_quaternion(m.R)[keep])
+    stamps = sim.STAMP_ORIGIN_NS + np.round(t * 1e9).astype(np.int64)
+    poses = (stamps[keep], m.T[keep], preprocessor.matrix_to_quaternion(m.R)[keep])
     # and the wrench at only 150 Hz, slower than the pose
     tw = np.arange(3001) / 150.0
     mw = motion.sample(tw)
-    fw, tq = simulate.inverse_dynamics(payload_body(), mw, [0, 0, -9.81])
-    wrenches = (simulate.STAMP_ORIGIN_NS + np.round(tw * 1e9).astype(np.int64), fw, tq)
+    fw, tq = sim.inverse_dynamics(payload_body(), mw, [0, 0, -9.81])
+    wrenches = (sim.STAMP_ORIGIN_NS + np.round(tw * 1e9).astype(np.int64), fw, tq)
     est, pre, _ = identify(rec, poses=poses, wrenches=wrenches, chunks=5)
     err = errors(est, payload_body())
     print('jitter + dropout + 150 Hz wrench:', err)

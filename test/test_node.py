@@ -53,15 +53,15 @@ from support import (  # noqa: E402
     static_poses,
 )
 
-from fayet_ros import simulate  # noqa: E402
-from fayet_ros.estimator import Estimator, EstimatorSettings  # noqa: E402
-from fayet_ros.inertia import InertialParameters  # noqa: E402
-from fayet_ros.kinematics import Preprocessor, PreprocessSettings  # noqa: E402
-from fayet_ros.node import STATUS_NAME, FayetNode  # noqa: E402
-from fayet_ros.offline import identify_bag  # noqa: E402
-from fayet_ros.pipeline import state_meta  # noqa: E402
-from fayet_ros.report import parameters_of_inertia  # noqa: E402
-from fayet_ros.residuals import MARGIN  # noqa: E402
+from fayet_ros import sim  # noqa: E402
+from fayet_ros.core.estimator import Estimator, EstimatorSettings  # noqa: E402
+from fayet_ros.core.inertia import InertialParameters  # noqa: E402
+from fayet_ros.core.screening import MARGIN  # noqa: E402
+from fayet_ros.pipeline.identifier import state_meta  # noqa: E402
+from fayet_ros.pipeline.offline import identify_bag  # noqa: E402
+from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings  # noqa: E402
+from fayet_ros.report.report import parameters_of_inertia  # noqa: E402
+from fayet_ros.ros.node import STATUS_NAME, FayetNode  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -681,7 +681,7 @@ def test_windows_follow_the_data_not_the_node_clock(noisy: Recording) -> None:
 
 def test_poor_excitation_warns(harness: Harness) -> None:
     # almost no rotation (2 mrad) and little translation: the inertia is not observable
-    motion = simulate.SumOfSines.robot_excitation(
+    motion = sim.SumOfSines.robot_excitation(
         np.random.default_rng(3), angle_amplitude=0.002, position_amplitude=0.01
     )
     rec = recording_of(motion, duration=6.0, seed=4)
@@ -697,7 +697,7 @@ def test_poor_excitation_warns(harness: Harness) -> None:
 def test_slow_motion_withholds_the_inertia(harness: Harness) -> None:
     # slow, gravity-dominated motion (test_uncertainty.py): orientation changes, but hardly
     # any angular acceleration; mass and centre of mass are identified, the inertia is not
-    slow = simulate.SumOfSines.robot_excitation(
+    slow = sim.SumOfSines.robot_excitation(
         np.random.default_rng(4), base_frequency=0.004, position_amplitude=0.01
     )
     rec = recording_of(slow, duration=20.0, seed=5)
@@ -808,11 +808,11 @@ def _garbage(harness: Harness, noisy: Recording) -> dict[str, str]:
 @pytest.mark.slow
 def test_the_damaged_stream_live(harness: Harness) -> None:
     # bags/payload_damaged as it arrives (scripts/make_bags.py: the noisy payload, seed 1,
-    # damaged by simulate.damage with seed 5), published in arrival order, 0.1 s at a time
-    rec = simulate.payload_experiment(
+    # damaged by sim.damage with seed 5), published in arrival order, 0.1 s at a time
+    rec = sim.payload_experiment(
         gravity=[0.0, 0.0, -9.81], noise=NOISY, rng=np.random.default_rng(1)
     )
-    d = simulate.damage(rec, np.random.default_rng(5))
+    d = sim.damage(rec, np.random.default_rng(5))
     start = int(min(d.pose_log.min(), d.wrench_log.min()))
     end = int(max(d.pose_log.max(), d.wrench_log.max())) + 1
     ip = iw = 0
@@ -997,7 +997,7 @@ def test_a_clean_shutdown_saves_the_buffered_end(tmp_path: Path, noisy: Recordin
 def _start_node(*ros_args: str) -> subprocess.Popen:
     ns = new_namespace()
     return subprocess.Popen(
-        [sys.executable, '-m', 'fayet_ros.node', '--ros-args', '-r', f'__ns:={ns}', *ros_args],
+        [sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-r', f'__ns:={ns}', *ros_args],
         env=ros_env(),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -1049,7 +1049,7 @@ def test_process_remaps_and_stops_cleanly(sig: signal.Signals) -> None:
 )
 def test_process_refuses_a_bad_parameter(parameter: str, word: str) -> None:
     proc = subprocess.run(
-        [sys.executable, '-m', 'fayet_ros.node', '--ros-args', '-p', parameter],
+        [sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-p', parameter],
         env=ros_env(),
         capture_output=True,
         text=True,
@@ -1067,7 +1067,7 @@ def test_process_refuses_a_bad_parameter(parameter: str, word: str) -> None:
 def test_the_example_parameter_file_lists_every_parameter_at_its_default() -> None:
     import yaml
 
-    from fayet_ros.parameters import PARAMETERS
+    from fayet_ros.pipeline.parameters import PARAMETERS
 
     config = yaml.safe_load((REPO / 'config' / 'fayet_node.yaml').read_text())
     values = config['/**/fayet_node']['ros__parameters']
@@ -1159,12 +1159,12 @@ def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
     """+0.5 kg grasped at 20 s of 40: m = 0 on the latched inertia at the change, the new
     payload meets the live bar within 10 s of data after it; ~/contact_wrench is published
     per input wrench while someone subscribes, near the sensor's noise without a contact."""
-    from fayet_ros import simulate
-    from fayet_ros.offline import write_recording
+    from fayet_ros import sim
+    from fayet_ros.pipeline.offline import write_recording
 
-    second = simulate.payload_body_plus()
-    rec = simulate.payload_experiment(
-        duration=40.0, gravity=[0.0, 0.0, -9.81], noise=simulate.NOISY,
+    second = sim.payload_body_plus()
+    rec = sim.payload_experiment(
+        duration=40.0, gravity=[0.0, 0.0, -9.81], noise=sim.NOISY,
         rng=np.random.default_rng(8), switch=(20.0, second),
     )  # fmt: skip
     write_recording(rec, str(tmp_path / 'switch'))
@@ -1188,7 +1188,7 @@ def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
         force = np.array(
             [[c.wrench.force.x, c.wrench.force.y, c.wrench.force.z] for c in contacts]
         )
-        assert np.sqrt(np.mean(force**2)) < 2 * simulate.NOISY.force
+        assert np.sqrt(np.mean(force**2)) < 2 * sim.NOISY.force
         assert contacts[-1].header.frame_id == 'body'
         n = len(h.estimates)
         h.feed(bag, start=19.5, stop=30.0)

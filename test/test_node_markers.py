@@ -15,9 +15,9 @@ from std_srvs.srv import Trigger  # noqa: E402
 from test_node import LATCHED, NOISY_BAG, Harness, load_bag, parameters_of  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from fayet_ros.excite.markers import box_edges  # noqa: E402
-from fayet_ros.inertia import box  # noqa: E402
-from fayet_ros.rotations import quaternion_to_matrix  # noqa: E402
+from fayet_ros.core.inertia import box  # noqa: E402
+from fayet_ros.core.rotations import quaternion_to_matrix  # noqa: E402
+from fayet_ros.report.markers import box_edges  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

@@ -60,9 +60,9 @@ from test_node import (  # noqa: E402
 )
 from test_play import Listener, finish, reliable_inputs, wait_flushed_end  # noqa: E402
 
-from fayet_ros import simulate_arm  # noqa: E402
-from fayet_ros.node import STATUS_NAME, FayetNode  # noqa: E402
-from fayet_ros.offline import write_arm_recording  # noqa: E402
+from fayet_ros import sim  # noqa: E402
+from fayet_ros.pipeline.offline import write_arm_recording  # noqa: E402
+from fayet_ros.ros.node import STATUS_NAME, FayetNode  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -72,14 +72,14 @@ LATCHED = QoSProfile(
 ESTIMATES = QoSProfile(
     depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
-URDF = simulate_arm.urdf_text()
+URDF = sim.urdf_text()
 
 
-def arm(seed: int, duration: float) -> simulate_arm.ArmRecording:
-    return simulate_arm.arm_experiment(
+def arm(seed: int, duration: float) -> sim.ArmRecording:
+    return sim.arm_experiment(
         duration=duration,
-        noise=simulate_arm.ARM_NOISY,
-        sensor=simulate_arm.ARM_SENSOR,
+        noise=sim.ARM_NOISY,
+        sensor=sim.ARM_SENSOR,
         rng=np.random.default_rng(seed),
     )
 
@@ -160,7 +160,7 @@ class RobotHarness:
         self.description_pub.publish(String(data=text))
 
     def feed(
-        self, rec: simulate_arm.ArmRecording, seconds: float, *, names=None, start: float = 0.0
+        self, rec: sim.ArmRecording, seconds: float, *, names=None, start: float = 0.0
     ) -> None:
         """Publish [start, start + seconds) s of the recording, 0.1 s of data at a time,
         spinning until the node has taken each batch."""
@@ -225,7 +225,7 @@ def test_bad_then_good_robot_description(harness_factory):
     assert status.level != DiagnosticStatus.ERROR, status.message
     values = _values(status)
     assert int(values['samples used']) > 0 and values['body frame'] == 'ft_sensor'
-    assert values['chain joints'] == ', '.join(simulate_arm.JOINT_NAMES)
+    assert values['chain joints'] == ', '.join(sim.JOINT_NAMES)
     # the published diagnostics said so too
     levels = [s.level for d in h.diagnostics for s in d.status if s.name == STATUS_NAME]
     assert DiagnosticStatus.ERROR in levels
@@ -235,7 +235,7 @@ def test_a_frame_not_in_the_urdf(harness_factory, tmp_path):
     path = tmp_path / 'arm.urdf'
     path.write_text(URDF)
     h = harness_factory(urdf_file=str(path), base_frame='map')
-    h.feed(simulate_arm.arm_experiment(duration=1.0, rng=np.random.default_rng(1)), 0.5)
+    h.feed(sim.arm_experiment(duration=1.0, rng=np.random.default_rng(1)), 0.5)
     status = h.status()
     assert status.level == DiagnosticStatus.ERROR
     assert "base frame 'map' is not a link of robot 'ur5e_ft'" in status.message
@@ -243,7 +243,7 @@ def test_a_frame_not_in_the_urdf(harness_factory, tmp_path):
     # a parameter change mends it, and the node restarts its sums on the new chain
     result = h.node.set_parameters([Parameter('base_frame', value='base_link')])
     assert result[0].successful
-    h.feed(simulate_arm.arm_experiment(duration=1.0, rng=np.random.default_rng(1)), 0.5)
+    h.feed(sim.arm_experiment(duration=1.0, rng=np.random.default_rng(1)), 0.5)
     assert h.status().level != DiagnosticStatus.ERROR
     assert _values(h.status())['base frame'] == 'base_link'
 
@@ -255,8 +255,8 @@ def test_a_missing_urdf_file_and_a_missing_joint(harness_factory, tmp_path):
     path = tmp_path / 'arm.urdf'
     path.write_text(URDF)
     h = harness_factory(urdf_file=str(path))
-    rec = simulate_arm.arm_experiment(duration=1.0, rng=np.random.default_rng(1))
-    h.feed(rec, 0.5, names=simulate_arm.JOINT_NAMES[:5])
+    rec = sim.arm_experiment(duration=1.0, rng=np.random.default_rng(1))
+    h.feed(rec, 0.5, names=sim.JOINT_NAMES[:5])
     status = h.status()
     assert status.level == DiagnosticStatus.ERROR
     assert 'joint state lacks joint(s) wrist_3_joint of the chain world -> ft_sensor' in (
@@ -289,14 +289,14 @@ def test_diagnostics_give_each_vector_in_the_frame_of_its_topic(harness_factory,
     values = _values(h.status())
     force, frame_f = vector_value(values['bias force (N)'])
     torque, frame_t = vector_value(values['bias torque (N m)'])
-    assert frame_f == frame_t == simulate_arm.SENSOR == bias[-1].header.frame_id
+    assert frame_f == frame_t == sim.SENSOR == bias[-1].header.frame_id
     f, t = bias[-1].wrench.force, bias[-1].wrench.torque
     # the diagnostics print 6 digits
     np.testing.assert_allclose(force, [f.x, f.y, f.z], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(torque, [t.x, t.y, t.z], rtol=1e-5, atol=1e-6)
     # the sensor's own offset, as simulated (the noise aside)
-    np.testing.assert_allclose(force, simulate_arm.ARM_SENSOR.bias_force, atol=0.05)
-    np.testing.assert_allclose(torque, simulate_arm.ARM_SENSOR.bias_torque, atol=0.005)
+    np.testing.assert_allclose(force, sim.ARM_SENSOR.bias_force, atol=0.05)
+    np.testing.assert_allclose(torque, sim.ARM_SENSOR.bias_torque, atol=0.005)
     out = run_cli(
         'fayet_identify', str(tmp_path / 'arm'), '--joint-states', '/joint_states',
         '--body-frame', 'tool0', '--json',
@@ -311,7 +311,7 @@ def test_diagnostics_give_each_vector_in_the_frame_of_its_topic(harness_factory,
     assert frame == 'tool0' and vector_value(values['com std (m)'])[1] == 'tool0'
     np.testing.assert_allclose(com, offline['com'], rtol=1e-5, atol=1e-6)
     for key in ('bias force std (N)', 'bias torque std (N m)'):
-        assert vector_value(values[key])[1] == simulate_arm.SENSOR, key
+        assert vector_value(values[key])[1] == sim.SENSOR, key
     assert 'm in tool0 from' in h.status().message
 
 
@@ -323,7 +323,7 @@ def test_node_fed_by_fayet_play_from_joint_states(tmp_path: Path, listeners: lis
     ns = new_namespace()
     node = subprocess.Popen(
         [
-            sys.executable, '-m', 'fayet_ros.node', '--ros-args', '-r', f'__ns:={ns}',
+            sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-r', f'__ns:={ns}',
             '-r', '/diagnostics:=diagnostics', '-p', 'flush_after:=1.0',
             '-p', 'pose_source:=joint_states',
             *(x for p in reliable_inputs(ns, ('joint_states', 'wrench')) for x in ('-p', p)),
@@ -352,7 +352,7 @@ def test_node_fed_by_fayet_play_from_joint_states(tmp_path: Path, listeners: lis
         for topic in ('/joint_states', '/wrench', '/robot_description', '/ground_truth/inertia'):
             remap += ['-r', f'{topic}:={ns}{topic}']
         player = subprocess.Popen(
-            [sys.executable, '-m', 'fayet_ros.play', str(path), '--rate', '2',
+            [sys.executable, '-m', 'fayet_ros.ros.play', str(path), '--rate', '2',
              '--wait-timeout', '60', *remap],
             env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
         )  # fmt: skip
@@ -375,7 +375,7 @@ def test_node_fed_by_fayet_play_from_joint_states(tmp_path: Path, listeners: lis
     stamps = np.array([stamp_ns(m) for m in estimates]) / NS
     assert len(estimates) >= 20
     assert len(estimates) / (stamps[-1] - stamps[0]) >= 1.0  # once identified
-    assert estimates[-1].header.frame_id == simulate_arm.SENSOR
+    assert estimates[-1].header.frame_id == sim.SENSOR
     assert int(values['rejected']) == 0
     final = parameters_of(estimates[-1])
     assert_meets_bar(final, rec.truth, 'live from joint states')

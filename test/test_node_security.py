@@ -29,8 +29,8 @@ from test_node import REPO, new_namespace, parameters_of, relative, ros_env  # n
 from test_node_services import Client  # noqa: E402
 from test_play import LATCHED, Listener, NodeProcess, finish, reliable_inputs  # noqa: E402
 
-from fayet_ros.offline import RobotInput, identify_bag  # noqa: E402
-from fayet_ros.parameters import PARAMETERS, settings_from  # noqa: E402
+from fayet_ros.pipeline.offline import RobotInput, identify_bag  # noqa: E402
+from fayet_ros.pipeline.parameters import PARAMETERS, settings_from  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -147,7 +147,7 @@ def _play_arm(ns: str) -> subprocess.Popen:
     for topic in ('/joint_states', '/wrench', '/robot_description', '/ground_truth/inertia'):
         remap += ['-r', f'{topic}:={ns}{topic}']
     return subprocess.Popen(
-        [sys.executable, '-m', 'fayet_ros.play', str(ARM_BAG), '--rate', '1',
+        [sys.executable, '-m', 'fayet_ros.ros.play', str(ARM_BAG), '--rate', '1',
          '--wait-timeout', '15', *remap],
         env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
     )  # fmt: skip

@@ -49,9 +49,9 @@ from test_play import (  # noqa: E402
     reliable_inputs,
 )
 
-from fayet_ros import simulate  # noqa: E402
-from fayet_ros.inertia import InertialParameters  # noqa: E402
-from fayet_ros.offline import write_recording  # noqa: E402
+from fayet_ros import sim  # noqa: E402
+from fayet_ros.core.inertia import InertialParameters  # noqa: E402
+from fayet_ros.pipeline.offline import write_recording  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -175,8 +175,8 @@ def listeners() -> Any:
 @pytest.fixture(scope='module')
 def switch_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, InertialParameters]:
     """32 s of the noisy payload, +0.5 kg grasped at 14 s (the simulator's switch)."""
-    second = simulate.payload_body_plus()
-    rec = simulate.payload_experiment(
+    second = sim.payload_body_plus()
+    rec = sim.payload_experiment(
         duration=32.0, gravity=[0.0, 0.0, -9.81], noise=NOISY,
         rng=np.random.default_rng(8), switch=(14.0, second),
     )  # fmt: skip
@@ -263,9 +263,8 @@ def _two_severity_sites(source: str) -> list[int]:
 
 def test_no_logger_call_site_takes_two_severities() -> None:
     # the guard of the crash above for every rclpy process of the package
-    for module in ('node', 'play', 'demo'):
-        source = (REPO / 'fayet_ros' / f'{module}.py').read_text()
-        assert _two_severity_sites(source) == [], f'fayet_ros/{module}.py'
+    for path in sorted((REPO / 'fayet_ros' / 'ros').glob('*.py')):
+        assert _two_severity_sites(path.read_text()) == [], path
     # (what it finds)
     assert _two_severity_sites('(log.info if ok else log.warning)(m)\n') == [1]
 
@@ -328,7 +327,7 @@ def fit_fails(noisy: Recording) -> Recording:
 @pytest.fixture(scope='module')
 def slow_motion() -> Recording:
     """Slow, gravity-dominated motion (test_node.py): mass and COM identified, not inertia."""
-    slow = simulate.SumOfSines.robot_excitation(
+    slow = sim.SumOfSines.robot_excitation(
         np.random.default_rng(4), base_frequency=0.004, position_amplitude=0.01
     )
     return BagRecording.of(recording_of(slow, duration=20.0, seed=5))

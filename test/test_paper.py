@@ -9,11 +9,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fayet_ros import simulate
-from fayet_ros.estimator import EstimatorSettings
-from fayet_ros.kinematics import PreprocessSettings
-from fayet_ros.offline import OFFLINE, identify_bag, write_recording
-from fayet_ros.solvers import SolverSettings
+from fayet_ros import sim
+from fayet_ros.core.estimator import EstimatorSettings
+from fayet_ros.core.solvers import SolverSettings
+from fayet_ros.pipeline.offline import OFFLINE, identify_bag, write_recording
+from fayet_ros.preprocess.preprocessor import PreprocessSettings
 
 # The paper's table: H_5, identified from five simulations (four decimals printed)
 PAPER_H5 = np.array(
@@ -30,16 +30,16 @@ NO_FILTER = replace(OFFLINE, preprocess=PreprocessSettings(cutoff=0.0))
 
 
 def _paper_bag(tmp_path, force):
-    rec = simulate.paper_experiment(force, gravity=[0.0, 0.0, -9.81], rng=np.random.default_rng(0))
+    rec = sim.paper_experiment(force, gravity=[0.0, 0.0, -9.81], rng=np.random.default_rng(0))
     path = str(tmp_path / f'paper_{force:g}N')
     write_recording(rec, path)
     return path
 
 
-@pytest.mark.parametrize('force', simulate.PAPER_FORCES)
+@pytest.mark.parametrize('force', sim.PAPER_FORCES)
 def test_paper_experiment_identifies_H(tmp_path, force):
     res = identify_bag(_paper_bag(tmp_path, force), NO_FILTER)
-    H_true = simulate.paper_parallelepiped().pseudo_inertia
+    H_true = sim.paper_parallelepiped().pseudo_inertia
     np.testing.assert_allclose(res.estimate.H, H_true, rtol=0, atol=ACCURACY)
     # and it reads like the paper's table to its four decimals (up to its rounding)
     np.testing.assert_allclose(res.estimate.H, PAPER_H5, rtol=0, atol=1.5e-4)

@@ -48,12 +48,12 @@ from test_node import (  # noqa: E402
 )
 
 from fayet_ros import bag  # noqa: E402
-from fayet_ros.estimator import Estimator  # noqa: E402
-from fayet_ros.inertia import InertialParameters  # noqa: E402
-from fayet_ros.kinematics import Preprocessor, PreprocessSettings  # noqa: E402
-from fayet_ros.pipeline import state_meta  # noqa: E402
-from fayet_ros.play import BagSource, Player, PlaySettings  # noqa: E402
-from fayet_ros.sums import FayetSums  # noqa: E402
+from fayet_ros.core.estimator import Estimator  # noqa: E402
+from fayet_ros.core.inertia import InertialParameters  # noqa: E402
+from fayet_ros.core.sums import FayetSums  # noqa: E402
+from fayet_ros.pipeline.identifier import state_meta  # noqa: E402
+from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings  # noqa: E402
+from fayet_ros.ros.play import BagSource, Player, PlaySettings  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -110,7 +110,7 @@ def remaps(ns: str) -> list[str]:
 def play(bag_path: Path, ns: str, *args: str, background: bool = False) -> subprocess.Popen:
     """``background``: started as a shell starts ``cmd &``, with SIGINT ignored."""
     return subprocess.Popen(
-        [sys.executable, '-m', 'fayet_ros.play', str(bag_path), *args, *remaps(ns)],
+        [sys.executable, '-m', 'fayet_ros.ros.play', str(bag_path), *args, *remaps(ns)],
         env=ros_env(),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -283,7 +283,7 @@ def test_play_clock_and_start(short_bag: Any, listeners: list) -> None:
 )
 def test_play_refuses_a_bad_bag(tmp_path: Path, make: Callable, word: str) -> None:
     proc = subprocess.run(
-        [sys.executable, '-m', 'fayet_ros.play', str(make(tmp_path))],
+        [sys.executable, '-m', 'fayet_ros.ros.play', str(make(tmp_path))],
         env=ros_env(),
         capture_output=True,
         text=True,
@@ -298,7 +298,7 @@ def test_play_refuses_a_bad_bag(tmp_path: Path, make: Callable, word: str) -> No
 def test_play_refuses_an_unknown_topic(short_bag: Any) -> None:
     path, _ = short_bag
     proc = subprocess.run(
-        [sys.executable, '-m', 'fayet_ros.play', str(path), '--topics', '/nope'],
+        [sys.executable, '-m', 'fayet_ros.ros.play', str(path), '--topics', '/nope'],
         env=ros_env(),
         capture_output=True,
         text=True,
@@ -340,7 +340,7 @@ def test_node_and_play_over_dds(listeners: list) -> None:
     ns = new_namespace()
     node = subprocess.Popen(
         [
-            sys.executable, '-m', 'fayet_ros.node', '--ros-args',
+            sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args',
             '-r', f'__ns:={ns}', '-r', '/diagnostics:=diagnostics', '-p', 'flush_after:=1.0',
             *(x for p in reliable_inputs(ns) for x in ('-p', p)),
         ],
@@ -429,7 +429,7 @@ class NodeProcess:
         args = [x for p in parameters for x in ('-p', p)]
         self.proc = subprocess.Popen(
             [
-                sys.executable, '-m', 'fayet_ros.node', '--ros-args',
+                sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args',
                 '-r', f'__ns:={ns}', '-r', '/diagnostics:=diagnostics', *args,
             ],
             env=ros_env(),

@@ -11,14 +11,12 @@ import numpy as np
 import pytest
 from support import BAGS, GRAVITY, run_cli
 
-from fayet_ros import fayet, prior_files, simulate
-from fayet_ros.estimator import Estimator
-from fayet_ros.inertia import from_pseudo_inertia
-from fayet_ros.layout import WITH_BIAS
-from fayet_ros.offline import OFFLINE, write_recording
-from fayet_ros.parameters import PARAMETERS, settings_from
-from fayet_ros.pipeline import Identifier, PoseBatch, WrenchBatch
-from fayet_ros.priors import (
+from fayet_ros import sim
+from fayet_ros.core import fayet, rotations
+from fayet_ros.core.estimator import Estimator
+from fayet_ros.core.inertia import from_pseudo_inertia
+from fayet_ros.core.layout import WITH_BIAS
+from fayet_ros.core.priors import (
     Bounds,
     Prior,
     PriorBody,
@@ -30,26 +28,31 @@ from fayet_ros.priors import (
     min_volume_ellipsoid,
     open_edges,
 )
-from fayet_ros.solvers import Terms, consistent_solve, solve
-from fayet_ros.uncertainty import uncertainty, weighted_normal_equations
+from fayet_ros.core.solvers import Terms, consistent_solve, solve
+from fayet_ros.core.uncertainty import uncertainty, weighted_normal_equations
+from fayet_ros.pipeline import prior_files
+from fayet_ros.pipeline.identifier import Identifier
+from fayet_ros.pipeline.offline import OFFLINE, write_recording
+from fayet_ros.pipeline.parameters import PARAMETERS, settings_from
+from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 
-TOOLS = {t.name: t for t in simulate.TOOLS}
-FT_NOISE = simulate.Noise(force=0.2, torque=0.01)
+TOOLS = {t.name: t for t in sim.TOOLS}
+FT_NOISE = sim.Noise(force=0.2, torque=0.01)
 
 
 def inertia_error(p, truth) -> float:
     return float(np.linalg.norm(p.inertia - truth.inertia) / np.linalg.norm(truth.inertia))
 
 
-def tool_recording(tool: simulate.Tool, seed: int, noise=FT_NOISE) -> simulate.Recording:
+def tool_recording(tool: sim.Tool, seed: int, noise=FT_NOISE) -> sim.Recording:
     rng = np.random.default_rng(seed)
-    motion = simulate.stop_and_go(rng, rest_time=0.75)
-    return simulate.stop_and_go_experiment(
+    motion = sim.stop_and_go(rng, rest_time=0.75)
+    return sim.stop_and_go_experiment(
         gravity=GRAVITY, wrench_frame='body', noise=noise, rng=rng, body=tool.body, motion=motion
     )
 
 
-def identify(rec: simulate.Recording, prior: Prior | None):
+def identify(rec: sim.Recording, prior: Prior | None):
     ident = Identifier(replace(OFFLINE, estimator=replace(OFFLINE.estimator, prior=prior)))
     ident.push(
         PoseBatch(rec.pose_stamps, rec.positions, rec.quaternions),
@@ -58,7 +61,7 @@ def identify(rec: simulate.Recording, prior: Prior | None):
     return ident.flush(cold=True), ident.estimator
 
 
-def mesh_prior(tool: simulate.Tool) -> Prior:
+def mesh_prior(tool: sim.Tool) -> Prior:
     V, F = tool.mesh()
     return Prior(body=PriorBody(tuple(mesh_pseudo_inertia(V, F).ravel()), True, 'mesh', 'test'))
 
@@ -85,14 +88,14 @@ def test_box_conditions_are_the_slab_integrals():
 
 def test_mesh_pseudo_inertia_against_closed_forms_and_trimesh():
     trimesh = pytest.importorskip('trimesh')
-    part = simulate.Part((0.3, 0.1, 0.05), (0.1, -0.02, 0.03), 1000.0)
+    part = sim.Part((0.3, 0.1, 0.05), (0.1, -0.02, 0.03), 1000.0)
     V, F = part.mesh()
     np.testing.assert_allclose(
         mesh_pseudo_inertia(V, F, density=1000.0), part.body().pseudo_inertia, rtol=1e-12
     )
     # inward normals give the same solid
     np.testing.assert_allclose(mesh_pseudo_inertia(V, F[:, ::-1]), mesh_pseudo_inertia(V, F))
-    for tool in simulate.TOOLS:  # against trimesh's mass properties (another implementation)
+    for tool in sim.TOOLS:  # against trimesh's mass properties (another implementation)
         V, F = tool.mesh()
         H = mesh_pseudo_inertia(V, F)
         mesh = trimesh.Trimesh(V, F, process=False)
@@ -109,7 +112,7 @@ def test_mesh_pseudo_inertia_against_closed_forms_and_trimesh():
 def test_min_volume_ellipsoid_recovers_a_known_one():
     rng = np.random.default_rng(1)
     c = np.array([0.05, -0.01, 0.02])
-    R = simulate.rotation_vector_to_matrix(np.array([0.3, -0.2, 0.5]))
+    R = rotations.rotation_vector_to_matrix(np.array([0.3, -0.2, 0.5]))
     axes = np.array([0.12, 0.03, 0.01])
     u = rng.normal(size=(400, 3))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
@@ -137,7 +140,7 @@ def test_min_volume_ellipsoid_of_a_prism_and_a_box_is_the_closed_form():
     # coordinate ascent stalls); minimising a^2 b under r^2 / a^2 + (h/2)^2 / b^2 = 1 gives
     # a^2 = 3 r^2 / 2, b^2 = 3 (h/2)^2
     r, h = 0.015, 0.3
-    R = simulate.rotation_vector_to_matrix(np.array([0.4, 0.1, -0.7]))
+    R = rotations.rotation_vector_to_matrix(np.array([0.4, 0.1, -0.7]))
     offset = np.array([2.0, -1.0, 0.5])
     V = trimesh.creation.cylinder(radius=r, height=h, sections=256).vertices @ R.T + offset
     centre, A = min_volume_ellipsoid(V)
@@ -159,7 +162,7 @@ def test_min_volume_ellipsoid_is_that_of_the_convex_hull():
     # (scipy's qhull, another implementation of what can touch), the same ellipsoid
     spatial = pytest.importorskip('scipy.spatial')
     rng = np.random.default_rng(4)
-    clouds = [tool.mesh()[0] for tool in simulate.TOOLS]
+    clouds = [tool.mesh()[0] for tool in sim.TOOLS]
     clouds.append(rng.normal(size=(3000, 3)) * [0.1, 0.03, 0.01] + [0.2, 0.0, -0.1])
     clouds.append(rng.uniform(-1.0, 1.0, size=(3000, 3)) ** 3)
     for P in clouds:
@@ -210,7 +213,7 @@ def test_open_edges_of_closed_open_and_touching_bodies():
     assert open_edges(F_m[:-1]) == 3
     # against the table on every tool's mesh, damaged at random, and on random triangles
     rng = np.random.default_rng(6)
-    for tool in simulate.TOOLS:
+    for tool in sim.TOOLS:
         V, F = tool.mesh()
         assert open_edges(F) == 0
         for _ in range(3):
@@ -344,9 +347,9 @@ def test_regularised_solve_is_stationary_and_spans_data_to_prior():
 
 # ---------------------------------------------------------------------------- estimator
 def _exact_samples(tool):
-    m = simulate.stop_and_go(np.random.default_rng(1), rest_time=0.75)
+    m = sim.stop_and_go(np.random.default_rng(1), rest_time=0.75)
     s = m.sample(np.arange(1001) / 100.0)
-    force, torque = simulate.inverse_dynamics(tool.body, s, GRAVITY)
+    force, torque = sim.inverse_dynamics(tool.body, s, GRAVITY)
     return fayet.psi(s.R, s.R_dd, s.T_dd, GRAVITY), fayet.gamma_body(torque, force)
 
 
@@ -393,8 +396,8 @@ def test_box_holds_where_the_estimate_presses_against_a_thin_slab():
     lo, hi = tool.bounding_box
     prior = Prior(bounds=Bounds.box(lo, hi))
     rng = np.random.default_rng(2)
-    motion = simulate.stop_and_go(rng, rest_time=0.75)
-    rec = simulate.stop_and_go_experiment(
+    motion = sim.stop_and_go(rng, rest_time=0.75)
+    rec = sim.stop_and_go_experiment(
         rate=100.0, gravity=GRAVITY, wrench_frame='body', noise=FT_NOISE, rng=rng,
         body=tool.body, motion=motion,
     )  # fmt: skip
@@ -443,7 +446,7 @@ def test_posterior_std_cover_the_truth_where_the_evidence_trusts_the_prior_blind
     assert inside['evidence'] < 0.8 * n, inside
 
 
-def windowed(rec: simulate.Recording, prior: Prior | None, window: float = 1.0):
+def windowed(rec: sim.Recording, prior: Prior | None, window: float = 1.0):
     """As the node runs: 1 s windows, each solve warm-started from the last."""
     settings = replace(OFFLINE, estimator=replace(OFFLINE.estimator, prior=prior), window=window)
     ident = Identifier(settings)
@@ -644,7 +647,8 @@ def _one_error_line(text: str) -> str:
 def test_out_of_memory_is_one_error_line(tool_bag, monkeypatch, capsys):
     # (the allocation failing is simulated: the mapping of MemoryError is what is tested)
     trimesh = pytest.importorskip('trimesh')
-    from fayet_ros import bag, cli, console
+    from fayet_ros import bag, console
+    from fayet_ros.cli import identify as cli
 
     folder, _ = tool_bag
 

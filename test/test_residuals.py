@@ -1,4 +1,4 @@
-"""Contacts, payload changes and the compensated wrench (fayet_ros.residuals through the
+"""Contacts, payload changes and the compensated wrench (fayet_ros.core.fit through the
 pipeline), against the injected truth of the simulator."""
 
 from __future__ import annotations
@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from support import GRAVITY, NOISY, errors, payload_recording, run_cli
 
-from fayet_ros import simulate
-from fayet_ros.offline import OFFLINE, identify_bag, write_recording
-from fayet_ros.pipeline import Identifier, PipelineSettings, PoseBatch, WrenchBatch
-from fayet_ros.residuals import NoiseMeter
+from fayet_ros import sim
+from fayet_ros.pipeline.identifier import Identifier, PipelineSettings
+from fayet_ros.pipeline.offline import OFFLINE, identify_bag, write_recording
+from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
+from fayet_ros.preprocess.noise import NoiseMeter
 
 NS = 1_000_000_000
 
@@ -41,8 +42,8 @@ def test_the_noise_meter_reads_the_noise_of_a_moving_body():
 @pytest.fixture(scope='module')
 def pushed():
     rec = payload_recording(seed=21, duration=30.0, noise=NOISY)
-    contacts = simulate.pushes(30.0, np.random.default_rng(3))
-    return rec, contacts, simulate.with_contacts(rec, contacts)
+    contacts = sim.pushes(30.0, np.random.default_rng(3))
+    return rec, contacts, sim.with_contacts(rec, contacts)
 
 
 def test_three_pushes_are_screened_out(tmp_path, pushed):
@@ -65,7 +66,7 @@ def test_pushes_on_a_sensor_that_reports_the_reaction_are_screened_too(tmp_path,
     # the sign is decided at the first reference already, so the screening starts as early
     rec, _, with_pushes = pushed
     res = identify_bag(
-        _bag(tmp_path, simulate.measured(with_pushes, simulate.Sensor(reaction=True))), OFFLINE
+        _bag(tmp_path, sim.measured(with_pushes, sim.Sensor(reaction=True))), OFFLINE
     )
     assert res.estimate.wrench_sign == -1 and res.estimate.fit.ok
     assert res.rejected.get('contact', 0) >= 3 * 1.5 * 200, res.rejected
@@ -74,8 +75,8 @@ def test_pushes_on_a_sensor_that_reports_the_reaction_are_screened_too(tmp_path,
 
 
 def _switched(seed=5, duration=60.0, at=30.0):
-    second = simulate.payload_body_plus()
-    rec = simulate.payload_experiment(
+    second = sim.payload_body_plus()
+    rec = sim.payload_experiment(
         duration=duration, gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(seed),
         switch=(at, second),
     )  # fmt: skip
@@ -94,7 +95,7 @@ def test_a_payload_change_splits_the_segments(tmp_path):
     found = segments[0]['end'] - t0
     assert 30.0 <= found <= 31.0, found  # found within 1 s of the change
     assert segments[1]['start'] == segments[0]['end']
-    from fayet_ros.inertia import InertialParameters
+    from fayet_ros.core.inertia import InertialParameters
 
     for seg, truth in zip(segments, (rec.truth, second), strict=True):
         p = InertialParameters(seg['mass'], np.array(seg['com']), np.array(seg['inertia']))
@@ -146,7 +147,7 @@ def test_the_contact_wrench_is_the_injected_one(pushed):
         idx = queue[ready]
         got.append(contact[ready])
         t = (with_pushes.wrench_stamps[idx] - t0) / NS
-        F, M = simulate.contact_wrench_at(contacts, t)
+        F, M = sim.contact_wrench_at(contacts, t)
         want.append(np.concatenate([F, M], 1))
         # the rows not ready yet wait; the first ones were before any estimate
         queue = queue[~ready]
@@ -174,8 +175,8 @@ def _push_all(ident, rec, start=0.0, stop=None, step=0.1):
 def test_a_reset_forgets_the_screening_body_too():
     # ~/reset for a tool change: the new payload is not screened against the old one
     first = payload_recording(seed=41, duration=15.0, noise=NOISY)
-    second = simulate.payload_body_plus()
-    rec = simulate.payload_experiment(
+    second = sim.payload_body_plus()
+    rec = sim.payload_experiment(
         duration=30.0, gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(42),
         switch=(0.001, second),
     )  # fmt: skip
@@ -194,7 +195,7 @@ def test_a_reset_forgets_the_screening_body_too():
 def test_the_measured_gravity_ignores_a_force_no_sensor_measures():
     # a bit flipped in a recorded force's exponent (1e300 N) neither overflows the mean
     # force (a RuntimeWarning on the user's terminal) nor turns the measured gravity
-    from fayet_ros.residuals import ForceMean
+    from fayet_ros.core.gravity import ForceMean
 
     n = 400
     stamps = np.arange(n, dtype=np.int64) * 5_000_000

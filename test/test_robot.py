@@ -1,5 +1,5 @@
-"""Forward kinematics from a URDF (fayet_ros.robot, fayet_ros.urdf) against independent
-computations: the UR5e's published DH parameters (fayet_ros.simulate_arm, its own code),
+"""Forward kinematics from a URDF (fayet_ros.robot.model, fayet_ros.robot.urdf) against independent
+computations: the UR5e's published DH parameters (fayet_ros.sim.arm, its own code),
 scipy's rotations for each joint type, and a force at a point for the wrench's change of
 frame. Tolerances: 1e-12 m / rad for the oracle (the issue's bar), 1e-12 elsewhere unless
 stated."""
@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from fayet_ros import simulate_arm
-from fayet_ros.robot import JointStatePoses, JointStates, RobotError
-from fayet_ros.rotations import quaternion_to_matrix
-from fayet_ros.transforms import WrenchTransform, homogeneous, invert, rpy_to_matrix
-from fayet_ros.urdf import load_urdf, parse_urdf
+from fayet_ros import sim
+from fayet_ros.bag.arrays import JointStates
+from fayet_ros.core.rotations import quaternion_to_matrix
+from fayet_ros.core.transforms import WrenchTransform, homogeneous, invert, rpy_to_matrix
+from fayet_ros.robot.model import JointStatePoses, RobotError
+from fayet_ros.robot.urdf import load_urdf, parse_urdf
 
-UR5E = simulate_arm.urdf_text()
-NAMES = simulate_arm.JOINT_NAMES
+UR5E = sim.urdf_text()
+NAMES = sim.JOINT_NAMES
 
 
 def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
@@ -32,12 +33,12 @@ def test_forward_kinematics_equals_the_ur5e_dh_oracle():
     q = np.random.default_rng(7).uniform(-2 * np.pi, 2 * np.pi, (20_000, 6))
     # the DH base is ur_description's `base`, the DH flange its `tool0`
     X = model.chain('base', 'tool0').transforms(q)
-    D = simulate_arm.dh_transforms(q)[:, 6]
+    D = sim.dh_transforms(q)[:, 6]
     assert np.abs(X[:, :3, 3] - D[:, :3, 3]).max() <= 1e-12  # m
     assert rotation_angle(X[:, :3, :3], D[:, :3, :3]).max() <= 1e-12  # rad
     # the whole chain world -> sensor: the mount and the sensor's offset and rotation too
-    setup = simulate_arm.ArmSetup()
-    X = model.chain('world', simulate_arm.SENSOR).transforms(q)
+    setup = sim.ArmSetup()
+    X = model.chain('world', sim.SENSOR).transforms(q)
     D = setup.world_to_dh_base() @ D @ setup.tool_to_sensor()
     assert np.abs(X[:, :3, 3] - D[:, :3, 3]).max() <= 1e-12
     assert rotation_angle(X[:, :3, :3], D[:, :3, :3]).max() <= 1e-12
@@ -47,7 +48,7 @@ def test_joint_states_in_any_order_give_the_same_poses():
     model = parse_urdf(UR5E)
     rng = np.random.default_rng(3)
     q = rng.uniform(-3, 3, (500, 6))
-    poses = JointStatePoses(model, base='world', body=simulate_arm.SENSOR)
+    poses = JointStatePoses(model, base='world', body=sim.SENSOR)
     stamps = np.arange(500, dtype=np.int64)
     ref = poses.poses(JointStates(stamps, NAMES, q))
     order = rng.permutation(6)
@@ -58,7 +59,7 @@ def test_joint_states_in_any_order_give_the_same_poses():
     np.testing.assert_array_equal(got[1], ref[1])
     np.testing.assert_array_equal(got[2], ref[2])
     # and the poses are those of the chain
-    X = model.chain('world', simulate_arm.SENSOR).transforms(q)
+    X = model.chain('world', sim.SENSOR).transforms(q)
     np.testing.assert_allclose(got[1], X[:, :3, 3], rtol=0, atol=1e-15)
     np.testing.assert_allclose(quaternion_to_matrix(got[2]), X[:, :3, :3], rtol=0, atol=1e-14)
 
@@ -134,10 +135,10 @@ def test_rpy_is_urdf_fixed_axis_roll_pitch_yaw():
 
 def test_fixed_transform_and_its_refusal():
     model = parse_urdf(UR5E)
-    X = model.chain('tool0', simulate_arm.SENSOR).fixed_transform()
-    np.testing.assert_allclose(X, simulate_arm.ArmSetup().tool_to_sensor(), atol=1e-15)
+    X = model.chain('tool0', sim.SENSOR).fixed_transform()
+    np.testing.assert_allclose(X, sim.ArmSetup().tool_to_sensor(), atol=1e-15)
     with pytest.raises(RobotError, match='not rigidly attached.*wrist_3_joint'):
-        model.chain('wrist_2_link', simulate_arm.SENSOR).fixed_transform()
+        model.chain('wrist_2_link', sim.SENSOR).fixed_transform()
 
 
 def test_the_wrench_moved_between_frames_equals_a_force_at_a_point():
@@ -160,12 +161,12 @@ def test_the_wrench_moved_between_frames_equals_a_force_at_a_point():
 def test_sensor_motion_equals_finite_differences_of_the_dh_pose():
     # the simulator's forward recursion of velocities and accelerations, against central
     # differences (h = 1e-4 s: truncation ~1e-8, rounding ~1e-8)
-    traj = simulate_arm.FourierTrajectory.random(np.random.default_rng(9))
+    traj = sim.FourierTrajectory.random(np.random.default_rng(9))
     h = 1e-4
     t = np.linspace(1.0, 9.0, 40)
-    m = simulate_arm.sensor_motion(t, *traj.sample(t))
-    mp = simulate_arm.sensor_motion(t + h, *traj.sample(t + h))
-    mm = simulate_arm.sensor_motion(t - h, *traj.sample(t - h))
+    m = sim.sensor_motion(t, *traj.sample(t))
+    mp = sim.sensor_motion(t + h, *traj.sample(t + h))
+    mm = sim.sensor_motion(t - h, *traj.sample(t - h))
     np.testing.assert_allclose((mp.T - 2 * m.T + mm.T) / h**2, m.T_dd, atol=2e-5)
     R_d = (mp.R - mm.R) / (2 * h)
     W = np.swapaxes(m.R, 1, 2) @ R_d  # omega_b×
@@ -176,7 +177,7 @@ def test_sensor_motion_equals_finite_differences_of_the_dh_pose():
 
 def test_missing_joint_is_one_clear_line():
     model = parse_urdf(UR5E)
-    poses = JointStatePoses(model, base='world', body=simulate_arm.SENSOR)
+    poses = JointStatePoses(model, base='world', body=sim.SENSOR)
     names = NAMES[:5]
     with pytest.raises(RobotError) as err:
         poses.poses(JointStates(np.zeros(2, np.int64), names, np.zeros((2, 5))))

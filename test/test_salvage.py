@@ -1,5 +1,5 @@
-"""Damaged and unfinished recordings (fayet_ros.salvage through fayet_ros.bag): what is intact
-is read, what was lost is reported, and any mutation of a valid bag gives data or one
+"""Damaged and unfinished recordings (fayet_ros.bag.salvage through fayet_ros.bag.reader): what is
+intact is read, what was lost is reported, and any mutation of a valid bag gives data or one
 BagError, never another exception or a hang."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StorageP
 from support import message_spans
 
 from fayet_ros import bag
-from fayet_ros.bag import (
+from fayet_ros.bag.reader import (
     BagError,
     PoseArrays,
     Salvage,

@@ -1,7 +1,7 @@
-"""The node's ROS-free guards: where ~/save may write (fayet_ros.saving), file parameters fixed
-at start-up (fayet_ros.parameters), robot descriptions parsed off the caller's thread, newest
-first (fayet_ros.live_robot), and a deep kinematic tree checked in linear time
-(fayet_ros.robot)."""
+"""The node's ROS-free guards: where ~/save may write (fayet_ros.pipeline.saving), file parameters
+fixed at start-up (fayet_ros.pipeline.parameters), robot descriptions parsed off the caller's
+thread, newest first (fayet_ros.robot.live), and a deep kinematic tree checked in linear time
+(fayet_ros.robot.model)."""
 
 from __future__ import annotations
 
@@ -14,13 +14,14 @@ import time
 import numpy as np
 import pytest
 
-from fayet_ros import saving, simulate_arm
-from fayet_ros.live_robot import LiveJointStates
-from fayet_ros.parameters import PARAMETERS, settings_from
-from fayet_ros.robot import Joint, RobotError, RobotModel
-from fayet_ros.urdf import parse_urdf
+from fayet_ros import sim
+from fayet_ros.pipeline import saving
+from fayet_ros.pipeline.parameters import PARAMETERS, settings_from
+from fayet_ros.robot.live import LiveJointStates
+from fayet_ros.robot.model import Joint, RobotError, RobotModel
+from fayet_ros.robot.urdf import parse_urdf
 
-URDF = simulate_arm.urdf_text()
+URDF = sim.urdf_text()
 
 
 # ---------------------------------------------------------------------------- output_dir

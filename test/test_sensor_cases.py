@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from support import BIAS, errors, estimate, payload_body, preprocess, recording_of, static_poses
 
-from fayet_ros import simulate
+from fayet_ros import sim
 
 
 @pytest.mark.parametrize('seed', [3, 4])
@@ -33,7 +33,7 @@ def test_ten_seconds_get_honest_standard_deviations(bias):
     # blocks of 0.25 s (36 in 10 s) instead of 1 s: the covariance rests on them
     body = payload_body()
     truth = _vector(body)
-    motion = simulate.SumOfSines.robot_excitation(np.random.default_rng(0))
+    motion = sim.SumOfSines.robot_excitation(np.random.default_rng(0))
     inside = []
     for draw in range(40):
         rec = recording_of(motion, duration=10.0, seed=2000 + draw, wrench_offset=0.00037)

@@ -7,22 +7,23 @@ import numpy as np
 import pytest
 from support import GRAVITY, NOISY, load_bag, payload_recording, run_cli
 
-from fayet_ros import fayet, simulate, simulate_arm
-from fayet_ros.cli import simulate_main
+from fayet_ros import sim
+from fayet_ros.cli.identify import simulate_main
+from fayet_ros.core import fayet
 
 RATE = 1000.0  # the payload scenario's wrench rate [Hz]
 OFFSET = 0.00037  # its wrench grid's offset from the pose grid [s]
 
 
-def _wrench_times(rec: simulate.Recording) -> np.ndarray:
+def _wrench_times(rec: sim.Recording) -> np.ndarray:
     """The wrench sampling times [s from the start] exactly as ``record`` makes them."""
     return OFFSET + np.arange(rec.wrench_stamps.size) / RATE
 
 
 # ---------------------------------------------------------------------- contacts
 def test_contact_profile():
-    c = simulate.Contact(2.0, 1.0, force=(3.0, -4.0, 12.0), torque=(0.1, 0.0, -0.2))
-    assert c.ramp == simulate.CONTACT_RAMP == 0.1
+    c = sim.Contact(2.0, 1.0, force=(3.0, -4.0, 12.0), torque=(0.1, 0.0, -0.2))
+    assert c.ramp == sim.CONTACT_RAMP == 0.1
     t = np.linspace(0.0, 5.0, 500_001)  # 10 µs steps
     s = c.profile(t)
     outside = (t < 2.0) | (t >= 3.0)
@@ -36,28 +37,28 @@ def test_contact_profile():
     assert c.profile([2.0 + 1e-6])[0] < 1e-9 and c.profile([3.0 - 1e-6])[0] < 1e-9
     np.testing.assert_allclose(np.trapezoid(s, t), c.duration - c.ramp, rtol=0, atol=1e-9)
     # the summed wrench: the profile times the force and torque, two contacts add
-    F, M = simulate.contact_wrench_at([c], t[::1000])
+    F, M = sim.contact_wrench_at([c], t[::1000])
     np.testing.assert_array_equal(F, s[::1000, None] * np.array(c.force))
     np.testing.assert_array_equal(M, s[::1000, None] * np.array(c.torque))
-    F2, _ = simulate.contact_wrench_at([c, c], t[::1000])
+    F2, _ = sim.contact_wrench_at([c, c], t[::1000])
     np.testing.assert_allclose(F2, 2 * F, rtol=0, atol=1e-15)
     # a short contact ramps over a quarter of its duration
-    short = simulate.Contact(1.0, 0.2, force=(1.0, 0.0, 0.0))
+    short = sim.Contact(1.0, 0.2, force=(1.0, 0.0, 0.0))
     assert short.ramp == pytest.approx(0.05)
     np.testing.assert_allclose(np.trapezoid(short.profile(t), t), 0.15, rtol=0, atol=1e-9)
     with pytest.raises(ValueError, match='duration > 0'):
-        simulate.Contact(1.0, 0.0)
+        sim.Contact(1.0, 0.0)
 
 
 def test_with_contacts_adds_the_contact_wrench_and_nothing_else():
     rec = payload_recording(duration=6.0, noise=NOISY)
     contacts = (
-        simulate.Contact(1.0, 1.5, force=(5.0, -3.0, 8.0), torque=(0.2, 0.1, -0.3)),
-        simulate.Contact(3.5, 0.8, force=(0.0, 10.0, 0.0)),
+        sim.Contact(1.0, 1.5, force=(5.0, -3.0, 8.0), torque=(0.2, 0.1, -0.3)),
+        sim.Contact(3.5, 0.8, force=(0.0, 10.0, 0.0)),
     )
-    out = simulate.with_contacts(rec, contacts)
+    out = sim.with_contacts(rec, contacts)
     t = (rec.wrench_stamps - rec.wrench_stamps[0]) * 1e-9
-    F, M = simulate.contact_wrench_at(contacts, t)
+    F, M = sim.contact_wrench_at(contacts, t)
     assert np.abs(F).max() > 9.9  # the contacts are there
     np.testing.assert_allclose(out.forces - rec.forces, F, rtol=0, atol=1e-12)
     np.testing.assert_allclose(out.torques - rec.torques, M, rtol=0, atol=1e-12)
@@ -68,18 +69,18 @@ def test_with_contacts_adds_the_contact_wrench_and_nothing_else():
         np.testing.assert_array_equal(getattr(out, name), getattr(rec, name))
     assert out.wrench_frame == rec.wrench_frame and out.truth is rec.truth and out.switch is None
     # before the sensor model: a reaction sensor reports the contact negated
-    sensor = simulate.Sensor(reaction=True)
-    seen = simulate.measured(out, sensor).forces - simulate.measured(rec, sensor).forces
+    sensor = sim.Sensor(reaction=True)
+    seen = sim.measured(out, sensor).forces - sim.measured(rec, sensor).forces
     np.testing.assert_allclose(seen, -F, rtol=0, atol=1e-12)
 
 
 def test_pushes_are_seeded_apart_and_within_bounds():
     duration = 20.0
-    p = simulate.pushes(duration, np.random.default_rng(5))
-    assert p == simulate.pushes(duration, np.random.default_rng(5))
-    assert p != simulate.pushes(duration, np.random.default_rng(6))
+    p = sim.pushes(duration, np.random.default_rng(5))
+    assert p == sim.pushes(duration, np.random.default_rng(5))
+    assert p != sim.pushes(duration, np.random.default_rng(6))
     for n, length, low, high in ((3, 1.5, 5.0, 15.0), (6, 2.0, 1.0, 2.0), (1, 0.5, 7.0, 7.0)):
-        p = simulate.pushes(duration, np.random.default_rng(7), n, length, low, high)
+        p = sim.pushes(duration, np.random.default_rng(7), n, length, low, high)
         assert len(p) == n
         starts = np.array([c.start for c in p])
         assert np.all(np.diff(starts) >= length)  # in order and apart: [start, start + length)
@@ -88,27 +89,25 @@ def test_pushes_are_seeded_apart_and_within_bounds():
         magnitudes = np.linalg.norm([c.force for c in p], axis=1)
         assert np.all((magnitudes >= low - 1e-12) & (magnitudes <= high + 1e-12))
     with pytest.raises(ValueError, match='do not fit'):
-        simulate.pushes(duration, np.random.default_rng(1), n=10)
+        sim.pushes(duration, np.random.default_rng(1), n=10)
 
 
 def test_arm_contacts_add_to_the_payload_wrench():
-    contacts = (simulate.Contact(0.5, 1.0, force=(4.0, 0.0, -6.0), torque=(0.0, 0.3, 0.0)),)
+    contacts = (sim.Contact(0.5, 1.0, force=(4.0, 0.0, -6.0), torque=(0.0, 0.3, 0.0)),)
 
-    def arm(**kw: object) -> simulate_arm.ArmRecording:
-        return simulate_arm.arm_experiment(duration=2.0, rng=np.random.default_rng(2), **kw)  # type: ignore[arg-type]
+    def arm(**kw: object) -> sim.ArmRecording:
+        return sim.arm_experiment(duration=2.0, rng=np.random.default_rng(2), **kw)  # type: ignore[arg-type]
 
     plain, pushed = arm(), arm(contacts=contacts)
-    F, M = simulate.contact_wrench_at(
-        contacts, (plain.wrench_stamps - plain.wrench_stamps[0]) * 1e-9
-    )
+    F, M = sim.contact_wrench_at(contacts, (plain.wrench_stamps - plain.wrench_stamps[0]) * 1e-9)
     assert np.abs(F).max() == pytest.approx(6.0)
     np.testing.assert_allclose(pushed.forces - plain.forces, F, rtol=0, atol=1e-12)
     np.testing.assert_allclose(pushed.torques - plain.torques, M, rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------------- the payload switch
-def _experiment(seed: int, **kw: object) -> simulate.Recording:
-    return simulate.payload_experiment(
+def _experiment(seed: int, **kw: object) -> sim.Recording:
+    return sim.payload_experiment(
         duration=4.0,
         gravity=GRAVITY,
         rng=np.random.default_rng(seed),
@@ -116,9 +115,9 @@ def _experiment(seed: int, **kw: object) -> simulate.Recording:
     )
 
 
-@pytest.mark.parametrize('noise', [simulate.Noise(), NOISY], ids=['clean', 'noisy'])
+@pytest.mark.parametrize('noise', [sim.Noise(), NOISY], ids=['clean', 'noisy'])
 def test_switch_is_the_first_body_then_the_second(noise):
-    first, second, t_s = simulate.payload_body(), simulate.payload_body_plus(), 1.7
+    first, second, t_s = sim.payload_body(), sim.payload_body_plus(), 1.7
     assert second.mass == pytest.approx(first.mass + 0.5)
     rec = _experiment(3, noise=noise, switch=(t_s, second))
     before = _experiment(3, noise=noise)
@@ -134,16 +133,16 @@ def test_switch_is_the_first_body_then_the_second(noise):
     for name in ('pose_stamps', 'positions', 'quaternions', 'wrench_stamps'):
         np.testing.assert_array_equal(getattr(rec, name), getattr(before, name))
     # the switch survives the sensor model, the ADC and contacts
-    assert simulate.measured(rec, simulate.Sensor(reaction=True)).switch == rec.switch
-    assert simulate.quantise(rec, force_step=0.01, torque_step=0.001).switch == rec.switch
-    assert simulate.with_contacts(rec, ()).switch == rec.switch
+    assert sim.measured(rec, sim.Sensor(reaction=True)).switch == rec.switch
+    assert sim.quantise(rec, force_step=0.01, torque_step=0.001).switch == rec.switch
+    assert sim.with_contacts(rec, ()).switch == rec.switch
 
 
 def test_switched_wrench_obeys_newton_euler_of_each_body():
-    first, second, t_s = simulate.payload_body(), simulate.payload_body_plus(1.2), 2.0
+    first, second, t_s = sim.payload_body(), sim.payload_body_plus(1.2), 2.0
     rec = _experiment(4, switch=(t_s, second))
     t = _wrench_times(rec)
-    m = simulate.SumOfSines.robot_excitation(np.random.default_rng(4)).sample(t)
+    m = sim.SumOfSines.robot_excitation(np.random.default_rng(4)).sample(t)
     Psi = fayet.psi(m.R, m.R_dd, m.T_dd, GRAVITY)
     Gamma = fayet.gamma(rec.torques, rec.forces)
     late = t >= t_s
@@ -157,9 +156,9 @@ def test_switched_wrench_obeys_newton_euler_of_each_body():
 def test_switch_time_must_be_inside_the_recording():
     for t_s in (0.0, 4.0, -1.0, float('nan')):
         with pytest.raises(ValueError, match='switch time'):
-            _experiment(1, switch=(t_s, simulate.payload_body_plus()))
+            _experiment(1, switch=(t_s, sim.payload_body_plus()))
     with pytest.raises(ValueError, match='extra mass'):
-        simulate.payload_body_plus(0.0)
+        sim.payload_body_plus(0.0)
 
 
 # ---------------------------------------------------------------------- fayet_simulate
@@ -170,23 +169,23 @@ def test_simulate_writes_pushes_and_a_switch(tmp_path):
     assert proc.stdout.strip().endswith('(mcap), 3 contacts')
     assert simulate_main([str(switched), '--switch-at', '10', '--duration', '20']) == 0
     # the bags hold what the library makes of the same seed (--seed 1; pushes: its own stream)
-    rec = simulate.payload_experiment(duration=20.0, gravity=GRAVITY, rng=np.random.default_rng(1))
-    contacts = simulate.pushes(20.0, np.random.default_rng([1, 1]), 3)
-    expected = simulate.with_contacts(rec, contacts)
+    rec = sim.payload_experiment(duration=20.0, gravity=GRAVITY, rng=np.random.default_rng(1))
+    contacts = sim.pushes(20.0, np.random.default_rng([1, 1]), 3)
+    expected = sim.with_contacts(rec, contacts)
     got = load_bag(pushed)
     np.testing.assert_array_equal(got.wrench.forces, expected.forces)
     np.testing.assert_array_equal(got.wrench.torques, expected.torques)
     assert np.abs(got.wrench.forces - rec.forces).max() > 4.0
-    expected = simulate.payload_experiment(
+    expected = sim.payload_experiment(
         duration=20.0,
         gravity=GRAVITY,
         rng=np.random.default_rng(1),
-        switch=(10.0, simulate.payload_body_plus()),
+        switch=(10.0, sim.payload_body_plus()),
     )
     got = load_bag(switched)
     np.testing.assert_array_equal(got.wrench.forces, expected.forces)
     np.testing.assert_array_equal(got.pose.positions, rec.positions)
-    assert got.truth.mass == pytest.approx(simulate.payload_body().mass)
+    assert got.truth.mass == pytest.approx(sim.payload_body().mass)
 
 
 @pytest.mark.parametrize(

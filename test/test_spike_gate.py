@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fayet_ros import simulate
-from fayet_ros.kinematics import Preprocessor, PreprocessSettings
-from fayet_ros.stages import spikes
+from fayet_ros import sim
+from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings
+from fayet_ros.preprocess.stages import spikes
 
 GRAVITY = (0.0, 0.0, -9.81)
-NOISY = simulate.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
+NOISY = sim.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
 # quantisation: none, 0.01 N / 0.0005 N m (a good F/T sensor), 0.1 N / 0.005 N m (a plate)
 QUANTA = {'exact': None, 'fine': (0.01, 0.0005), 'coarse': (0.1, 0.005)}
-TOOLS = simulate.TOOLS
+TOOLS = sim.TOOLS
 
 
 def _flagged(v: np.ndarray, pieces: int = 1, gate: float = 8.0) -> np.ndarray:
@@ -26,16 +26,16 @@ def _flagged(v: np.ndarray, pieces: int = 1, gate: float = 8.0) -> np.ndarray:
     return np.setdiff1d(np.arange(v.shape[0]), np.concatenate(kept).astype(int))
 
 
-def _stop_and_go(frame: str, quanta: str, rest: float, seed: int) -> simulate.Recording:
-    motion = simulate.stop_and_go(np.random.default_rng(seed), rest_time=rest)
-    rec = simulate.stop_and_go_experiment(
+def _stop_and_go(frame: str, quanta: str, rest: float, seed: int) -> sim.Recording:
+    motion = sim.stop_and_go(np.random.default_rng(seed), rest_time=rest)
+    rec = sim.stop_and_go_experiment(
         gravity=GRAVITY, wrench_frame=frame, rng=np.random.default_rng(seed), motion=motion
     )
     q = QUANTA[quanta]
-    return rec if q is None else simulate.quantise(rec, force_step=q[0], torque_step=q[1])
+    return rec if q is None else sim.quantise(rec, force_step=q[0], torque_step=q[1])
 
 
-def _run(rec: simulate.Recording, settings: PreprocessSettings):
+def _run(rec: sim.Recording, settings: PreprocessSettings):
     pre = Preprocessor(settings)
     pre.push_poses(rec.pose_stamps, rec.positions, rec.quaternions)
     pre.push_wrenches(rec.wrench_stamps, rec.forces, rec.torques)
@@ -71,17 +71,17 @@ def test_stop_and_go_loses_no_sample(frame, quanta, rest):
 
 def _world_axis_stop_and_go(
     frame: str, quanta: str, rest: float, seed: int, body=None
-) -> simulate.Recording:
-    """Turns about world axes (simulate.stop_and_go(turns='world')): channels that stay
+) -> sim.Recording:
+    """Turns about world axes (sim.stop_and_go(turns='world')): channels that stay
     exactly constant through a move, others that start moving abruptly from exactly constant
     readings."""
-    motion = simulate.stop_and_go(np.random.default_rng(seed), rest_time=rest, turns='world')
-    rec = simulate.stop_and_go_experiment(
+    motion = sim.stop_and_go(np.random.default_rng(seed), rest_time=rest, turns='world')
+    rec = sim.stop_and_go_experiment(
         gravity=GRAVITY, wrench_frame=frame, rng=np.random.default_rng(seed), motion=motion,
         body=body,
     )  # fmt: skip
     q = QUANTA[quanta]
-    return rec if q is None else simulate.quantise(rec, force_step=q[0], torque_step=q[1])
+    return rec if q is None else sim.quantise(rec, force_step=q[0], torque_step=q[1])
 
 
 @pytest.mark.parametrize('frame', ['body', 'world'])
@@ -246,8 +246,8 @@ def test_damaged_bag_streams_lose_exactly_their_spikes():
     also made non-finite (rejected as such), so 39 reach the gate; it rejects those 39 and no
     other sample (the Hampel filter before it also took 2 good samples at the edge of the
     0.3 s wrench dropout)."""
-    rec = simulate.payload_experiment(gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(1))
-    d = simulate.damage(rec, np.random.default_rng(5))
+    rec = sim.payload_experiment(gravity=GRAVITY, noise=NOISY, rng=np.random.default_rng(1))
+    d = sim.damage(rec, np.random.default_rng(5))
     pre = Preprocessor()
     pre.push_poses(d.pose_stamps, d.positions, d.quaternions)
     pre.push_wrenches(d.wrench_stamps, d.forces, d.torques)

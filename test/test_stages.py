@@ -8,15 +8,20 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 import pytest
 
-from fayet_ros import fayet, simulate
-from fayet_ros.kinematics import Preprocessor, PreprocessSettings, quaternion_to_matrix
-from fayet_ros.stages import align, derivatives, epochs, fir, poses, reorder, validate
-from fayet_ros.stages.records import (
+from fayet_ros import sim
+from fayet_ros.core import fayet
+from fayet_ros.core.samples import concat
+from fayet_ros.preprocess.preprocessor import (
+    Preprocessor,
+    PreprocessSettings,
+    quaternion_to_matrix,
+)
+from fayet_ros.preprocess.stages import align, derivatives, epochs, fir, poses, reorder, validate
+from fayet_ros.preprocess.stages.records import (
     AlignedSamples,
     KinematicSamples,
     PoseSamples,
     WrenchSamples,
-    concat,
 )
 
 GRAVITY = (0.0, 0.0, -9.81)
@@ -188,7 +193,7 @@ def test_stencil_leaves_the_centre_out():
 
 # ------------------------------------------------------------------ pose runs
 def _pose_stream(n, h=0.005, seed=3):
-    motion = simulate.SumOfSines.robot_excitation(np.random.default_rng(seed))
+    motion = sim.SumOfSines.robot_excitation(np.random.default_rng(seed))
     t = np.arange(n) * h
     m = motion.sample(t)
     return PoseSamples(t, m.T, m.R), motion
@@ -393,10 +398,10 @@ def _reference_pipeline(rec, rate):
 
 
 def test_preprocessor_equals_a_plain_reference_computation():
-    rec = simulate.payload_experiment(
+    rec = sim.payload_experiment(
         duration=6.0,
         gravity=GRAVITY,
-        noise=simulate.Noise(1e-4, 1e-3, 0.2, 0.01),
+        noise=sim.Noise(1e-4, 1e-3, 0.2, 0.01),
         rng=np.random.default_rng(11),
     )
     pre = Preprocessor(PreprocessSettings())
@@ -421,18 +426,18 @@ def test_preprocessor_equals_a_plain_reference_computation():
 @pytest.mark.parametrize(
     'name',
     [
-        'rotations',
-        'stages.records',
-        'stages.stats',
-        'stages.validate',
-        'stages.epochs',
-        'stages.reorder',
-        'stages.spikes',
-        'stages.derivatives',
-        'stages.poses',
-        'stages.align',
-        'stages.fir',
-        'kinematics',
+        'core.rotations',
+        'preprocess.stages.records',
+        'core.stats',
+        'preprocess.stages.validate',
+        'preprocess.stages.epochs',
+        'preprocess.stages.reorder',
+        'preprocess.stages.spikes',
+        'preprocess.stages.derivatives',
+        'preprocess.stages.poses',
+        'preprocess.stages.align',
+        'preprocess.stages.fir',
+        'preprocess.preprocessor',
     ],
 )
 def test_each_module_imports_alone_without_ros_or_scipy(name):

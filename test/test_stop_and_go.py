@@ -5,17 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fayet_ros import fayet, simulate
+from fayet_ros import sim
+from fayet_ros.core import fayet, rotations
 
 GRAVITY = (0.0, 0.0, -9.81)
 
 
 @pytest.fixture(scope='module')
-def motion() -> simulate.StopAndGo:
-    return simulate.stop_and_go(np.random.default_rng(7))
+def motion() -> sim.StopAndGo:
+    return sim.stop_and_go(np.random.default_rng(7))
 
 
-def _switches(m: simulate.StopAndGo) -> np.ndarray:
+def _switches(m: sim.StopAndGo) -> np.ndarray:
     # instants where the acceleration jumps: start and end of each ramp of each move
     starts = m.initial_rest + np.arange(len(m.translations)) * (m.move_time + m.rest_time)
     offsets = [0.0, m.ramp_time, m.move_time - m.ramp_time, m.move_time]
@@ -62,7 +63,7 @@ def test_rests_and_moves(motion):
     begin = motion.sample(starts)
     turn = np.swapaxes(begin.R, 1, 2) @ end.R
     np.testing.assert_allclose(
-        turn, simulate.rotation_vector_to_matrix(motion.rotations), atol=1e-14
+        turn, rotations.rotation_vector_to_matrix(motion.rotations), atol=1e-14
     )
     v = 1.0 / (motion.move_time - motion.ramp_time)
     ramp = motion.sample(starts + 0.5 * motion.ramp_time)
@@ -70,31 +71,31 @@ def test_rests_and_moves(motion):
 
 
 def test_world_axis_turns():
-    body = simulate.stop_and_go(np.random.default_rng(7))
-    world = simulate.stop_and_go(np.random.default_rng(7), turns='world')
+    body = sim.stop_and_go(np.random.default_rng(7))
+    world = sim.stop_and_go(np.random.default_rng(7), turns='world')
     np.testing.assert_array_equal(world.translations, body.translations)  # the same draws
     starts = _switches(world)[::4]
     begin, end = world.sample(starts), world.sample(starts + world.move_time)
     for k, (R0, R1) in enumerate(zip(begin.R, end.R, strict=True)):
         # R1 R0^T = exp(angle e×): a turn of 1.5 rad about the world axis k mod 3
-        turn = simulate.rotation_vector_to_matrix(np.eye(3)[k % 3] * 1.5)
+        turn = rotations.rotation_vector_to_matrix(np.eye(3)[k % 3] * 1.5)
         assert np.allclose(R1 @ R0.T, turn, atol=1e-14) or np.allclose(
             R1 @ R0.T, turn.T, atol=1e-14
         )
     with pytest.raises(ValueError, match='turns'):
-        simulate.stop_and_go(np.random.default_rng(7), turns='tool')
+        sim.stop_and_go(np.random.default_rng(7), turns='tool')
 
 
 @pytest.mark.parametrize('frame', ['body', 'world'])
 def test_newton_euler_equals_the_fayet_form(frame):
-    rec = simulate.stop_and_go_experiment(
+    rec = sim.stop_and_go_experiment(
         gravity=GRAVITY, wrench_frame=frame, rng=np.random.default_rng(3)
     )
     assert rec.pose_stamps.size == rec.wrench_stamps.size == 901  # 9 s at 100 Hz
     np.testing.assert_array_equal(rec.pose_stamps, rec.wrench_stamps)
     # the sample times as record() makes them (stamps would round to either side of a jump)
-    m = simulate.stop_and_go(np.random.default_rng(3)).sample(np.arange(901) / 100.0)
-    R = simulate.quaternion_to_matrix(rec.quaternions)
+    m = sim.stop_and_go(np.random.default_rng(3)).sample(np.arange(901) / 100.0)
+    R = rotations.quaternion_to_matrix(rec.quaternions)
     np.testing.assert_allclose(R, m.R, atol=1e-14)
     F, M = rec.forces, rec.torques
     if frame == 'world':  # back to B axes
@@ -108,12 +109,12 @@ def test_newton_euler_equals_the_fayet_form(frame):
 
 
 def test_quantise():
-    rec = simulate.stop_and_go_experiment(gravity=GRAVITY, rng=np.random.default_rng(3))
-    q = simulate.quantise(rec, force_step=0.05, torque_step=0.002)
+    rec = sim.stop_and_go_experiment(gravity=GRAVITY, rng=np.random.default_rng(3))
+    q = sim.quantise(rec, force_step=0.05, torque_step=0.002)
     np.testing.assert_allclose(q.forces / 0.05, np.round(q.forces / 0.05), atol=1e-9)
     np.testing.assert_allclose(q.torques / 0.002, np.round(q.torques / 0.002), atol=1e-9)
     assert np.abs(q.forces - rec.forces).max() <= 0.025 + 1e-12
     assert np.abs(q.torques - rec.torques).max() <= 0.001 + 1e-12
     assert np.abs(q.forces - rec.forces).max() > 0.02  # it did round
     with pytest.raises(ValueError, match='force_step'):
-        simulate.quantise(rec, force_step=0.0, torque_step=0.002)
+        sim.quantise(rec, force_step=0.0, torque_step=0.002)

@@ -1,4 +1,4 @@
-"""Poses from recorded TF (fayet_ros.tf): equal to forward kinematics at the recorded stamps,
+"""Poses from recorded TF (fayet_ros.robot.tf): equal to forward kinematics at the recorded stamps,
 exact between them when each joint turns at a constant rate (slerp and lerp are then exact),
 streamed in chunks with bounded buffers, and one clear error for a broken tree."""
 
@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
-from fayet_ros import simulate_arm
-from fayet_ros.robot import JointStates
-from fayet_ros.tf import TfError, TfPoses, TfTransforms, slerp
-from fayet_ros.transforms import to_pose
-from fayet_ros.urdf import parse_urdf
+from fayet_ros import sim
+from fayet_ros.bag.arrays import JointStates, TfTransforms
+from fayet_ros.core.transforms import to_pose
+from fayet_ros.robot.tf import TfError, TfPoses, slerp
+from fayet_ros.robot.urdf import parse_urdf
 
-MODEL = parse_urdf(simulate_arm.urdf_text())
-SENSOR = simulate_arm.SENSOR
+MODEL = parse_urdf(sim.urdf_text())
+SENSOR = sim.SENSOR
 
 
 def tf_rows(edges: dict, stamps: dict | np.ndarray) -> TfTransforms:
@@ -37,8 +37,8 @@ def tf_rows(edges: dict, stamps: dict | np.ndarray) -> TfTransforms:
 
 
 def robot_tf(q: np.ndarray, stamps: np.ndarray) -> tuple[TfTransforms, TfTransforms]:
-    states = JointStates(stamps, simulate_arm.JOINT_NAMES, q)
-    dynamic, static = simulate_arm.tf_of_joint_states(MODEL, states)
+    states = JointStates(stamps, sim.JOINT_NAMES, q)
+    dynamic, static = sim.tf_of_joint_states(MODEL, states)
     return tf_rows(dynamic, stamps), tf_rows(static, stamps[:1])
 
 
@@ -100,7 +100,7 @@ def test_interpolation_is_exact_for_joints_at_constant_rates():
     dynamic = {}
     for joint in MODEL.joints.values():
         if joint.moving:
-            i = simulate_arm.JOINT_NAMES.index(joint.name)
+            i = sim.JOINT_NAMES.index(joint.name)
             dynamic[(joint.parent, joint.child)] = joint.transforms(q_at(t[joint.child])[:, i])
     static = {(j.parent, j.child): j.origin for j in MODEL.joints.values() if not j.moving}
     poses = TfPoses(base='base_link', body=SENSOR)
@@ -174,4 +174,4 @@ def test_frames_not_in_the_tf_and_a_moving_sensor():
     with pytest.raises(TfError, match="'ft_sensor' is not rigidly attached to 'wrist_2_link'"):
         tree.fixed('wrist_2_link', SENSOR)
     X = tree.fixed('tool0', SENSOR)
-    np.testing.assert_allclose(X, simulate_arm.ArmSetup().tool_to_sensor(), atol=1e-15)
+    np.testing.assert_allclose(X, sim.ArmSetup().tool_to_sensor(), atol=1e-15)

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from support import GRAVITY, NOISY, estimate, preprocess, recording_of, sums_of
 
-from fayet_ros import simulate, solvers
-from fayet_ros.inertia import InertialParameters
-from fayet_ros.sums import FayetSums
+from fayet_ros import sim
+from fayet_ros.core import solvers
+from fayet_ros.core.inertia import InertialParameters
+from fayet_ros.core.sums import FayetSums
 
 
 def _identify(rec, **settings):
@@ -21,9 +22,9 @@ def _vector(p):
 
 @pytest.mark.slow
 def test_two_sigma_coverage_over_50_noise_draws():
-    body = simulate.payload_body()
+    body = sim.payload_body()
     truth = _vector(body)
-    motion = simulate.SumOfSines.robot_excitation(np.random.default_rng(0))
+    motion = sim.SumOfSines.robot_excitation(np.random.default_rng(0))
     inside = []
     for draw in range(50):
         rec = recording_of(motion, duration=30.0, seed=1000 + draw, wrench_offset=0.00037)
@@ -40,7 +41,7 @@ def test_two_sigma_coverage_over_50_noise_draws():
 # A known case: the payload under the robot excitation, the pose exact, the wrench with the
 # simulator's noise (white, Gaussian, SIGMA_FORCE and SIGMA_TORQUE per component at each
 # wrench sample). Its Fisher information is built apart from the estimator: the Jacobian of
-# the Newton–Euler wrench (simulate.inverse_dynamics) in the reported parameters
+# the Newton–Euler wrench (sim.inverse_dynamics) in the reported parameters
 # (m, c, upper triangle of I_G) by central differences, weighted by the inverse noise
 # variances. 300 s: about 300 blocks, so that the reported standard deviations, themselves
 # estimates from the data, are within a few percent of their expectation.
@@ -57,12 +58,12 @@ def _parameters(v):
 
 @pytest.fixture(scope='module')
 def fisher_case():
-    body = simulate.payload_body()
-    motion = simulate.SumOfSines.robot_excitation(np.random.default_rng(0))
-    rec = simulate.record(
+    body = sim.payload_body()
+    motion = sim.SumOfSines.robot_excitation(np.random.default_rng(0))
+    rec = sim.record(
         body, motion.sample, duration=FISHER_SECONDS, pose_rate=FISHER_POSE_RATE,
         wrench_rate=FISHER_WRENCH_RATE, gravity=GRAVITY,
-        noise=simulate.Noise(force=SIGMA_FORCE, torque=SIGMA_TORQUE),
+        noise=sim.Noise(force=SIGMA_FORCE, torque=SIGMA_TORQUE),
         rng=np.random.default_rng(7),
     )  # fmt: skip
     # the wrench samples' motion, as the simulator sampled it
@@ -74,8 +75,8 @@ def fisher_case():
         h = 1e-6 * max(abs(v0[i]), 1e-3)
         step = np.zeros(10)
         step[i] = h
-        up = simulate.inverse_dynamics(_parameters(v0 + step), samples, GRAVITY)
-        down = simulate.inverse_dynamics(_parameters(v0 - step), samples, GRAVITY)
+        up = sim.inverse_dynamics(_parameters(v0 + step), samples, GRAVITY)
+        down = sim.inverse_dynamics(_parameters(v0 - step), samples, GRAVITY)
         columns.append([(a - b) / (2 * h) for a, b in zip(up, down, strict=True)])
     A_force = np.stack([c[0].ravel() for c in columns], axis=1)
     A_torque = np.stack([c[1].ravel() for c in columns], axis=1)
@@ -144,7 +145,7 @@ def test_weighted_sums_equal_sums_of_weighted_samples(noisy_recording):
 def test_slow_motion_leaves_inertia_unidentified():
     # a slow, gravity-dominated motion: orientation changes, but hardly any angular
     # acceleration, so the torque is m c x g alone and the inertia is not excited
-    slow = simulate.SumOfSines.robot_excitation(
+    slow = sim.SumOfSines.robot_excitation(
         np.random.default_rng(4), base_frequency=0.004, position_amplitude=0.01
     )
     rec = recording_of(slow, duration=30.0, seed=5)
@@ -152,16 +153,14 @@ def test_slow_motion_leaves_inertia_unidentified():
     assert u.identified['mass'] and u.identified['com']
     assert not u.identified['inertia']
     # the same body under the normal excitation: everything identified
-    fast = simulate.payload_experiment(
-        gravity=[0, 0, -9.81], noise=NOISY, rng=np.random.default_rng(5)
-    )
+    fast = sim.payload_experiment(gravity=[0, 0, -9.81], noise=NOISY, rng=np.random.default_rng(5))
     u_fast = _identify(fast).uncertainty()
     assert all(u_fast.identified.values())
 
 
 def test_rotation_about_one_axis_names_the_unexcited_directions():
-    m = simulate.SumOfSines.robot_excitation(np.random.default_rng(4))
-    yaw_only = simulate.SumOfSines(
+    m = sim.SumOfSines.robot_excitation(np.random.default_rng(4))
+    yaw_only = sim.SumOfSines(
         m.position_amplitudes,
         m.position_frequencies,
         m.position_phases,
@@ -178,8 +177,8 @@ def test_rotation_about_one_axis_names_the_unexcited_directions():
 
 def test_scores_in_batches_equal_scores_block_by_block(noisy_recording, monkeypatch):
     # the block scores are computed 64 blocks at a time; one at a time gives the same sums
-    from fayet_ros import uncertainty
-    from fayet_ros.layout import INERTIAL, WITH_BIAS
+    from fayet_ros.core import uncertainty
+    from fayet_ros.core.layout import INERTIAL, WITH_BIAS
 
     s = preprocess(noisy_recording)
     for layout in (INERTIAL, WITH_BIAS):

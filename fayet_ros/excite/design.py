@@ -4,7 +4,7 @@ motion that maximises it under the robot's limits (docs/method.md §8).
 Symbols (SI units; W the base frame, z up, gravity in W; B the body frame = the sensor's
 frame, its origin A; the unknowns those ``fayet_identify`` estimates by default):
 
-- unknowns ``x`` (17,): ``vech(H)`` (10, :mod:`fayet_ros.layout`), the sensor offset
+- unknowns ``x`` (17,): ``vech(H)`` (10, :mod:`fayet_ros.core.layout`), the sensor offset
   ``(b_F, b_M)`` (6, in B axes), the wrench's clock offset ``d`` [s] (docs/method.md §3.15)
 - per sample: ``Psi = [[ω×ω× + α×, u], [0, 0]]``, ``u = R^T (T̈ - gravity)`` (M9) and its
   time derivative ``dPsi = [[α×ω× + ω×α× + α̇×, u̇], [0, 0]]``, ``u̇ = R^T T⃛ - ω × u``
@@ -25,7 +25,7 @@ frame, its origin A; the unknowns those ``fayet_identify`` estimates by default)
   noise-free model wrench): :func:`information` computes it that way, :class:`Regressor`
   the first way (the optimiser's, with its gradient); a test checks they agree
 - predicted covariance ``C = Info^-1``; of (m, c, I_G) by the delta method at H0
-  (:func:`fayet_ros.uncertainty.derived_jacobian`)
+  (:func:`fayet_ros.core.uncertainty.derived_jacobian`)
 - criteria (minimised): ``inertia``: ``log E ||ΔI_G||_F^2 = log tr(J_I C J_I^T W_F)``
   (W_F weighs the off-diagonal entries twice); ``d-optimal``: ``-log det Info``
 - the motion: :class:`~fayet_ros.excite.fourier.FourierMotion` at rest at both ends,
@@ -49,13 +49,13 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fayet_ros.core.inertia import InertialParameters, box
+from fayet_ros.core.layout import WITH_BIAS
+from fayet_ros.core.sums import FayetSums, rhs_of
+from fayet_ros.core.uncertainty import derived_jacobian, weighted_normal_equations
 from fayet_ros.excite.fourier import FourierMotion, RestToRest, basis
 from fayet_ros.excite.motion import BodyMotion, body_motion, position_jacobian
-from fayet_ros.inertia import InertialParameters, box
-from fayet_ros.layout import WITH_BIAS
-from fayet_ros.robot import Chain
-from fayet_ros.sums import FayetSums, rhs_of
-from fayet_ros.uncertainty import derived_jacobian, weighted_normal_equations
+from fayet_ros.robot.model import Chain
 
 __all__ = [
     'GRAVITY',
@@ -820,7 +820,7 @@ def _samples(motion: Sampled, duration: float, rate: float) -> tuple[Sequence4, 
 def example_motion(start: ArrayLike, limits: Limits, *, seed: int = 1) -> FourierMotion:
     """The README's hand-written example motion for this chain, for comparison: Swevers'
     series of 5 harmonics of 0.1 Hz with seeded coefficients (``a_il, b_il`` uniform in
-    ±l, as :meth:`fayet_ros.simulate_arm.FourierTrajectory.random` draws them for the bundled
+    ±l, as :meth:`fayet_ros.sim.arm.FourierTrajectory.random` draws them for the bundled
     arm recording), centred at ``start`` and each joint scaled into ``limits`` (positions,
     speeds, accelerations, sampled at 1 kHz over its 10 s period); periodic, not at rest at
     the ends, its height not bounded."""

@@ -3,7 +3,7 @@ frame B in the base frame W from the joints' positions, velocities and accelerat
 
 Symbols (SI units; W fixed; every vector in W axes unless it says B):
 
-- chain (:class:`fayet_ros.robot.Chain`): the moving joints from W to B in the order met
+- chain (:class:`fayet_ros.robot.model.Chain`): the moving joints from W to B in the order met
   going from W to B: first the ``up`` joints (crossed from child to parent, sign ``σ = -1``),
   then the ``down`` joints (``σ = +1``); a mimic joint moves as ``multiplier × leader``
 - joint j: frame ``F_j`` (its parent link's frame times its URDF origin), axis ``z_j`` and
@@ -25,7 +25,7 @@ Symbols (SI units; W fixed; every vector in W axes unless it says B):
   and ``T⃛ = ȧ + α̇ × T + 2 α × Ṫ + ω × T̈``, ``α̇_B = R^T α̇ - ω_B × α_B``
 - ``jacobian`` (n, 6, k): ``(ω, Ṫ) = jacobian · qd`` over the chain's k actuated joints
 
-Numpy only (part of the ROS-free core); :mod:`fayet_ros.simulate_arm` computes the same
+Numpy only (part of the ROS-free core); :mod:`fayet_ros.sim.arm` computes the same
 quantities for the UR5e by a separate Denavit–Hartenberg recursion (the tests compare them).
 """
 
@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fayet_ros.robot import Chain, Joint, RobotError
+from fayet_ros.robot.model import Chain, Joint, RobotError
 
 __all__ = ['BodyMotion', 'body_motion', 'position_jacobian']
 

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fayet_ros.excite.design import GRAVITY, DesignError, Limits, WrenchNoise
-from fayet_ros.robot import Chain
+from fayet_ros.robot.model import Chain
 
 __all__ = ['StaticMotion', 'static_poses', 'static_motion']
 

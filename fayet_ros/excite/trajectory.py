@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fayet_ros.core.stamps import NS
 from fayet_ros.excite.design import LimitCheck, Limits, Prediction, Sampled
 
 __all__ = [
@@ -38,7 +39,6 @@ __all__ = [
     'limits_json',
 ]
 
-NS = 1_000_000_000
 # speeds and accelerations below this at an end are rounding of a motion at rest there
 _REST = 1e-9
 

@@ -1,0 +1,733 @@
+"""The estimator: running sums plus the current estimate, re-solved by warm-started conjugate
+gradients (docs/method.md §3.5-§3.12).
+
+Symbols: ``Z = H + K`` the unknowns of a :class:`~fayet_ros.core.layout.Layout` (H the Fayet
+matrix, K the sensor bias as a wrench matrix, zero when not estimated); the samples
+``Psi, Gamma`` (n, 4, 4) and weights ``w`` (n,) [s] of :mod:`fayet_ros.preprocess.preprocessor`;
+the sums of :mod:`fayet_ros.core.sums`; the solvers of :mod:`fayet_ros.core.solvers`.
+
+Each solve minimises the force-weighted J (:meth:`fayet_ros.core.sums.FayetSums.weighted`) with
+the weight ``s = σ_torque / σ_force`` estimated from the residuals (the weighting of least
+variance), warm-started from the last estimate, and, if configured, under H ≻ 0.
+
+Numpy only: part of the ROS-free core.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+import contextlib
+from dataclasses import dataclass, field
+import math
+import os
+import tempfile
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from fayet_ros.core.inertia import InertialParameters
+from fayet_ros.core.layout import Layout
+from fayet_ros.core.priors import (
+    SIGMA_PRIOR_WEIGHT,
+    Prior,
+    bregman,
+    bregman_hessian,
+    log_wishart_normaliser,
+)
+from fayet_ros.core.solvers import (
+    CGResult,
+    ConstrainedResult,
+    SolverSettings,
+    Terms,
+    consistent_solve,
+    solve,
+    solve_with_lag,
+)
+from fayet_ros.core.sums import FayetSums, weight_matrix
+from fayet_ros.core.uncertainty import (
+    ScoreSums,
+    Uncertainty,
+    uncertainty,
+    weighted_normal_equations,
+)
+
+__all__ = ['EstimatorSettings', 'Estimator', 'PriorResult']
+
+# The force weight is re-estimated and J re-solved while it moves by more than this (log
+# ratio), at most _WEIGHT_ROUNDS times per solve. Converged to 1 %, the estimate no longer
+# depends on where the weight started (a warm-started node and a cold offline solve agree
+# to 1e-8 instead of 1e-6 with the bias: at 10 % they stopped at different weights)
+_WEIGHT_TOLERANCE = 0.01
+_WEIGHT_ROUNDS = 6
+_WEIGHT_RANGE = (1e-4, 1e4)  # m: clip of the estimated force weight
+
+# The evidence of the prior's weight lam (M41) is searched on this grid of log10 lam (a cold
+# search; a warm one brackets the last lam by _WARM_DECADES decades), then refined at the
+# vertex of the parabola through the best decade and its neighbours. Below 1e-2 the prior
+# is flat (2 lam + 5 = 5.02 degrees of freedom); above 1e8 it fixes H to about 1e-4.
+_LAM_GRID = tuple(range(-2, 9))
+_WARM_DECADES = 1
+_SEARCH_GROWTH = 1.5  # the whole grid is searched again when the data grew by this factor
+
+
+@dataclass(frozen=True)
+class PriorResult:
+    """The estimate with the prior (docs/method.md §3.14), beside the data-only one.
+
+    ``Z``: the estimate (unweighted unknowns); ``H0``: the prior body's H as used (scaled to
+    the identified mass for a mesh; None without a body); ``lam``: the weight (dimensionless,
+    None without a body), ``w = lam sigma2`` the weight of D in units of J, ``sigma2`` the
+    data's noise scale (M43), ``auto``: whether lam was chosen by the evidence,
+    ``log_evidence``: its value at lam, ``noise_from``: 'scores' (the sandwich) or
+    'residual' (too few blocks: white residuals assumed); ``solves``: barrier solves made,
+    ``newton_steps``, ``cg_iterations``: the work of the last one.
+    """
+
+    Z: NDArray[np.float64]
+    H0: NDArray[np.float64] | None
+    lam: float | None
+    w: float
+    sigma2: float
+    auto: bool
+    log_evidence: float
+    noise_from: str
+    solves: int
+    newton_steps: int
+    cg_iterations: int
+
+    @property
+    def H(self) -> NDArray[np.float64]:
+        return 0.5 * (self.Z + self.Z.T)
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """How the estimate is made from the sums.
+
+    - ``solver``: CG stopping rule
+    - ``half_life`` [s of data]: exponential forgetting of old data for slowly changing
+      payloads or a drifting bias (0 = off, every sample counts the same)
+    - ``force_weight`` [m]: weight of the force residual against the torque residual
+      (:meth:`FayetSums.weighted`); 1 is the paper's J; None (default) estimates it from the
+      residuals as ``σ_torque / σ_force``, the weighting of least variance
+    - ``consistent``: constrain the estimate to H ≻ 0
+      (:func:`fayet_ros.core.solvers.consistent_solve`)
+    - ``block`` [s of data]: the longest block of the uncertainty estimate
+      (:mod:`fayet_ros.core.uncertainty`); blocks of ``block / 2``, ``block / 4`` ... down to
+      ``min_block`` are kept too, and the covariance rests on the longest that gives at least
+      ``blocks_per_unknown`` blocks per unknown (a short recording gets its standard
+      deviations from short blocks, a long one from long blocks)
+    - ``min_block`` [s of data]: the shortest block, never shorter than the correlation time
+      of the filtered noise (about 1 / cutoff: the pipeline sets it)
+    - ``bias``: estimate the sensor's constant bias jointly with H (:mod:`fayet_ros.core.layout`)
+    - ``lag``: estimate the wrench's clock offset jointly (docs/method.md §3.15): the stamps
+      of the wrench are ``lag`` seconds late against the poses' (at most ``max_lag``)
+    - ``prior``: what is known of the body besides the data (:class:`fayet_ros.core.priors.Prior`:
+      a bounding region, a prior body and its weight); None: the data alone
+    """
+
+    solver: SolverSettings = SolverSettings()
+    half_life: float = 0.0
+    force_weight: float | None = None
+    consistent: bool = True
+    block: float = 1.0
+    min_block: float = 0.25
+    blocks_per_unknown: int = 2
+    bias: bool = False
+    lag: bool = False
+    max_lag: float = 0.05
+    prior: Prior | None = None
+
+    def __post_init__(self) -> None:
+        if not (self.half_life >= 0 and np.isfinite(self.half_life)):
+            raise ValueError(f'Expected half_life >= 0 s, got {self.half_life}.')
+        if self.force_weight is not None and not (
+            np.isfinite(self.force_weight) and self.force_weight > 0
+        ):
+            raise ValueError(f'Expected force_weight > 0 or None, got {self.force_weight}.')
+        if not (self.block > 0 and np.isfinite(self.block)):
+            raise ValueError(f'Expected block > 0 s, got {self.block}.')
+        if not (0 < self.min_block <= self.block):
+            raise ValueError(
+                f'Expected 0 < min_block <= block ({self.block} s), got {self.min_block} s.'
+            )
+        if self.blocks_per_unknown < 1:
+            raise ValueError(f'Expected blocks_per_unknown >= 1, got {self.blocks_per_unknown}.')
+
+    @property
+    def layout(self) -> Layout:
+        return Layout(bias=self.bias)
+
+    @property
+    def block_lengths(self) -> tuple[float, ...]:
+        """The block lengths kept for the uncertainty, longest first: block, block/2, ...,
+        down to min_block (at least one)."""
+        lengths = [self.block]
+        while lengths[-1] / 2 >= self.min_block * (1 - 1e-9):
+            lengths.append(lengths[-1] / 2)
+        return tuple(lengths)
+
+
+@dataclass
+class _Blocks:
+    """The uncertainty's block scores at one block length, and the block being filled."""
+
+    length: float
+    scores: ScoreSums
+    current: FayetSums = field(default_factory=FayetSums)
+
+    def scaled(self, f: float) -> None:
+        self.scores = self.scores.scaled(f)
+        self.current = self.current.scaled(f)
+
+
+class Estimator:
+    """Running sums plus the current estimate, re-solved by warm-started CG.
+
+    State in the open: ``sums`` (:class:`FayetSums`), ``scores`` (the block scores the
+    uncertainty rests on now, one of ``ladder``: a :class:`ScoreSums` per block length),
+    ``Z`` (the current estimate, None before the first solve; ``H`` and ``bias`` are its
+    parts), ``result`` (the last :class:`CGResult`, of the unconstrained problem),
+    ``constrained`` (the last :class:`ConstrainedResult`, of the data alone under H ≻ 0),
+    ``force_weight`` (in use), ``Z_data`` (the data-only estimate, that of ``constrained``:
+    with a prior ``Z`` differs from it), ``prior_result`` (the last :class:`PriorResult`,
+    None without a prior); changed only by :meth:`update`, :meth:`merge`, :meth:`solve`,
+    :meth:`load` (or :meth:`load_arrays`) and :meth:`reset`.
+    """
+
+    def __init__(self, settings: EstimatorSettings = EstimatorSettings()) -> None:
+        self.settings = settings
+        self.reset()
+
+    @property
+    def layout(self) -> Layout:
+        return self.settings.layout
+
+    def reset(self) -> None:
+        """Forget all data and the estimate (e.g. a new payload)."""
+        self.sums = FayetSums()
+        self.ladder = [
+            _Blocks(length, ScoreSums(self.layout)) for length in self.settings.block_lengths
+        ]
+        self._drop_estimate()
+
+    def _drop_estimate(self) -> None:
+        """No estimate: the next solve starts cold (a reset, a merge)."""
+        self.Z: NDArray[np.float64] | None = None
+        self.lag = 0.0  # the wrench's clock offset [s] (settings.lag), 0 until estimated
+        self.lag_information = 0.0
+        self._Z1: NDArray[np.float64] | None = None  # the response of Z to the lag
+        self.result: CGResult | None = None
+        self.constrained: ConstrainedResult | None = None
+        self.Z_data: NDArray[np.float64] | None = None
+        self.prior_result: PriorResult | None = None
+        self._prior_of_last: Prior | None = None
+        self._searched_at = 0.0  # s of data at the last search of the whole grid of lam
+        self._solved_weight = 1.0
+        fw = self.settings.force_weight
+        self.force_weight = 1.0 if fw is None else float(fw)
+
+    def update(
+        self,
+        Psi: ArrayLike,
+        Gamma: ArrayLike,
+        weights: ArrayLike,
+        dGamma: ArrayLike | None = None,
+    ) -> None:
+        """Add samples (see :meth:`FayetSums.add`), forgetting old data first if configured."""
+        Psi = np.asarray(Psi, dtype=np.float64)
+        Gamma = np.asarray(Gamma, dtype=np.float64)
+        D = None if dGamma is None else np.asarray(dGamma, dtype=np.float64)
+        w = np.asarray(weights, dtype=np.float64)
+        if self.settings.half_life > 0 and w.size:
+            # old integrals decay by 2^(-Δ/half_life) over the Δ seconds of new data
+            f = 0.5 ** (float(w.sum()) / self.settings.half_life)
+            self.sums = self.sums.scaled(f)
+            for level in self.ladder:
+                level.scaled(f)
+        # the samples cut into blocks of the shortest length; each piece's sums go into the
+        # whole and into the block being filled at every length (summed once, merged)
+        shortest = self._prune()
+        start = 0
+        while start < w.size:
+            room = shortest.length - shortest.current.duration
+            cum = np.cumsum(w[start:])
+            n = int(np.searchsorted(cum, room - 1e-12, 'left')) + 1
+            stop = min(start + n, w.size)
+            piece = FayetSums()
+            piece.add(
+                Psi[start:stop],
+                Gamma[start:stop],
+                w[start:stop],
+                None if D is None else D[start:stop],
+            )
+            self.sums = self.sums.merge(piece)
+            start = stop
+            for level in self.ladder:
+                level.current = level.current.merge(piece)
+                if level.current.duration >= level.length - 1e-12:
+                    level.scores.close_block(level.current)
+                    level.current = FayetSums()
+            shortest = self._prune()
+
+    def _prune(self) -> _Blocks:
+        """Once a block length has enough blocks, the shorter ones are never used again (the
+        longest with enough is): stop keeping them. The shortest level left."""
+        needed = self.settings.blocks_per_unknown * self.layout.n
+        for i, level in enumerate(self.ladder[:-1]):
+            if level.scores.blocks >= needed:
+                del self.ladder[i + 1 :]
+                break
+        return self.ladder[-1]
+
+    def merge(self, other: Estimator) -> None:
+        """Add the data of ``other``, a separate recording of the same body (e.g. another bag
+        of a fleet's payload): the running sums add exactly (:meth:`FayetSums.merge`); at each
+        block length the uncertainty's closed blocks add, with no lag-1 term between the two
+        recordings (:meth:`ScoreSums.merge`); the block each was filling stays out of the
+        scores, as the end of a recording leaves its last part-block out of its own
+        uncertainty, and new blocks start. A block length that one of them no longer keeps
+        (a longer one had enough blocks there) goes: the merge has enough at the longer one
+        too. The estimate is dropped and the force weight starts over, so that the next
+        :meth:`solve` is cold and depends on the merged sums alone; the merged sums depend on
+        the order of the merges only through rounding. Forgetting is not applied across a
+        merge; the wrench's clock offset, if estimated, is one for the merged data (each
+        recording's sums are at its own corrected stamps). Raises ``ValueError`` for another
+        layout of the unknowns or other blocks."""
+        if other.layout != self.layout:
+            raise ValueError(
+                f'Expected an estimator of {self.layout.n} unknowns, got {other.layout.n} '
+                '(one estimates the sensor bias, the other not).'
+            )
+        mine = [level.length for level in self.ladder]
+        theirs = [level.length for level in other.ladder]
+        common = min(len(mine), len(theirs))
+        if mine[:common] != theirs[:common]:
+            raise ValueError(f'Expected blocks of {mine} s, got {theirs} s.')
+        self.sums = self.sums.merge(other.sums)
+        self.ladder = [
+            _Blocks(a.length, a.scores.merge(b.scores))
+            for a, b in zip(self.ladder[:common], other.ladder[:common], strict=True)
+        ]
+        self._prune()
+        self._drop_estimate()
+
+    def solve(self) -> CGResult:
+        """Re-solve by CG, warm-started from the current estimate; then, if configured,
+        re-estimate the force weight from the residuals (re-solving while it moves by more
+        than 1 %, at most 6 times) and enforce H ≻ 0; then, with a prior, solve with it
+        (:meth:`_solve_prior`) in the last weighting."""
+        lo, hi = _WEIGHT_RANGE
+        if self.settings.force_weight is None and not lo < self.force_weight < hi:
+            # a weight at its clip is a false fixed point: the force residual fitted exactly
+            # (a start at rest: mass and bias explain every force sample) sends it to 1e4 m,
+            # and at 1e4 m the forces are fitted exactly again. Start from 1 m, as a cold
+            # solve does (a node whose first window was at rest stayed at 1e4 m for good)
+            self.force_weight = 1.0
+        for _ in range(_WEIGHT_ROUNDS):
+            s = self.force_weight
+            result = self._solve_weighted(s)
+            if self.settings.force_weight is not None:
+                break
+            self._update_force_weight()
+            if abs(np.log(self.force_weight / s)) < _WEIGHT_TOLERANCE:
+                break
+        prior = self.settings.prior
+        if prior is not None and not prior.empty:
+            self._solve_prior(prior, self._solved_weight)
+        else:
+            self.prior_result = None
+        return result
+
+    def _solve_weighted(self, s: float) -> CGResult:
+        # the problem in the weighted unknowns Z' = S Z S (M23)
+        layout, solver = self.layout, self.settings.solver
+        S, Si = weight_matrix(s), weight_matrix(1.0 / s)
+        sw = self.sums if s == 1.0 else self.sums.weighted(s)
+        warm = self.Z_data if self.Z_data is not None else self.Z
+        Z0 = None if warm is None else S @ warm @ S
+        if self.settings.lag:
+            # Z and the lag together (M52)-(M53); the lag does not change with the weight
+            Z1 = None if self._Z1 is None else S @ self._Z1 @ S
+            lagged = solve_with_lag(
+                sw, Z0, Z1, layout=layout, settings=solver, max_lag=self.settings.max_lag
+            )
+            res, self.lag = lagged.result, lagged.lag
+            self._Z1 = Si @ lagged.Z1 @ Si
+            self.lag_information = lagged.information
+            sw = sw.shifted(self.lag)
+        else:
+            res = solve(sw, Z0, layout=layout, settings=solver)
+        Z = Si @ res.Z @ Si
+        self.result = CGResult(Z, res.iterations, res.gradient_norm, res.converged)
+        if self.settings.consistent:
+            self.constrained = consistent_solve(
+                sw, Z0, layout=layout, settings=solver, unconstrained=res.Z
+            )
+            c = self.constrained
+            self.constrained = ConstrainedResult(
+                Si @ c.Z @ Si,
+                Si @ c.Z_unconstrained @ Si,
+                c.active,
+                c.distance,
+                c.J_increase,
+                c.newton_steps,
+                c.cg_iterations,
+            )
+            Z = self.constrained.Z
+        self.Z = self.Z_data = layout.project(Z)
+        self._solved_weight = s
+        return self.result
+
+    def _solve_prior(self, prior: Prior, s: float) -> None:
+        """The estimate with the prior, in the weighting s of the data-only one (M42):
+        ``argmin J + w D(H || H0)`` under the bounding conditions, ``w = lam sigma2``, lam
+        given or chosen by the evidence (M41), searched on a grid of decades (around the last
+        lam when warm) and refined by golden section."""
+        assert self.Z_data is not None and self.result is not None  # after a data-only solve
+        layout, solver = self.layout, self.settings.solver
+        S, Si = weight_matrix(s), weight_matrix(1.0 / s)
+        data = self.data  # the sums at the clock offset (the sums without one)
+        sw = data if s == 1.0 else data.weighted(s)
+        Z_u = S @ self.result.Z @ S
+        Z_d = S @ self.Z_data @ S
+        Q = np.zeros((0, 4, 4))
+        interior = None
+        if prior.bounds is not None:
+            Q = Si @ prior.bounds.Q @ Si  # tr(Q H) = tr(Q' H'), Q' = S^-1 Q S^-1
+            interior = S @ np.array(prior.bounds.interior).reshape(4, 4) @ S
+        # warm from the last solve with the same prior (a changed prior searches afresh)
+        last = self.prior_result if self._prior_of_last == prior else None
+        self._prior_of_last = prior
+        warm = None if last is None else S @ last.Z @ S
+        if prior.body is None:  # the bounds alone: constraints, no weight
+            c = consistent_solve(
+                sw, warm if warm is not None else Z_d, layout=layout, settings=solver,
+                unconstrained=Z_u, terms=Terms(Q, interior),
+            )  # fmt: skip
+            self.Z = layout.project(Si @ c.Z @ Si)
+            self.prior_result = PriorResult(
+                self.Z, None, None, 0.0, math.nan, False, math.nan, '', 1,
+                c.newton_steps, c.cg_iterations,
+            )  # fmt: skip
+            return
+        H_d = 0.5 * (self.Z_data + self.Z_data.T)
+        H0 = prior.body.H0(float(H_d[3, 3]))
+        H0w = S @ H0 @ S
+        N = weighted_normal_equations(self.sums, s, layout)[0]
+        sigma2, noise_from = self._noise_scale(sw, Z_d, N, s)
+        basis = layout.basis
+        solves = 0
+
+        def at(lam: float, Z0: NDArray | None) -> tuple[float, ConstrainedResult]:
+            nonlocal solves
+            solves += 1
+            c = consistent_solve(
+                sw, Z0, layout=layout, settings=solver, unconstrained=Z_u,
+                terms=Terms(Q, interior, H0w, lam * sigma2),
+            )  # fmt: skip
+            H = Si @ c.H @ Si
+            # log evidence (Laplace) (M41): -J/sigma2 - lam D - 1/2 log det A - log Z(lam)
+            A = N / sigma2 + lam * bregman_hessian(H, basis)
+            logdet = np.linalg.slogdet(A)[1]
+            value = (
+                -sw.J(c.Z) / sigma2
+                - lam * bregman(H, H0)
+                - 0.5 * logdet
+                - log_wishart_normaliser(lam)
+            )
+            return float(value), c
+
+        if prior.weight is not None:
+            lam = prior.weight
+            value, best = at(lam, warm)
+        else:
+            last_lam = None if last is None else last.lam
+            # the whole grid again once the data have grown by half since it was last
+            # searched: the evidence can have two maxima (a node that started at rest sat at
+            # lam = 1e-2 while the whole grid found 1e8 on the same sums)
+            grown = self.sums.duration >= _SEARCH_GROWTH * self._searched_at
+            cold = last_lam is None or warm is None or grown
+            if cold:
+                self._searched_at = self.sums.duration
+            lo, hi = float(_LAM_GRID[0]), float(_LAM_GRID[-1])
+            centre = 0.0 if last_lam is None else round(math.log10(last_lam))
+            centre = min(max(centre, lo), hi)
+            grid = (
+                [float(g) for g in _LAM_GRID]
+                if cold
+                else [
+                    centre + d
+                    for d in range(-_WARM_DECADES, _WARM_DECADES + 1)
+                    if lo <= centre + d <= hi
+                ]
+            )
+            found: dict[float, tuple[float, ConstrainedResult]] = {}
+            Z0 = warm
+            for g in grid:  # upwards, each solve warm-started from the one before
+                found[g] = at(10.0**g, Z0)
+                Z0 = found[g][1].Z
+            g_best = max(found, key=lambda g: found[g][0])
+            # a warm bracket whose best is at its edge goes on that way, a decade at a time,
+            # until the best is inside or at the grid's end: the cold search's answer (a
+            # bracket moved one decade per window walked for many windows, and past the grid)
+            while True:
+                if g_best == max(found) and g_best < hi:
+                    g = g_best + 1.0
+                elif g_best == min(found) and g_best > lo:
+                    g = g_best - 1.0
+                else:
+                    break
+                found[g] = at(10.0**g, found[g_best][1].Z)
+                g_best = max(found, key=lambda g: found[g][0])
+            if g_best - 1.0 in found and g_best + 1.0 in found:
+                # the vertex of the parabola through the best decade and its neighbours (the
+                # evidence is smooth in log lam), kept within them
+                f = [found[g_best + d][0] for d in (-1.0, 0.0, 1.0)]
+                curvature = f[0] - 2.0 * f[1] + f[2]
+                if curvature < 0:
+                    g = g_best + float(np.clip(0.5 * (f[0] - f[2]) / curvature, -1.0, 1.0))
+                    found[g] = at(10.0**g, found[g_best][1].Z)
+                    g_best = max(found, key=lambda g: found[g][0])
+            lam = 10.0**g_best
+            value, best = found[g_best]
+        self.Z = layout.project(Si @ best.Z @ Si)
+        self.prior_result = PriorResult(
+            self.Z, H0, lam, lam * sigma2, sigma2, prior.weight is None, value, noise_from, solves,
+            best.newton_steps, best.cg_iterations,
+        )  # fmt: skip
+
+    def _noise_scale(
+        self, sw: FayetSums, Z_d: NDArray[np.float64], N: NDArray[np.float64], s: float
+    ) -> tuple[float, str]:
+        """``sigma2`` (M43): the data's noise scale in J, such that ``N / sigma2``
+        matches the precision of the data-only estimate, ``tr(N cov) / n`` with its sandwich
+        covariance; with too few blocks for one, from the residual as if white:
+        ``J / (3 count)`` (J = 1/2 Σ w |r|^2 over 6 components, w = duration / count)."""
+        assert self.Z_data is not None
+        u = uncertainty(self.sums, self.scores, self.Z_data, force_weight=s, lag=self.lag)
+        if u.known:
+            sigma2 = float(np.trace(N @ u.cov)) / self.layout.n
+            if np.isfinite(sigma2) and sigma2 > 0:
+                return sigma2, 'scores'
+        J = max(sw.J(Z_d), 1e-300 * max(sw.c, 1e-300))
+        return J / (3.0 * max(self.sums.count, 1)), 'residual'
+
+    def _update_force_weight(self) -> None:
+        # σ_torque / σ_force from the residual split of J at the estimate (3 components each)
+        assert self.Z_data is not None  # called after a solve
+        J_t, J_f = self.data.J_parts(self.Z_data)
+        if J_t > 1e-15 * self.sums.c and J_f > 1e-15 * self.sums.c:
+            self.force_weight = float(np.clip(np.sqrt(J_t / J_f), *_WEIGHT_RANGE))
+
+    # ------------------------------------------------------------------ the estimate
+    @property
+    def data(self) -> FayetSums:
+        """The sums of the wrench at the estimated clock offset (the sums themselves when the
+        offset is not estimated)."""
+        return self.sums.shifted(self.lag) if self.lag else self.sums
+
+    @property
+    def H(self) -> NDArray[np.float64] | None:
+        """The Fayet matrix of the current estimate (None before a solve)."""
+        return None if self.Z is None else 0.5 * (self.Z + self.Z.T)
+
+    @property
+    def bias(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """``(force, torque)`` of the estimated bias in the estimator's wrench convention
+        (None before a solve or when the bias is not estimated)."""
+        if self.Z is None or not self.layout.bias:
+            return None
+        x = self.layout.pack(self.Z)
+        return x[10:13].copy(), x[13:16].copy()
+
+    @property
+    def parameters(self) -> InertialParameters | None:
+        """(m, c, I_G) of the current H, or None before a solve or if the mass is not > 0."""
+        H = self.H
+        if H is None or not H[3, 3] > 0:
+            return None
+        return InertialParameters.from_pseudo_inertia(H)
+
+    @property
+    def scores(self) -> ScoreSums:
+        """The block scores the uncertainty rests on: of the longest block length that gives
+        at least ``blocks_per_unknown`` blocks per unknown (else of the shortest)."""
+        needed = self.settings.blocks_per_unknown * self.layout.n
+        for level in self.ladder:
+            if level.scores.blocks >= needed:
+                return level.scores
+        return self.ladder[-1].scores
+
+    def negate_wrench(self) -> None:
+        """Take every sample so far with the wrench's sign flipped (a sensor found to report
+        the reaction): Gamma -> -Gamma makes X, G and the score vectors' b parts change sign
+        (J is quadratic in (Z, Gamma), so the estimate becomes -Z). Exact, no data kept."""
+        for sums in (self.sums, *(level.current for level in self.ladder)):
+            # Gamma and its derivative change sign; e and a (products of both) do not
+            sums.X, sums.G, sums.Xd, sums.Gd = -sums.X, -sums.G, -sums.Xd, -sums.Gd
+        for level in self.ladder:
+            level.scores.negate_wrench()
+        if self.Z is not None:
+            self.Z = -self.Z
+        if self.Z_data is not None:
+            self.Z_data = -self.Z_data
+        self.result = self.constrained = self.prior_result = None
+
+    def fold_scores(self) -> None:
+        """Fold the lag-1 products of the uncertainty into its Y0 at every block length
+        (:meth:`ScoreSums.folded`: the same covariance, half the numbers to keep or send)."""
+        for level in self.ladder:
+            level.scores = level.scores.folded()
+
+    def break_chain(self) -> None:
+        """The next sample does not follow the last one (a new stream): no lag-1 term of the
+        uncertainty between the blocks on either side."""
+        for level in self.ladder:
+            level.scores.break_chain()
+
+    def uncertainty(self) -> Uncertainty | None:
+        """Standard deviations and excitation of the current estimate (None before a solve
+        or if the mass is not > 0). With a prior body, the posterior ones (M44): the data's
+        sandwich covariance (its scores at the data-only estimate) combined with the prior's
+        precision ``lam ∇²D`` at the estimate, lam at most ``SIGMA_PRIOR_WEIGHT``."""
+        if self.Z is None or self.parameters is None:
+            return None
+        r = self.prior_result
+        if r is None or r.lam is None or self.Z_data is None:
+            return uncertainty(
+                self.sums, self.scores, self.Z, force_weight=self.force_weight, lag=self.lag
+            )
+        lam = min(r.lam, SIGMA_PRIOR_WEIGHT)  # the prior trusted to ~10 % at most
+        P = lam * bregman_hessian(self.H, self.layout.basis)  # type: ignore[arg-type]
+        return uncertainty(
+            self.sums, self.scores, self.Z, force_weight=self.force_weight, lag=self.lag,
+            prior_precision=P, scores_at=self.Z_data,
+        )  # fmt: skip
+
+    def data_only_uncertainty(self) -> Uncertainty | None:
+        """The uncertainty of the data-only estimate ``Z_data`` (None before a solve or if
+        its mass is not > 0)."""
+        Z = self.Z_data
+        if Z is None or not Z[3, 3] > 0:
+            return None
+        return uncertainty(self.sums, self.scores, Z, force_weight=self.force_weight, lag=self.lag)
+
+    @property
+    def data_only(self) -> InertialParameters | None:
+        """(m, c, I_G) of the data-only estimate (None before a solve or if m is not > 0)."""
+        Z = self.Z_data
+        if Z is None or not Z[3, 3] > 0:
+            return None
+        return InertialParameters.from_pseudo_inertia(0.5 * (Z + Z.T))
+
+    @property
+    def residual_rms(self) -> float:
+        """RMS of the six wrench components' residual at the current Z [N, N m mixed]."""
+        if self.Z is None or self.sums.duration <= 0:
+            return float('nan')
+        # J = 1/4 ∫ ||A - Gamma||^2 = 1/2 ∫ |residual wrench|^2 dt
+        return float(np.sqrt(max(2.0 * self.data.J(self.Z), 0.0) / (6.0 * self.sums.duration)))
+
+    # ------------------------------------------------------------------ persistence
+    STATE_FORMAT = 3
+
+    def save(self, path: str | os.PathLike[str], **meta: str) -> None:
+        """Write the running sums and the estimate to ``path`` atomically: a temporary file
+        in the same folder, flushed to disk, then renamed over ``path`` (a reader sees the
+        old file or the new one, never half of one). ``meta``: strings stored beside (e.g.
+        the settings the sums were made with)."""
+        path = os.fspath(path)
+        arrays = self.to_arrays()
+        arrays.update({f'meta_{k}': np.array(str(v)) for k, v in meta.items()})
+        folder = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(prefix='.fayet_state_', suffix='.npz', dir=folder)
+        try:
+            with os.fdopen(fd, 'wb') as f:
+                np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy's stub: str keys
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+
+    def to_arrays(self) -> dict[str, NDArray]:
+        """The state as plain arrays, what :meth:`save` writes and :meth:`load_arrays` reads
+        (e.g. to send it to another process): the running sums, the uncertainty's scores and
+        block being filled at each block length, the estimate (NaN before a solve) and the
+        force weight."""
+        arrays: dict[str, NDArray] = {**self.sums.to_arrays()}
+        for i, level in enumerate(self.ladder):
+            # the scores, and the block being filled, so that no data is lost for the
+            # uncertainty either
+            arrays.update({f'level{i}_{k}': v for k, v in level.scores.to_arrays().items()})
+            arrays.update({f'level{i}_block_{k}': v for k, v in level.current.to_arrays().items()})
+        arrays.update({
+            'block_lengths': np.array([level.length for level in self.ladder]),
+            'format': np.array(self.STATE_FORMAT),
+            'unknowns': np.array(self.layout.n),
+            'force_weight': np.array(self.force_weight),
+            'Z': np.full((4, 4), np.nan) if self.Z is None else self.Z,
+        })  # fmt: skip
+        return arrays
+
+    def load_arrays(self, arrays: Mapping[str, NDArray], **meta: str) -> None:
+        """Restore the state from the arrays of :meth:`to_arrays`, checked as :meth:`load`
+        checks a file (``ValueError``; the estimator is then left as it was)."""
+        self._restore(dict(arrays), 'state', meta)
+
+    def load(self, path: str | os.PathLike[str], **meta: str) -> None:
+        """Restore what :meth:`save` wrote. Raises ``ValueError`` (with the reason) for a
+        missing, corrupt or incompatible file, or one saved with other ``meta`` or another
+        layout of the unknowns; the estimator is then left as it was."""
+        try:
+            with np.load(os.fspath(path), allow_pickle=False) as f:
+                arrays = {k: f[k] for k in f.files}
+        except FileNotFoundError:
+            raise ValueError(f'no state file {os.fspath(path)!r}') from None
+        except Exception as err:  # zipfile.BadZipFile, EOFError, OSError, ValueError ...
+            raise ValueError(f'state file {os.fspath(path)!r} is not readable: {err}') from err
+        self._restore(arrays, 'state file', meta)
+
+    def _restore(self, arrays: dict[str, NDArray], what: str, meta: dict[str, str]) -> None:
+        if int(arrays.get('format', -1)) != self.STATE_FORMAT:
+            raise ValueError(
+                f'{what} format {arrays.get("format")!r}, expected {self.STATE_FORMAT}'
+            )
+        for k, v in meta.items():
+            got = str(arrays.get(f'meta_{k}', ''))
+            if got != str(v):
+                raise ValueError(f'{what} was made with {k}={got!r}, not {v!r}')
+        if int(arrays.get('unknowns', -1)) != self.layout.n:
+            raise ValueError(
+                f'{what} has {arrays.get("unknowns")!r} unknowns, expected {self.layout.n}'
+            )
+        lengths = tuple(np.asarray(arrays.get('block_lengths', [])).tolist())
+        # the longest lengths first; the shorter ones may have been left (Estimator._prune)
+        if not lengths or lengths != self.settings.block_lengths[: len(lengths)]:
+            raise ValueError(
+                f'{what} has blocks of {lengths} s, expected {self.settings.block_lengths}'
+            )
+        try:
+            sums = FayetSums.from_arrays(arrays)
+            ladder = []
+            for i, length in enumerate(lengths):
+                mine = {k[len(f'level{i}_') :]: v for k, v in arrays.items()
+                        if k.startswith(f'level{i}_')}  # fmt: skip
+                block = FayetSums.from_arrays(
+                    {k[6:]: v for k, v in mine.items() if k.startswith('block_')}
+                )
+                ladder.append(_Blocks(length, ScoreSums.from_arrays(mine, self.layout), block))
+            Z = np.asarray(arrays['Z'], dtype=np.float64)
+            fw = float(arrays['force_weight'])
+        except KeyError as err:
+            raise ValueError(f'{what} lacks {err}') from None
+        if Z.shape != (4, 4) or not (np.isfinite(fw) and fw > 0):
+            raise ValueError(f'{what} holds an invalid estimate or force weight')
+        self.sums, self.ladder = sums, ladder
+        self.Z = None if not np.all(np.isfinite(Z)) else Z
+        self.Z_data = None
+        self.force_weight = fw if self.settings.force_weight is None else self.force_weight
+        self.result = self.constrained = self.prior_result = None

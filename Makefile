@@ -11,7 +11,7 @@ export ROS_DOMAIN_ID ?= 42
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export PYTHONUNBUFFERED := 1
 
-.PHONY: venv test test-install demo demo-arm demo-excite bags bench lint format typecheck check clean FORCE
+.PHONY: venv test test-install demo demo-arm demo-excite bags bench profile lint format typecheck check clean FORCE
 
 # The package is installed editable in setuptools' "strict" mode: a plain path entry to a tree
 # of links to the sources (build/__editable__.*), no import hook (60 ms of start-up) and no
@@ -76,6 +76,11 @@ bags: $(LINKED)
 
 bench: $(LINKED)
 	$(PY) bench/run.py
+
+# where an offline identification spends its time: make profile BAG=bags/payload_noisy ARGS='...'
+BAG ?= bags/payload_noisy
+profile: $(LINKED)
+	$(PY) scripts/profile_identify.py $(BAG) $(ARGS)
 
 lint: $(LINKED)
 	$(VENV)/bin/ruff check fayet_ros test bench scripts

@@ -10,6 +10,10 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export PYTHONUNBUFFERED := 1
+# one BLAS thread for the scripts, tests and benchmarks, as the console scripts set it
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
 
 .PHONY: venv test test-install demo demo-arm demo-excite bags bench profile lint format typecheck check clean FORCE
 

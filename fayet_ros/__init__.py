@@ -1,25 +1,76 @@
-"""fayet_ros: identification of the ten inertia parameters of a rigid body (mass, centre of
-mass, inertia tensor) from pose and wrench streams, by the Fayet global inertia tensor.
+"""fayet_ros: the ten inertia parameters of a rigid body (mass, centre of mass, inertia
+tensor) identified from its motion and the wrench on it, by the Fayet global inertia tensor.
 
-Layers (docs/architecture.md), each importing only from its own layer or below:
-
-- core (numpy only): ``layout``, ``inertia``, ``fayet``, ``sums``, ``solvers``,
-  ``uncertainty``, ``estimator``, ``kinematics``, ``cdr``, ``simulate`` (and scipy there)
-- pipeline: ``pipeline`` — streams -> windows -> estimates, counters, state file
-- io: ``bag`` (rosbags), ``offline`` (a bag through the pipeline), ``parameters``
-- report: ``report`` — every output format
-- adapters: ``cli`` (argparse), ``node``, ``play``, ``demo`` (rclpy)
+The names a Python user needs are exported here, each imported when first used (importing
+``fayet_ros`` costs nothing): identify a bag (:func:`identify_bag`), stream arrays through
+the pipeline (:class:`Identifier`), or drive the numeric core (:class:`Estimator`). The
+layers behind them are in docs/architecture.md; the console scripts in ``fayet_ros.console``.
 """
 
-import os as _os
-import sys as _sys
+from __future__ import annotations
 
-# The package's linear algebra is small and dense (4x4 matrices, normal equations of 10 or 16
-# unknowns, block scores of a few hundred numbers): a multi-threaded BLAS only adds overhead,
-# and on a busy 2-core machine its threads stall a small gemm 100-fold (measured: 0.2 s for a
-# product that takes 1 ms). One thread, unless the user chose otherwise or numpy is loaded.
-if 'numpy' not in _sys.modules:
-    for _name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
-        _os.environ.setdefault(_name, '1')
+from typing import TYPE_CHECKING
+
+from fayet_ros._exports import lazy
+
+if TYPE_CHECKING:
+    from fayet_ros.core.estimator import Estimator, EstimatorSettings
+    from fayet_ros.core.inertia import InertialParameters, pseudo_inertia
+    from fayet_ros.pipeline.identifier import (
+        Estimate,
+        Identifier,
+        PipelineSettings,
+        SettingsError,
+    )
+    from fayet_ros.pipeline.offline import (
+        OFFLINE,
+        Identification,
+        RecordingError,
+        RobotInput,
+        identify_bag,
+    )
+    from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
+    from fayet_ros.preprocess.preprocessor import PreprocessSettings
+    from fayet_ros.report.report import identification_json
 
 __version__ = '0.1.0'
+
+_WHERE = {
+    'pipeline.offline': [
+        'identify_bag',
+        'Identification',
+        'RobotInput',
+        'RecordingError',
+        'OFFLINE',
+    ],
+    'pipeline.identifier': ['Identifier', 'PipelineSettings', 'Estimate', 'SettingsError'],
+    'preprocess.preprocessor': ['PreprocessSettings'],
+    'preprocess.batches': ['PoseBatch', 'WrenchBatch'],
+    'core.estimator': ['Estimator', 'EstimatorSettings'],
+    'core.inertia': ['InertialParameters', 'pseudo_inertia'],
+    'report.report': ['identification_json'],
+}
+__all__ = [
+    'Estimate',
+    'Estimator',
+    'EstimatorSettings',
+    'Identification',
+    'Identifier',
+    'InertialParameters',
+    'OFFLINE',
+    'PipelineSettings',
+    'PoseBatch',
+    'PreprocessSettings',
+    'RecordingError',
+    'RobotInput',
+    'SettingsError',
+    'WrenchBatch',
+    'identification_json',
+    'identify_bag',
+    'pseudo_inertia',
+]
+__getattr__ = lazy(__name__, _WHERE)
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])

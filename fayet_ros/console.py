@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 import importlib
+import os
 import sys
 
 from fayet_ros.errors import missing_dependency
@@ -21,7 +22,20 @@ from fayet_ros.errors import missing_dependency
 __all__ = ['identify', 'simulate', 'play', 'node', 'fleet', 'excite']
 
 
+# The linear algebra is small and dense (4x4 matrices, normal equations of 10 to 17 unknowns):
+# BLAS threads only add overhead, and on a busy machine they stall small products. Set before
+# numpy loads, in the scripts only: a program that imports the library keeps its own choice.
+THREAD_VARIABLES = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
+
+
+def single_threaded_blas() -> None:
+    """One BLAS thread unless the user's environment says otherwise."""
+    for name in THREAD_VARIABLES:
+        os.environ.setdefault(name, '1')
+
+
 def _run(prog: str, module: str, function: str) -> int:
+    single_threaded_blas()
     try:
         main: Callable[[], int] = getattr(importlib.import_module(module), function)
         return main()

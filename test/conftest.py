@@ -14,6 +14,9 @@ os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
 _WORKER = os.environ.get('PYTEST_XDIST_WORKER', '')  # 'gw0', 'gw1', ... (unset: no xdist)
 if _WORKER.startswith('gw'):
     os.environ['ROS_DOMAIN_ID'] = str(int(os.environ['ROS_DOMAIN_ID']) + int(_WORKER[2:]))
+# one BLAS thread, as the console scripts set it (two workers on two cores)
+for _name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+    os.environ.setdefault(_name, '1')
 
 import pytest  # noqa: E402
 from support import (  # noqa: E402, F401 - re-exported for the tests that import them here

@@ -7,9 +7,9 @@ import pytest
 from support import estimate, preprocess, sums_of
 
 from fayet_ros import sim
+from fayet_ros.core.barrier import consistent_solve
 from fayet_ros.core.inertia import check_consistency
 from fayet_ros.core.layout import INERTIAL
-from fayet_ros.core.solvers import consistent_solve
 from fayet_ros.core.uncertainty import weighted_normal_equations
 
 FT_NOISE = sim.Noise(position=1e-4, orientation=1e-3, force=0.05, torque=0.002)

@@ -13,6 +13,7 @@ from support import BAGS, GRAVITY, run_cli
 
 from fayet_ros import sim
 from fayet_ros.core import fayet, rotations
+from fayet_ros.core.barrier import Terms, consistent_solve
 from fayet_ros.core.estimator import Estimator
 from fayet_ros.core.inertia import from_pseudo_inertia
 from fayet_ros.core.layout import WITH_BIAS
@@ -28,7 +29,7 @@ from fayet_ros.core.priors import (
     min_volume_ellipsoid,
     open_edges,
 )
-from fayet_ros.core.solvers import Terms, consistent_solve, solve
+from fayet_ros.core.solvers import solve
 from fayet_ros.core.uncertainty import uncertainty, weighted_normal_equations
 from fayet_ros.pipeline import prior_files
 from fayet_ros.pipeline.identifier import Identifier

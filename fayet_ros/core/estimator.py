@@ -25,6 +25,7 @@ import tempfile
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fayet_ros.core.barrier import ConstrainedResult, Terms, consistent_solve
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.layout import Layout
 from fayet_ros.core.priors import (
@@ -34,15 +35,7 @@ from fayet_ros.core.priors import (
     bregman_hessian,
     log_wishart_normaliser,
 )
-from fayet_ros.core.solvers import (
-    CGResult,
-    ConstrainedResult,
-    SolverSettings,
-    Terms,
-    consistent_solve,
-    solve,
-    solve_with_lag,
-)
+from fayet_ros.core.solvers import CGResult, SolverSettings, solve, solve_with_lag
 from fayet_ros.core.sums import FayetSums, weight_matrix
 from fayet_ros.core.uncertainty import (
     ScoreSums,
@@ -111,7 +104,7 @@ class EstimatorSettings:
       (:meth:`FayetSums.weighted`); 1 is the paper's J; None (default) estimates it from the
       residuals as ``σ_torque / σ_force``, the weighting of least variance
     - ``consistent``: constrain the estimate to H ≻ 0
-      (:func:`fayet_ros.core.solvers.consistent_solve`)
+      (:func:`fayet_ros.core.barrier.consistent_solve`)
     - ``block`` [s of data]: the longest block of the uncertainty estimate
       (:mod:`fayet_ros.core.uncertainty`); blocks of ``block / 2``, ``block / 4`` ... down to
       ``min_block`` are kept too, and the covariance rests on the longest that gives at least

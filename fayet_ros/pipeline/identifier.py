@@ -52,6 +52,7 @@ import time
 import numpy as np
 from numpy.typing import NDArray
 
+from fayet_ros.core.barrier import ConstrainedResult
 from fayet_ros.core.estimator import Estimator, EstimatorSettings, PriorResult
 from fayet_ros.core.fit import (
     Fit,
@@ -65,7 +66,7 @@ from fayet_ros.core.gravity import ForceMean
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.samples import concat
 from fayet_ros.core.screening import MAX_RUN, ResidualMonitor, Screened
-from fayet_ros.core.solvers import CGResult, ConstrainedResult
+from fayet_ros.core.solvers import CGResult
 from fayet_ros.core.stamps import NS
 from fayet_ros.core.uncertainty import Uncertainty, uncertainty
 from fayet_ros.preprocess.batches import Poses, Wrenches

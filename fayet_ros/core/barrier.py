@@ -1,0 +1,337 @@
+"""The least-squares estimate under H ≻ 0, and under a prior's terms: a log-det barrier whose
+Newton steps are solved by the paper's conjugate gradients (docs/method.md §3.8, §3.14).
+
+H ≻ 0 is exactly the condition for (m, c, I) to belong to a real mass distribution (the
+paper's section 2; Wensing, Kim & Slotine 2017); the problem is convex (M26)-(M27)::
+
+    F_mu(Z) = J(Z) - mu log det H
+    grad F_mu = grad J(Z) - mu H^-1              (H^-1 in the symmetric part)
+    Newton step D:  L(D) + mu H^-1 sym(D) H^-1 = -grad F_mu(Z)
+
+``mu`` falls by a factor 10 per outer iteration down to ``mu_final`` relative to ``c`` (the
+scale of J); the duality gap ``4 mu`` bounds how far J is above its constrained minimum.
+With a prior (:class:`Terms`) F gains the bounding conditions and the Bregman term (M42).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from fayet_ros.core.inertia import check_consistency
+from fayet_ros.core.layout import INERTIAL, Layout
+from fayet_ros.core.solvers import Map, SolverSettings, conjugate_gradient, jacobi, solve
+from fayet_ros.core.sums import FayetSums, inner
+
+__all__ = ['ConstrainedResult', 'Terms', 'NO_TERMS', 'consistent_solve']
+
+
+def _dense_map(A: NDArray[np.float64], layout: Layout) -> Map:
+    """The self-adjoint map D -> M(D) whose normal matrix in the layout's coordinates is A
+    (``<E_a, M(E_b)> = A_ab``): ``M(D) = Σ_a (A x)_a / <E_a, E_a> E_a`` with x the
+    coordinates of D (the basis is orthogonal, not orthonormal: an off-diagonal or bias
+    basis matrix has ``<E, E> = 2``)."""
+    E = layout.basis.reshape(layout.n, 16)
+    gram = np.einsum('ai,ai->a', E, E)
+    # x = coordinates of D (<E_a, D> / <E_a, E_a> for D in the subspace), then M(D)
+    left = (A / gram[:, None] / gram[None, :]) @ E
+
+    def apply(D: NDArray[np.float64]) -> NDArray[np.float64]:
+        return ((E @ D.reshape(16)) @ left).reshape(4, 4)
+
+    return apply
+
+
+@dataclass(frozen=True)
+class ConstrainedResult:
+    """``Z``: the consistent estimate (``H`` its symmetric part); ``Z_unconstrained``: the
+    plain least-squares one; ``active``: whether the constraint changed anything;
+    ``distance``: relative Frobenius distance between the two H; ``J_increase``: relative
+    increase of J paid for consistency; ``newton_steps``, ``cg_iterations``: work done."""
+
+    Z: NDArray[np.float64]
+    Z_unconstrained: NDArray[np.float64]
+    active: bool
+    distance: float
+    J_increase: float
+    newton_steps: int
+    cg_iterations: int
+
+    @property
+    def H(self) -> NDArray[np.float64]:
+        return 0.5 * (self.Z + self.Z.T)
+
+    @property
+    def H_unconstrained(self) -> NDArray[np.float64]:
+        return 0.5 * (self.Z_unconstrained + self.Z_unconstrained.T)
+
+
+def _logdet(H: NDArray[np.float64]) -> float | None:
+    """log det H, or None if H is not positive definite."""
+    try:
+        C = np.linalg.cholesky(H)
+    except np.linalg.LinAlgError:
+        return None
+    return 2.0 * float(np.log(np.diag(C)).sum())
+
+
+# Smallest eigenvalue of a published H relative to its largest: a thin plate is far above it,
+# and below it the barrier's Newton systems lose their precision
+_FLOOR = 1e-10
+# Relative eigenvalue floor of the barrier's cold start (an interior point near the
+# unconstrained H)
+_INTERIOR = 1e-3
+_NEWTON_STEPS = 50  # per barrier parameter, at most
+_MU_START = 1e-2  # barrier parameter of a cold start, relative to c
+_MU_WARM = 1e3  # ... of a warm start, relative to mu_final
+
+
+def _sym(Z: NDArray[np.float64]) -> NDArray[np.float64]:
+    return 0.5 * (Z + np.swapaxes(Z, -1, -2))
+
+
+def _with_H(Z: NDArray[np.float64], H: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Z with its symmetric part replaced by H (the bias part kept)."""
+    return Z - _sym(Z) + H
+
+
+def _floored(H: NDArray[np.float64]) -> NDArray[np.float64]:
+    w, V = np.linalg.eigh(_sym(H))
+    if w[0] >= _FLOOR * w[-1]:
+        return _sym(H)
+    return (V * np.maximum(w, _FLOOR * w[-1])) @ V.T
+
+
+def _at_floor(H: NDArray[np.float64]) -> bool:
+    """Whether H's smallest eigenvalue is at the floor below which no barrier step is
+    taken (relative to its largest)."""
+    w = np.linalg.eigvalsh(H)
+    return bool(w[0] <= _FLOOR * w[-1])
+
+
+def _inside(H: NDArray[np.float64], terms: Terms) -> NDArray[np.float64]:
+    """H, moved towards the interior body of the same mass (a convex combination: still
+    ≻ 0) just enough that every ``tr(Q_k H) >= 0`` holds again where the eigenvalue floor
+    broke one (by rounding: the move is as small)."""
+    if terms.interior is None or not terms.Q.shape[0]:
+        return H
+    t = np.einsum('kij,ij->k', terms.Q, H)
+    if np.all(t >= 0) or not H[3, 3] > 0:
+        return H
+    P = (H[3, 3] / terms.interior[3, 3]) * terms.interior
+    t_in = np.einsum('kij,ij->k', terms.Q, P)
+    out = t < 0
+    share = min(2.0 * float(np.max(-t[out] / (t_in[out] - t[out]))), 1.0)
+    return (1.0 - share) * H + share * P
+
+
+def _interior_start(H: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A positive definite matrix near H: eigenvalues lifted to a small positive floor."""
+    w, V = np.linalg.eigh(_sym(H))
+    scale = max(float(np.abs(w).max()), 1e-12)
+    w = np.maximum(w, _INTERIOR * scale)
+    return (V * w) @ V.T
+
+
+@dataclass(frozen=True)
+class Terms:
+    """The terms added to J (docs/method.md §3.14), in the coordinates being solved (the
+    weighted ones of (M23): ``Q' = S^-1 Q S^-1``, ``H0' = S H0 S``, ``interior' = S H S``).
+
+    - ``Q`` (k, 4, 4): bounding conditions ``tr(Q_k H) >= 0``, each a barrier term
+      ``-mu log tr(Q_k H)``; ``interior``: H per unit mass of a body strictly inside them
+    - ``H0`` (4, 4), ``weight`` w >= 0: the Bregman term ``w D(H || H0)`` (w = 0: none)
+    """
+
+    Q: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    interior: NDArray[np.float64] | None = None
+    H0: NDArray[np.float64] | None = None
+    weight: float = 0.0
+
+    @property
+    def regularised(self) -> bool:
+        return self.H0 is not None and self.weight > 0
+
+    def feasible(self, H: NDArray[np.float64]) -> bool:
+        """H ≻ 0 and every bounding condition strictly positive."""
+        return _logdet(H) is not None and bool(np.all(np.einsum('kij,ij->k', self.Q, H) > 0))
+
+
+NO_TERMS = Terms()
+
+
+def _start(Z_u: NDArray[np.float64], terms: Terms, layout: Layout) -> NDArray[np.float64]:
+    """A strictly feasible start near the unconstrained Z_u: its H lifted to H ≻ 0, then
+    moved towards the uniform body of the bounds (of the same mass) until inside them."""
+    H = _interior_start(_sym(Z_u))
+    if terms.feasible(H) or terms.interior is None:
+        return _with_H(Z_u, H)
+    mass = abs(float(Z_u[3, 3])) or 1.0
+    inside = mass * terms.interior
+    margin = 1e-3 * np.einsum('kij,ij->k', terms.Q, inside)
+    for theta in 0.5 ** np.arange(1, 30):  # H_theta = (1 - theta) inside + theta H
+        cand = (1.0 - theta) * inside + theta * H
+        if _logdet(cand) is not None and np.all(np.einsum('kij,ij->k', terms.Q, cand) > margin):
+            return _with_H(Z_u, cand)
+    return _with_H(Z_u, inside)
+
+
+class _Barrier:
+    """``F_mu`` of (M42) for one problem, and its damped Newton steps."""
+
+    def __init__(
+        self, sums: FayetSums, layout: Layout, settings: SolverSettings, terms: Terms
+    ) -> None:
+        self.sums, self.layout, self.precondition = sums, layout, settings.precondition
+        self.Q = terms.Q
+        self.scale = max(sums.c, 1e-300)
+        self.w = terms.weight if terms.regularised else 0.0
+        H0 = terms.H0 if terms.regularised else None
+        self.H0inv = np.zeros((4, 4)) if H0 is None else np.asarray(np.linalg.inv(H0), np.float64)
+        self.inner_settings = SolverSettings(rtol=1e-10, max_iterations=settings.max_iterations)
+        self.N = sums.normal_equations(layout)[0]
+        self.sym_basis = _sym(layout.basis)
+        self.QE = np.einsum('kij,aij->ka', self.Q, self.sym_basis)  # <Q_k, E_a>
+        self.newton_steps = self.cg_iterations = 0
+
+    def value(self, Z: NDArray[np.float64], mu: float) -> float | None:
+        """F = J + w (tr(H0^-1 H) - log det H) - mu log det H - mu Σ log tr(Q_k H) (M42);
+        None outside the domain."""
+        H = _sym(Z)
+        ld = _logdet(H)
+        t = np.einsum('kij,ij->k', self.Q, H)
+        if ld is None or np.any(t <= 0):
+            return None
+        w = self.w
+        return (
+            self.sums.J(Z)
+            + w * (inner(self.H0inv, H) - ld)
+            - mu * ld
+            - mu * float(np.log(t).sum())
+        )
+
+    def newton_step(
+        self, Z: NDArray[np.float64], mu: float
+    ) -> tuple[NDArray[np.float64], float] | None:
+        """The Newton step D of F_mu at Z and the Newton decrement squared; None when H is at
+        the numerical boundary, where no barrier step is meaningful."""
+        layout, Q, w = self.layout, self.Q, self.w
+        H = _sym(Z)
+        wH, V = np.linalg.eigh(H)
+        if wH[0] <= _FLOOR * wH[-1]:
+            return None
+        Hinv = (V / wH) @ V.T
+        t = np.einsum('kij,ij->k', Q, H)
+        # grad F = grad J + w H0^-1 - (w + mu) H^-1 - mu Σ Q_k / t_k
+        grad = self.sums.gradient(Z, layout) + layout.project(
+            w * self.H0inv - (w + mu) * Hinv - mu * np.tensordot(1.0 / t, Q, axes=1)
+        )
+        # The Newton map as a matrix in the layout's coordinates (M42), built once per step:
+        # A = N + (w + mu) <E_a, H^-1 E_b H^-1> + mu Σ_k <Q_k, E_a><Q_k, E_b> / t_k^2
+        # (N_ab = <E_a, L(E_b)>); CG applies it as a 16x16 product, not through the sums' Q
+        HE = Hinv @ self.sym_basis
+        A = self.N + (w + mu) * np.einsum('aij,bji->ab', HE, HE)
+        if Q.shape[0]:
+            A = A + (self.QE.T * (mu / t**2)) @ self.QE
+        precondition = jacobi(np.diag(A), layout) if self.precondition else None
+        step = conjugate_gradient(
+            _dense_map(A, layout), -grad, layout=layout, settings=self.inner_settings,
+            precondition=precondition,
+        )  # fmt: skip
+        self.cg_iterations += step.iterations
+        self.newton_steps += 1
+        D = layout.project(step.Z)
+        return D, -inner(grad, D)
+
+    def line_search(
+        self, Z: NDArray[np.float64], D: NDArray[np.float64], decrement: float, mu: float
+    ) -> NDArray[np.float64] | None:
+        """Backtracking from Z along D: the first point that stays feasible and decreases
+        F_mu enough (Armijo); None when the step shrinks to nothing."""
+        F0 = self.value(Z, mu)
+        assert F0 is not None  # Z is strictly feasible here
+        t_step = 1.0
+        while t_step > 1e-12:
+            cand = Z + t_step * D
+            Fc = self.value(cand, mu)
+            if Fc is not None and Fc <= F0 - 0.25 * t_step * decrement:
+                return cand
+            t_step *= 0.5
+        return None
+
+    def centre(self, Z: NDArray[np.float64], mu: float) -> NDArray[np.float64]:
+        """Newton on F_mu from Z, to the central path's point of this mu."""
+        for _ in range(_NEWTON_STEPS):
+            step = self.newton_step(Z, mu)
+            if step is None:
+                break
+            D, decrement = step
+            if decrement <= 1e-12 * self.scale:
+                break  # converged: a line search could only fail on rounding
+            moved = self.line_search(Z, D, decrement, mu)
+            if moved is None:
+                break
+            Z = moved
+        return Z
+
+
+def _first_point(
+    Z0: ArrayLike | None, Z_u: NDArray[np.float64], terms: Terms, layout: Layout, mu_final: float
+) -> tuple[NDArray[np.float64], float]:
+    """Where the barrier starts and its first mu (relative to c): ``Z0`` when strictly
+    feasible and off the eigenvalue floor (the last window's consistent Z, already near the
+    central path's end), else a point near the unconstrained ``Z_u`` (a start at the floor
+    would stop the Newton steps before the first)."""
+    start = None if Z0 is None else layout.project(np.asarray(Z0, dtype=np.float64))
+    if start is None or not terms.feasible(_sym(start)) or _at_floor(_sym(start)):
+        return _start(Z_u, terms, layout), _MU_START
+    return start, _MU_WARM * mu_final
+
+
+def consistent_solve(
+    sums: FayetSums,
+    Z0: ArrayLike | None = None,
+    *,
+    layout: Layout = INERTIAL,
+    settings: SolverSettings = SolverSettings(),
+    mu_final: float = 1e-9,
+    unconstrained: NDArray[np.float64] | None = None,
+    terms: Terms = NO_TERMS,
+) -> ConstrainedResult:
+    """``argmin J(Z) + w D(H || H0) s.t. H = sym(Z) ≻ 0 and tr(Q_k H) >= 0`` (the terms
+    only when given), warm-started from ``Z0`` when it is strictly feasible (and from
+    ``unconstrained``, the plain least-squares solution, if already known). Without a prior
+    body, an unconstrained solution that satisfies every condition is returned unchanged."""
+    if unconstrained is None:
+        unconstrained = solve(sums, Z0, layout=layout, settings=settings).Z
+    Z_u = layout.project(unconstrained)
+    H_u = _sym(Z_u)
+    inside = bool(np.all(np.einsum('kij,ij->k', terms.Q, H_u) > 0))
+    if not terms.regularised and inside and check_consistency(H_u).positive_definite:
+        return ConstrainedResult(Z_u, Z_u, False, 0.0, 0.0, 0, 0)
+    J_u = sums.J(Z_u)
+    barrier = _Barrier(sums, layout, settings, terms)
+    scale, w, bounded = barrier.scale, barrier.w, bool(terms.Q.shape[0])
+    Z, mu = _first_point(Z0, Z_u, terms, layout, mu_final)
+    mu *= scale
+    if not bounded and w >= mu:
+        # the Bregman term's own -w log det H keeps H ≻ 0 (and is stronger than the
+        # barrier would be): no barrier, one Newton solve
+        mu = mu_final = 0.0
+    while True:
+        Z = barrier.centre(Z, mu)
+        if mu == 0.0 or (mu <= mu_final * scale and not (w > 0 and not bounded)):
+            break
+        # with the Bregman term alone the path ends at mu = 0: its -w log det H is the
+        # only barrier left
+        mu = 0.0 if mu <= mu_final * scale else 0.1 * mu
+    Z = _with_H(Z, _inside(_floored(_sym(Z)), terms))
+    J_c = sums.J(Z)
+    H = _sym(Z)
+    distance = float(np.linalg.norm(H - H_u) / max(np.linalg.norm(H), 1e-300))
+    return ConstrainedResult(
+        Z, Z_u, True, distance, float((J_c - J_u) / max(abs(J_u), 1e-300)),
+        barrier.newton_steps, barrier.cg_iterations,
+    )  # fmt: skip

@@ -15,6 +15,7 @@ from fayet_ros import sim
 from fayet_ros.core import fayet, rotations
 from fayet_ros.core.barrier import Terms, consistent_solve
 from fayet_ros.core.estimator import Estimator
+from fayet_ros.core.geometry import mesh_pseudo_inertia, min_volume_ellipsoid, open_edges
 from fayet_ros.core.inertia import from_pseudo_inertia
 from fayet_ros.core.layout import WITH_BIAS
 from fayet_ros.core.priors import (
@@ -25,9 +26,6 @@ from fayet_ros.core.priors import (
     bregman,
     bregman_hessian,
     log_wishart_normaliser,
-    mesh_pseudo_inertia,
-    min_volume_ellipsoid,
-    open_edges,
 )
 from fayet_ros.core.solvers import solve
 from fayet_ros.core.uncertainty import uncertainty, weighted_normal_equations

@@ -12,7 +12,7 @@ start-up); its loaders cover the three formats, binary and ASCII. Duplicate vert
 merged here (:func:`merge_vertices`, to trimesh's tolerance, in a fraction of the memory of
 trimesh's own processing) so that a closed STL is recognised as closed; a file too large
 for the memory is a PriorError too. The pseudo-inertia itself is computed
-by :func:`fayet_ros.core.priors.mesh_pseudo_inertia` (exact for the polyhedron). Every failure
+by :func:`fayet_ros.core.geometry.mesh_pseudo_inertia` (exact for the polyhedron). Every failure
 is a :class:`~fayet_ros.core.priors.PriorError` that says which file and why.
 """
 
@@ -29,15 +29,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 from numpy.typing import NDArray
 
+from fayet_ros.core.geometry import bounds_of_points, mesh_pseudo_inertia, open_edges
 from fayet_ros.core.inertia import InertialParameters
-from fayet_ros.core.priors import (
-    Bounds,
-    Prior,
-    PriorBody,
-    PriorError,
-    mesh_pseudo_inertia,
-    open_edges,
-)
+from fayet_ros.core.priors import Bounds, Prior, PriorBody, PriorError
 
 __all__ = [
     'MESH_SUFFIXES',
@@ -187,7 +181,7 @@ def read_shape(path: str) -> Bounds:
 def _read_shape(path: str) -> Bounds:
     P, _ = _geometry(path)
     try:
-        return Bounds.points(P, source=f'shape {path}: {len(P)} points')
+        return bounds_of_points(P, source=f'shape {path}: {len(P)} points')
     except PriorError as err:
         raise PriorError(f'{path!r}: {err}') from None
 

@@ -16,24 +16,22 @@ Numpy only: part of the ROS-free core.
 from __future__ import annotations
 
 from collections.abc import Mapping
-import contextlib
-from dataclasses import dataclass, field
-import math
+from dataclasses import dataclass
 import os
-import tempfile
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fayet_ros.core.barrier import ConstrainedResult, Terms, consistent_solve
+from fayet_ros.core import state
+from fayet_ros.core.barrier import ConstrainedResult, consistent_solve
 from fayet_ros.core.inertia import InertialParameters
+from fayet_ros.core.ladder import Blocks, in_use, prune
 from fayet_ros.core.layout import Layout
+from fayet_ros.core.posterior import PriorProblem, PriorResult
 from fayet_ros.core.priors import (
     SIGMA_PRIOR_WEIGHT,
     Prior,
-    bregman,
     bregman_hessian,
-    log_wishart_normaliser,
 )
 from fayet_ros.core.solvers import CGResult, SolverSettings, solve, solve_with_lag
 from fayet_ros.core.sums import FayetSums, weight_matrix
@@ -44,53 +42,15 @@ from fayet_ros.core.uncertainty import (
     weighted_normal_equations,
 )
 
-__all__ = ['EstimatorSettings', 'Estimator', 'PriorResult']
+__all__ = ['EstimatorSettings', 'Estimator']
 
 # The force weight is re-estimated and J re-solved while it moves by more than this (log
-# ratio), at most _WEIGHT_ROUNDS times per solve. Converged to 1 %, the estimate no longer
-# depends on where the weight started (a warm-started node and a cold offline solve agree
-# to 1e-8 instead of 1e-6 with the bias: at 10 % they stopped at different weights)
+# ratio), at most _WEIGHT_ROUNDS times per solve: converged this far, the estimate does not
+# depend on where the weight started (a warm node and a cold offline solve agree)
 _WEIGHT_TOLERANCE = 0.01
 _WEIGHT_ROUNDS = 6
 _WEIGHT_RANGE = (1e-4, 1e4)  # m: clip of the estimated force weight
-
-# The evidence of the prior's weight lam (M41) is searched on this grid of log10 lam (a cold
-# search; a warm one brackets the last lam by _WARM_DECADES decades), then refined at the
-# vertex of the parabola through the best decade and its neighbours. Below 1e-2 the prior
-# is flat (2 lam + 5 = 5.02 degrees of freedom); above 1e8 it fixes H to about 1e-4.
-_LAM_GRID = tuple(range(-2, 9))
-_WARM_DECADES = 1
-_SEARCH_GROWTH = 1.5  # the whole grid is searched again when the data grew by this factor
-
-
-@dataclass(frozen=True)
-class PriorResult:
-    """The estimate with the prior (docs/method.md §3.14), beside the data-only one.
-
-    ``Z``: the estimate (unweighted unknowns); ``H0``: the prior body's H as used (scaled to
-    the identified mass for a mesh; None without a body); ``lam``: the weight (dimensionless,
-    None without a body), ``w = lam sigma2`` the weight of D in units of J, ``sigma2`` the
-    data's noise scale (M43), ``auto``: whether lam was chosen by the evidence,
-    ``log_evidence``: its value at lam, ``noise_from``: 'scores' (the sandwich) or
-    'residual' (too few blocks: white residuals assumed); ``solves``: barrier solves made,
-    ``newton_steps``, ``cg_iterations``: the work of the last one.
-    """
-
-    Z: NDArray[np.float64]
-    H0: NDArray[np.float64] | None
-    lam: float | None
-    w: float
-    sigma2: float
-    auto: bool
-    log_evidence: float
-    noise_from: str
-    solves: int
-    newton_steps: int
-    cg_iterations: int
-
-    @property
-    def H(self) -> NDArray[np.float64]:
-        return 0.5 * (self.Z + self.Z.T)
+_SEARCH_GROWTH = 1.5  # the whole grid of lam is searched again when the data grew by this factor
 
 
 @dataclass(frozen=True)
@@ -161,19 +121,6 @@ class EstimatorSettings:
         return tuple(lengths)
 
 
-@dataclass
-class _Blocks:
-    """The uncertainty's block scores at one block length, and the block being filled."""
-
-    length: float
-    scores: ScoreSums
-    current: FayetSums = field(default_factory=FayetSums)
-
-    def scaled(self, f: float) -> None:
-        self.scores = self.scores.scaled(f)
-        self.current = self.current.scaled(f)
-
-
 class Estimator:
     """Running sums plus the current estimate, re-solved by warm-started CG.
 
@@ -200,7 +147,7 @@ class Estimator:
         """Forget all data and the estimate (e.g. a new payload)."""
         self.sums = FayetSums()
         self.ladder = [
-            _Blocks(length, ScoreSums(self.layout)) for length in self.settings.block_lengths
+            Blocks(length, ScoreSums(self.layout)) for length in self.settings.block_lengths
         ]
         self._drop_estimate()
 
@@ -263,15 +210,9 @@ class Estimator:
                     level.current = FayetSums()
             shortest = self._prune()
 
-    def _prune(self) -> _Blocks:
-        """Once a block length has enough blocks, the shorter ones are never used again (the
-        longest with enough is): stop keeping them. The shortest level left."""
-        needed = self.settings.blocks_per_unknown * self.layout.n
-        for i, level in enumerate(self.ladder[:-1]):
-            if level.scores.blocks >= needed:
-                del self.ladder[i + 1 :]
-                break
-        return self.ladder[-1]
+    def _prune(self) -> Blocks:
+        """Drop the block lengths shorter than one with enough blocks; the shortest left."""
+        return prune(self.ladder, self.settings.blocks_per_unknown * self.layout.n)
 
     def merge(self, other: Estimator) -> None:
         """Add the data of ``other``, a separate recording of the same body (e.g. another bag
@@ -299,7 +240,7 @@ class Estimator:
             raise ValueError(f'Expected blocks of {mine} s, got {theirs} s.')
         self.sums = self.sums.merge(other.sums)
         self.ladder = [
-            _Blocks(a.length, a.scores.merge(b.scores))
+            Blocks(a.length, a.scores.merge(b.scores))
             for a, b in zip(self.ladder[:common], other.ladder[:common], strict=True)
         ]
         self._prune()
@@ -314,8 +255,8 @@ class Estimator:
         if self.settings.force_weight is None and not lo < self.force_weight < hi:
             # a weight at its clip is a false fixed point: the force residual fitted exactly
             # (a start at rest: mass and bias explain every force sample) sends it to 1e4 m,
-            # and at 1e4 m the forces are fitted exactly again. Start from 1 m, as a cold
-            # solve does (a node whose first window was at rest stayed at 1e4 m for good)
+            # and at 1e4 m the forces are fitted exactly again: start from 1 m, as a cold
+            # solve does
             self.force_weight = 1.0
         for _ in range(_WEIGHT_ROUNDS):
             s = self.force_weight
@@ -373,122 +314,37 @@ class Estimator:
         return self.result
 
     def _solve_prior(self, prior: Prior, s: float) -> None:
-        """The estimate with the prior, in the weighting s of the data-only one (M42):
-        ``argmin J + w D(H || H0)`` under the bounding conditions, ``w = lam sigma2``, lam
-        given or chosen by the evidence (M41), searched on a grid of decades (around the last
-        lam when warm) and refined by golden section."""
+        """The estimate with the prior (:mod:`fayet_ros.core.posterior`) in the weighting s of
+        the data-only one, warm from the last solve with the same prior (a changed prior
+        searches afresh)."""
         assert self.Z_data is not None and self.result is not None  # after a data-only solve
-        layout, solver = self.layout, self.settings.solver
-        S, Si = weight_matrix(s), weight_matrix(1.0 / s)
-        data = self.data  # the sums at the clock offset (the sums without one)
-        sw = data if s == 1.0 else data.weighted(s)
-        Z_u = S @ self.result.Z @ S
-        Z_d = S @ self.Z_data @ S
-        Q = np.zeros((0, 4, 4))
-        interior = None
-        if prior.bounds is not None:
-            Q = Si @ prior.bounds.Q @ Si  # tr(Q H) = tr(Q' H'), Q' = S^-1 Q S^-1
-            interior = S @ np.array(prior.bounds.interior).reshape(4, 4) @ S
-        # warm from the last solve with the same prior (a changed prior searches afresh)
         last = self.prior_result if self._prior_of_last == prior else None
         self._prior_of_last = prior
-        warm = None if last is None else S @ last.Z @ S
-        if prior.body is None:  # the bounds alone: constraints, no weight
-            c = consistent_solve(
-                sw, warm if warm is not None else Z_d, layout=layout, settings=solver,
-                unconstrained=Z_u, terms=Terms(Q, interior),
-            )  # fmt: skip
-            self.Z = layout.project(Si @ c.Z @ Si)
-            self.prior_result = PriorResult(
-                self.Z, None, None, 0.0, math.nan, False, math.nan, '', 1,
-                c.newton_steps, c.cg_iterations,
-            )  # fmt: skip
-            return
-        H_d = 0.5 * (self.Z_data + self.Z_data.T)
-        H0 = prior.body.H0(float(H_d[3, 3]))
-        H0w = S @ H0 @ S
-        N = weighted_normal_equations(self.sums, s, layout)[0]
-        sigma2, noise_from = self._noise_scale(sw, Z_d, N, s)
-        basis = layout.basis
-        solves = 0
-
-        def at(lam: float, Z0: NDArray | None) -> tuple[float, ConstrainedResult]:
-            nonlocal solves
-            solves += 1
-            c = consistent_solve(
-                sw, Z0, layout=layout, settings=solver, unconstrained=Z_u,
-                terms=Terms(Q, interior, H0w, lam * sigma2),
-            )  # fmt: skip
-            H = Si @ c.H @ Si
-            # log evidence (Laplace) (M41): -J/sigma2 - lam D - 1/2 log det A - log Z(lam)
-            A = N / sigma2 + lam * bregman_hessian(H, basis)
-            logdet = np.linalg.slogdet(A)[1]
-            value = (
-                -sw.J(c.Z) / sigma2
-                - lam * bregman(H, H0)
-                - 0.5 * logdet
-                - log_wishart_normaliser(lam)
-            )
-            return float(value), c
-
-        if prior.weight is not None:
-            lam = prior.weight
-            value, best = at(lam, warm)
-        else:
-            last_lam = None if last is None else last.lam
-            # the whole grid again once the data have grown by half since it was last
-            # searched: the evidence can have two maxima (a node that started at rest sat at
-            # lam = 1e-2 while the whole grid found 1e8 on the same sums)
-            grown = self.sums.duration >= _SEARCH_GROWTH * self._searched_at
-            cold = last_lam is None or warm is None or grown
-            if cold:
-                self._searched_at = self.sums.duration
-            lo, hi = float(_LAM_GRID[0]), float(_LAM_GRID[-1])
-            centre = 0.0 if last_lam is None else round(math.log10(last_lam))
-            centre = min(max(centre, lo), hi)
-            grid = (
-                [float(g) for g in _LAM_GRID]
-                if cold
-                else [
-                    centre + d
-                    for d in range(-_WARM_DECADES, _WARM_DECADES + 1)
-                    if lo <= centre + d <= hi
-                ]
-            )
-            found: dict[float, tuple[float, ConstrainedResult]] = {}
-            Z0 = warm
-            for g in grid:  # upwards, each solve warm-started from the one before
-                found[g] = at(10.0**g, Z0)
-                Z0 = found[g][1].Z
-            g_best = max(found, key=lambda g: found[g][0])
-            # a warm bracket whose best is at its edge goes on that way, a decade at a time,
-            # until the best is inside or at the grid's end: the cold search's answer (a
-            # bracket moved one decade per window walked for many windows, and past the grid)
-            while True:
-                if g_best == max(found) and g_best < hi:
-                    g = g_best + 1.0
-                elif g_best == min(found) and g_best > lo:
-                    g = g_best - 1.0
-                else:
-                    break
-                found[g] = at(10.0**g, found[g_best][1].Z)
-                g_best = max(found, key=lambda g: found[g][0])
-            if g_best - 1.0 in found and g_best + 1.0 in found:
-                # the vertex of the parabola through the best decade and its neighbours (the
-                # evidence is smooth in log lam), kept within them
-                f = [found[g_best + d][0] for d in (-1.0, 0.0, 1.0)]
-                curvature = f[0] - 2.0 * f[1] + f[2]
-                if curvature < 0:
-                    g = g_best + float(np.clip(0.5 * (f[0] - f[2]) / curvature, -1.0, 1.0))
-                    found[g] = at(10.0**g, found[g_best][1].Z)
-                    g_best = max(found, key=lambda g: found[g][0])
-            lam = 10.0**g_best
-            value, best = found[g_best]
-        self.Z = layout.project(Si @ best.Z @ Si)
-        self.prior_result = PriorResult(
-            self.Z, H0, lam, lam * sigma2, sigma2, prior.weight is None, value, noise_from, solves,
-            best.newton_steps, best.cg_iterations,
+        problem = PriorProblem(
+            self.data, s, prior, layout=self.layout, solver=self.settings.solver,
+            Z_unconstrained=self.result.Z, Z_data=self.Z_data,
+            warm=None if last is None else last.Z,
         )  # fmt: skip
+        if prior.body is None:
+            self.prior_result = problem.bounds_only()
+        else:
+            H_d = 0.5 * (self.Z_data + self.Z_data.T)
+            H0 = prior.body.H0(float(H_d[3, 3]))
+            N = weighted_normal_equations(self.sums, s, self.layout)[0]
+            sigma2, noise_from = self._noise_scale(problem.sw, problem.Z_d, N, s)
+            around = None if prior.weight is not None else self._search_around(last)
+            self.prior_result = problem.with_body(H0, N, sigma2, noise_from, around=around)
+        self.Z = self.prior_result.Z
+
+    def _search_around(self, last: PriorResult | None) -> float | None:
+        """The lam to search the evidence around, or None: the whole grid (no last lam, or
+        the data have grown by half since the whole grid was searched: the evidence can
+        have two maxima, and a bracket can sit at one of them)."""
+        grown = self.sums.duration >= _SEARCH_GROWTH * self._searched_at
+        if last is None or last.lam is None or grown:
+            self._searched_at = self.sums.duration
+            return None
+        return last.lam
 
     def _noise_scale(
         self, sw: FayetSums, Z_d: NDArray[np.float64], N: NDArray[np.float64], s: float
@@ -546,11 +402,7 @@ class Estimator:
     def scores(self) -> ScoreSums:
         """The block scores the uncertainty rests on: of the longest block length that gives
         at least ``blocks_per_unknown`` blocks per unknown (else of the shortest)."""
-        needed = self.settings.blocks_per_unknown * self.layout.n
-        for level in self.ladder:
-            if level.scores.blocks >= needed:
-                return level.scores
-        return self.ladder[-1].scores
+        return in_use(self.ladder, self.settings.blocks_per_unknown * self.layout.n)
 
     def negate_wrench(self) -> None:
         """Take every sample so far with the wrench's sign flipped (a sensor found to report
@@ -623,48 +475,23 @@ class Estimator:
         return float(np.sqrt(max(2.0 * self.data.J(self.Z), 0.0) / (6.0 * self.sums.duration)))
 
     # ------------------------------------------------------------------ persistence
-    STATE_FORMAT = 3
+    STATE_FORMAT = state.FORMAT
 
     def save(self, path: str | os.PathLike[str], **meta: str) -> None:
-        """Write the running sums and the estimate to ``path`` atomically: a temporary file
-        in the same folder, flushed to disk, then renamed over ``path`` (a reader sees the
-        old file or the new one, never half of one). ``meta``: strings stored beside (e.g.
-        the settings the sums were made with)."""
-        path = os.fspath(path)
+        """Write the running sums and the estimate to ``path`` atomically
+        (:func:`fayet_ros.core.state.write`). ``meta``: strings stored beside (e.g. the
+        settings the sums were made with)."""
         arrays = self.to_arrays()
         arrays.update({f'meta_{k}': np.array(str(v)) for k, v in meta.items()})
-        folder = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(prefix='.fayet_state_', suffix='.npz', dir=folder)
-        try:
-            with os.fdopen(fd, 'wb') as f:
-                np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy's stub: str keys
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+        state.write(path, arrays)
 
     def to_arrays(self) -> dict[str, NDArray]:
         """The state as plain arrays, what :meth:`save` writes and :meth:`load_arrays` reads
-        (e.g. to send it to another process): the running sums, the uncertainty's scores and
-        block being filled at each block length, the estimate (NaN before a solve) and the
-        force weight."""
-        arrays: dict[str, NDArray] = {**self.sums.to_arrays()}
-        for i, level in enumerate(self.ladder):
-            # the scores, and the block being filled, so that no data is lost for the
-            # uncertainty either
-            arrays.update({f'level{i}_{k}': v for k, v in level.scores.to_arrays().items()})
-            arrays.update({f'level{i}_block_{k}': v for k, v in level.current.to_arrays().items()})
-        arrays.update({
-            'block_lengths': np.array([level.length for level in self.ladder]),
-            'format': np.array(self.STATE_FORMAT),
-            'unknowns': np.array(self.layout.n),
-            'force_weight': np.array(self.force_weight),
-            'Z': np.full((4, 4), np.nan) if self.Z is None else self.Z,
-        })  # fmt: skip
-        return arrays
+        (e.g. to send it to another process; :func:`fayet_ros.core.state.to_arrays`)."""
+        return state.to_arrays(
+            self.sums, self.ladder, unknowns=self.layout.n, force_weight=self.force_weight,
+            Z=self.Z,
+        )  # fmt: skip
 
     def load_arrays(self, arrays: Mapping[str, NDArray], **meta: str) -> None:
         """Restore the state from the arrays of :meth:`to_arrays`, checked as :meth:`load`
@@ -675,52 +502,12 @@ class Estimator:
         """Restore what :meth:`save` wrote. Raises ``ValueError`` (with the reason) for a
         missing, corrupt or incompatible file, or one saved with other ``meta`` or another
         layout of the unknowns; the estimator is then left as it was."""
-        try:
-            with np.load(os.fspath(path), allow_pickle=False) as f:
-                arrays = {k: f[k] for k in f.files}
-        except FileNotFoundError:
-            raise ValueError(f'no state file {os.fspath(path)!r}') from None
-        except Exception as err:  # zipfile.BadZipFile, EOFError, OSError, ValueError ...
-            raise ValueError(f'state file {os.fspath(path)!r} is not readable: {err}') from err
-        self._restore(arrays, 'state file', meta)
+        self._restore(state.read(path), 'state file', meta)
 
     def _restore(self, arrays: dict[str, NDArray], what: str, meta: dict[str, str]) -> None:
-        if int(arrays.get('format', -1)) != self.STATE_FORMAT:
-            raise ValueError(
-                f'{what} format {arrays.get("format")!r}, expected {self.STATE_FORMAT}'
-            )
-        for k, v in meta.items():
-            got = str(arrays.get(f'meta_{k}', ''))
-            if got != str(v):
-                raise ValueError(f'{what} was made with {k}={got!r}, not {v!r}')
-        if int(arrays.get('unknowns', -1)) != self.layout.n:
-            raise ValueError(
-                f'{what} has {arrays.get("unknowns")!r} unknowns, expected {self.layout.n}'
-            )
-        lengths = tuple(np.asarray(arrays.get('block_lengths', [])).tolist())
-        # the longest lengths first; the shorter ones may have been left (Estimator._prune)
-        if not lengths or lengths != self.settings.block_lengths[: len(lengths)]:
-            raise ValueError(
-                f'{what} has blocks of {lengths} s, expected {self.settings.block_lengths}'
-            )
-        try:
-            sums = FayetSums.from_arrays(arrays)
-            ladder = []
-            for i, length in enumerate(lengths):
-                mine = {k[len(f'level{i}_') :]: v for k, v in arrays.items()
-                        if k.startswith(f'level{i}_')}  # fmt: skip
-                block = FayetSums.from_arrays(
-                    {k[6:]: v for k, v in mine.items() if k.startswith('block_')}
-                )
-                ladder.append(_Blocks(length, ScoreSums.from_arrays(mine, self.layout), block))
-            Z = np.asarray(arrays['Z'], dtype=np.float64)
-            fw = float(arrays['force_weight'])
-        except KeyError as err:
-            raise ValueError(f'{what} lacks {err}') from None
-        if Z.shape != (4, 4) or not (np.isfinite(fw) and fw > 0):
-            raise ValueError(f'{what} holds an invalid estimate or force weight')
-        self.sums, self.ladder = sums, ladder
-        self.Z = None if not np.all(np.isfinite(Z)) else Z
+        self.sums, self.ladder, self.Z, fw = state.restore(
+            arrays, what, meta, layout=self.layout, block_lengths=self.settings.block_lengths
+        )
         self.Z_data = None
         self.force_weight = fw if self.settings.force_weight is None else self.force_weight
         self.result = self.constrained = self.prior_result = None

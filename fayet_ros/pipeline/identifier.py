@@ -53,7 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fayet_ros.core.barrier import ConstrainedResult
-from fayet_ros.core.estimator import Estimator, EstimatorSettings, PriorResult
+from fayet_ros.core.estimator import Estimator, EstimatorSettings
 from fayet_ros.core.fit import (
     Fit,
     ResidualNoise,
@@ -64,6 +64,7 @@ from fayet_ros.core.fit import (
 )
 from fayet_ros.core.gravity import ForceMean
 from fayet_ros.core.inertia import InertialParameters
+from fayet_ros.core.posterior import PriorResult
 from fayet_ros.core.samples import concat
 from fayet_ros.core.screening import MAX_RUN, ResidualMonitor, Screened
 from fayet_ros.core.solvers import CGResult
@@ -231,7 +232,7 @@ class Estimate:
     ``wrench_sign``: +1 when the recorded wrench is what acts on the body, -1 when the sensor
     reports the reaction (as set, or as decided from the data); ``time_offset`` [s]: what
     puts the wrench stamps on the pose clock (as set plus as estimated); with a prior
-    (``EstimatorSettings.prior``): ``prior`` (:class:`~fayet_ros.core.estimator.PriorResult`),
+    (``EstimatorSettings.prior``): ``prior`` (:class:`~fayet_ros.core.posterior.PriorResult`),
     ``Z_data`` the data-only estimate beside it and ``data_only_uncertainty`` its
     uncertainty (``uncertainty`` is then the posterior one, docs/method.md (M44)).
     """

@@ -40,12 +40,12 @@ from fayet_ros.core.sums import FayetSums
 
 __all__ = ['FIT_RATIO', 'FLOOR', 'Fit', 'ResidualNoise', 'check_fit', 'sample_residuals']
 
-#: The model fits when the residual is below this many times the noise (good recordings:
-#: 0.3-1.2; every tested misuse: 5-700).
+#: The model fits when the residual is below this many times the noise: above what good
+#: recordings give, below what misuses give (test/test_fit.py).
 FIT_RATIO = 3.0
 
 #: The residual floor, a fraction of the wrench's RMS per axis: what the model leaves on
-#: noise-free data (measured on the bundled clean bag: 2e-5 of it).
+#: noise-free data, with a margin.
 FLOOR = 2e-4
 
 #: The poses' noise in the residual above this fraction of the wrench's RMS makes the fit

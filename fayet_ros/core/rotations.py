@@ -23,7 +23,7 @@ SMALL_ANGLE = 1e-8
 
 
 # Quaternion and rotation helpers are written out here rather than taken from
-# scipy.spatial.transform: importing scipy costs 0.6-1.4 s, more than a whole offline run.
+# scipy.spatial.transform: importing scipy takes longer than a whole offline run.
 def quaternion_to_matrix(q: ArrayLike) -> NDArray[np.float64]:
     """Rotation matrices (..., 3, 3) of quaternions (..., 4) in x, y, z, w order (normalised)."""
     qa = np.asarray(q, dtype=np.float64)

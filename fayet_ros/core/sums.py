@@ -50,7 +50,7 @@ __all__ = ['FayetSums', 'inner', 'weight_matrix', 'normal_equations_of', 'rhs_of
 
 def inner(A: NDArray[np.float64], B: NDArray[np.float64]) -> float:
     """The paper's scalar product ``<A, B> = tr(A B^T)`` (of two 4x4 matrices: the sum of
-    their entrywise products; ``vdot`` flattens, 40x faster than ``tensordot`` here)."""
+    their entrywise products; ``vdot`` flattens, cheaper than ``tensordot`` here)."""
     return float(np.vdot(A, B))
 
 
@@ -331,7 +331,7 @@ def normal_equations_of(
     residual weighted by ``force_weight`` (:meth:`FayetSums.weighted`), in the coordinates x
     of the layout's (unweighted) unknowns: with ``pack(S Z S) = D x``, ``N = D N' D``,
     ``b = D b'``. One vectorised computation for many blocks of data (the uncertainty closes
-    one a second; block by block this was a fifth of an offline run)."""
+    one a second)."""
     E = layout.basis  # (n, 4, 4)
     s = float(force_weight)
     if s != 1.0:

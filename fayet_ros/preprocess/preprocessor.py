@@ -2,7 +2,7 @@
 
 One streaming implementation serves the offline replay and the live node: push arrays of
 samples in any chunking, call :meth:`Preprocessor.step`, feed what comes out to
-:class:`fayet_ros.core.estimator.FayetSums`. Memory is bounded by the reorder latency and the
+:class:`fayet_ros.core.sums.FayetSums`. Memory is bounded by the reorder latency and the
 filter length, never by the recording length.
 
 Symbols (SI units; stamps are integer nanoseconds at the boundary, seconds inside):
@@ -33,7 +33,7 @@ and tested in its own module:
 6. alignment (:mod:`~fayet_ros.preprocess.stages.align`): the piecewise-linear wrench averaged
    over the same window (any rate ratio), ``Gamma``
 7. filter (:mod:`~fayet_ros.preprocess.stages.fir`): the same causal linear-phase FIR low-pass
-   applied to every entry of Psi and of Gamma_B (DESIGN.md section 4). Because ``Psi H - H Psi^T =
+   applied to every entry of Psi and of Gamma_B (docs/method.md §5.3). Because ``Psi H - H Psi^T =
    Gamma`` is linear in (Psi, Gamma) for a constant H, the filtered samples satisfy the same
    equation exactly, whatever the sampling, gaps included.
 

@@ -7,9 +7,9 @@ zero initial state, carried across calls); ``rate`` the nominal sample rate [Hz]
 median over the first :data:`DESIGN_SAMPLES` samples.
 
 Because ``Psi H - H Psi^T = Gamma`` is linear in (Psi, Gamma) for a constant H, the filtered
-samples satisfy the same equation exactly, whatever the sampling, gaps included (DESIGN.md
-section 4). ``edges='valid'`` keeps the outputs whose whole window of N inputs lies in one
-unbroken run (no interval above :data:`BREAK_RATIO` / rate); ``'full'`` keeps every output,
+samples satisfy the same equation exactly, whatever the sampling, gaps included
+(docs/method.md §5.3). ``edges='valid'`` keeps the outputs whose whole window of N inputs lies
+in one unbroken run (no interval above :data:`BREAK_RATIO` / rate); ``'full'`` keeps every output,
 windows across a break and the filter's tail at the end of the stream included (both exact;
 at a break the differenced pose noise no longer cancels, so partial windows carry more
 noise).
@@ -91,7 +91,7 @@ def lowpass_taps(cutoff: float, rate: float, *, transition: float | None = None)
 
     ``cutoff`` is the -6 dB frequency [Hz]; ``transition`` the width of the transition band
     (default ``cutoff``). Written with numpy's sinc and kaiser window: scipy.signal would do
-    the same, but importing it costs 1.4 s, longer than an offline run.
+    the same, but importing it takes longer than an offline run.
     """
     if not (0 < cutoff < rate / 2):
         raise ValueError(f'Expected 0 < cutoff < rate/2 = {rate / 2:g} Hz, got {cutoff:g} Hz.')

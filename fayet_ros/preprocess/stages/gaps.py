@@ -33,7 +33,7 @@ from fayet_ros.preprocess.stages.poses import INTERVALS_FOR_STEP
 
 __all__ = ['GAP_PERIODS', 'GAP_WARN_FRACTION', 'GapCounter', 'Gaps', 'stream_gaps']
 
-#: An interval longer than this many nominal intervals is a gap (DESIGN.md section 2).
+#: An interval longer than this many nominal intervals is a gap (two or more messages missing).
 GAP_PERIODS = 2.5
 #: More than this share of a stream's expected messages missing is worth a warning.
 GAP_WARN_FRACTION = 0.01

@@ -48,10 +48,8 @@ def fill_holes(
     two samples after it; none if ``flush``) and the number of poses filled in.
 
     The pose noise in R_dd (a second difference) mostly cancels under the low-pass filter only
-    while the sample sequence is unbroken: measured, 40 isolated missing poses in 6 000 noisy
-    ones took the inertia error from 0.42 % to 0.72 % when bridged by uneven stencils and to
-    0.94 % when split into segments. A cubic through two samples on each side errs by about
-    h^4 |d4R/dt4|, far below the noise.
+    while the sample sequence is unbroken (docs/method.md §5.4). A cubic through two samples on
+    each side errs by about h^4 |d4R/dt4|, far below the noise.
     """
     held = seg[:0]
     dt = np.diff(seg.t)
@@ -78,8 +76,7 @@ def fill_holes(
                 if k != j:
                     L[:, j] *= (t_new - tn[k]) / (tn[j] - tn[k])
         # T(t_new) = Σ_j L_j T_j, the same for each entry of R, in one (m, 4) x (4, 13)
-        # product over [t, T, R] (t rides along and is replaced by t_new: it keeps the
-        # rounding of the Preprocessor before the split into stages, as BLAS rounds
+        # product over [t, T, R] (t rides along and is replaced by t_new: BLAS rounds
         # products of other widths differently in the last bit)
         nodes = np.concatenate(
             [tn[:, None], seg.T[i - 1 : i + 3], seg.R[i - 1 : i + 3].reshape(4, 9)], 1

@@ -42,7 +42,7 @@ def identify() -> int:
 
 
 def simulate() -> int:
-    return _run('fayet_simulate', 'fayet_ros.cli.identify', 'simulate_main')
+    return _run('fayet_simulate', 'fayet_ros.cli.simulate', 'simulate_main')
 
 
 def play() -> int:

@@ -29,7 +29,8 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
 from fayet_ros import sim  # noqa: E402
-from fayet_ros.cli.identify import identify_parser, pipeline_settings, robot_input  # noqa: E402
+from fayet_ros.cli.identify import identify_parser  # noqa: E402
+from fayet_ros.cli.options import pipeline_settings, robot_input  # noqa: E402
 from fayet_ros.excite import design as de  # noqa: E402
 from fayet_ros.excite import trajectory  # noqa: E402
 from fayet_ros.pipeline.offline import identify_bag, write_arm_recording  # noqa: E402

@@ -15,7 +15,8 @@ import sys
 import numpy as np
 
 from fayet_ros import bag, sim
-from fayet_ros.cli.identify import identify_parser, pipeline_settings, robot_input
+from fayet_ros.cli.identify import identify_parser
+from fayet_ros.cli.options import pipeline_settings, robot_input
 from fayet_ros.core.estimator import Estimator, EstimatorSettings
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.sums import FayetSums
@@ -153,7 +154,7 @@ def load_bag(path: Path) -> BagRecording:
 
 _ENTRIES = {
     'fayet_identify': 'fayet_ros.cli.identify:identify_main',
-    'fayet_simulate': 'fayet_ros.cli.identify:simulate_main',
+    'fayet_simulate': 'fayet_ros.cli.simulate:simulate_main',
     'fayet_play': 'fayet_ros.ros.play:main',
     'fayet_node': 'fayet_ros.ros.node:main',
     'fayet_excite': 'fayet_ros.cli.excite:main',

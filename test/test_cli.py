@@ -335,7 +335,7 @@ def test_identify_help_says_what_a_bag_and_the_cutoff_may_be(tmp_path):
 
 
 def test_simulate_help_gives_the_default_duration_of_each_scenario(tmp_path, capsys):
-    from fayet_ros.cli.identify import simulate_main, simulate_parser
+    from fayet_ros.cli.simulate import simulate_main, simulate_parser
 
     text = _help(simulate_parser())
     given = text.split('--duration DURATION seconds (default: ')[1].split(')')[0]

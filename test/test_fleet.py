@@ -32,7 +32,8 @@ from fayet_ros.cli.fleet import (
     jobs_of,
     local_client,
 )
-from fayet_ros.cli.identify import identify_parser, pipeline_settings, robot_input
+from fayet_ros.cli.identify import identify_parser
+from fayet_ros.cli.options import pipeline_settings, robot_input
 from fayet_ros.core.estimator import Estimator, EstimatorSettings
 from fayet_ros.core.sums import FayetSums
 from fayet_ros.core.uncertainty import uncertainty

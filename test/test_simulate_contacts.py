@@ -8,7 +8,7 @@ import pytest
 from support import GRAVITY, NOISY, load_bag, payload_recording, run_cli
 
 from fayet_ros import sim
-from fayet_ros.cli.identify import simulate_main
+from fayet_ros.cli.simulate import simulate_main
 from fayet_ros.core import fayet
 
 RATE = 1000.0  # the payload scenario's wrench rate [Hz]

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from fayet_ros.bag.reader import BagError
-from fayet_ros.cli.identify import CliError, _Parser
+from fayet_ros.cli.options import CliError, Parser
 from fayet_ros.core.uncertainty import IDENTIFIED_COM, IDENTIFIED_INERTIA, IDENTIFIED_MASS
 from fayet_ros.excite import trajectory
 from fayet_ros.excite.design import (
@@ -46,7 +46,7 @@ ACCELERATION_PER_VELOCITY = 2.0
 
 
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(
+    p = Parser(
         prog='fayet_excite',
         description='Design the motion that identifies the payload on a robot best in a given '
         'time, under its limits, predict the accuracy it gives, and write it as a CSV or a '

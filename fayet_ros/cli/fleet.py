@@ -61,12 +61,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fayet_ros import bag
-from fayet_ros.cli.identify import (
+from fayet_ros.cli.options import (
     EXIT_ERROR,
     EXIT_OK,
     CliError,
+    Parser,
     UsageError,
-    _Parser,
     add_pipeline_options,
     pipeline_settings,
     robot_input,
@@ -924,7 +924,7 @@ def _positive(value: str) -> int:
 
 
 def fleet_parser() -> argparse.ArgumentParser:
-    p = _Parser(
+    p = Parser(
         prog='fayet_fleet',
         description='Identify many rosbag2 recordings in parallel on a Dask cluster and merge '
         'the recordings of each payload (their running sums add): one row per bag and one '

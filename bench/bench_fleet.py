@@ -181,7 +181,8 @@ def _params(p: InertialParameters) -> np.ndarray:
 def serial_merge(manifest: Path) -> dict[str, np.ndarray]:
     """Each payload's H from its bags' sums computed and merged in this process, in the
     manifest's order, with fayet_fleet's settings (the reference of the fleet's exactness)."""
-    from fayet_ros.cli.fleet import fleet_parser, jobs_of
+    from fayet_ros.cli.fleet import fleet_parser
+    from fayet_ros.cli.fleet_input import jobs_of
     from fayet_ros.core.estimator import Estimator
     from fayet_ros.pipeline.offline import bag_sums
 
@@ -271,7 +272,10 @@ def processing(jobs_args: list[str], workers: int) -> tuple[float, int, int, flo
     workers and the client share too few cores)."""
     from distributed import get_task_stream
 
-    from fayet_ros.cli.fleet import fleet_parser, identify_fleet, jobs_of, local_client
+    from fayet_ros.cli.fleet import fleet_parser
+    from fayet_ros.cli.fleet_client import local_client
+    from fayet_ros.cli.fleet_input import jobs_of
+    from fayet_ros.cli.fleet_merge import identify_fleet
 
     args = fleet_parser().parse_args(jobs_args)
     jobs = jobs_of(args)

@@ -135,8 +135,8 @@ def test_each_dependency_in_its_room(module):
         assert not tops & set(ROS), f'{module}: rclpy and messages are for fayet_ros.ros'
     if top != 'bag':
         assert not tops & {'rosbags', 'mcap', 'apsw'}, f'{module}: storage is for fayet_ros.bag'
-    if module != 'cli.fleet':
-        assert not tops & set(FLEET_ONLY), f'{module}: the fleet engine is for cli.fleet'
+    if not module.startswith('cli.fleet'):
+        assert not tops & set(FLEET_ONLY), f'{module}: the fleet engine is for cli/fleet*.py'
     if top == 'core':
         assert tops <= {'numpy'}, f'{module}: the core is numpy alone ({tops})'
 

@@ -23,15 +23,12 @@ import pytest
 from support import BAGS, NOISY, REPO, payload_recording, preprocess, run_cli
 
 from fayet_ros import bag, sim
-from fayet_ros.cli.fleet import (
-    BAG_FIELDS,
-    PAYLOAD_FIELDS,
-    flat_columns,
-    fleet_parser,
-    identify_fleet,
-    jobs_of,
-    local_client,
-)
+from fayet_ros.cli.fleet import fleet_parser
+from fayet_ros.cli.fleet_client import local_client
+from fayet_ros.cli.fleet_input import jobs_of
+from fayet_ros.cli.fleet_merge import PAYLOAD_FIELDS, identify_fleet
+from fayet_ros.cli.fleet_output import flat_columns
+from fayet_ros.cli.fleet_task import BAG_FIELDS
 from fayet_ros.cli.identify import identify_parser
 from fayet_ros.cli.options import pipeline_settings, robot_input
 from fayet_ros.core.estimator import Estimator, EstimatorSettings

@@ -1176,7 +1176,9 @@ def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
             WrenchStamped, 'fayet_node/contact_wrench', contacts.append, 1000
         )
         h.spin_until(
-            lambda: h.node._contact_pub.get_subscription_count() >= 1, WAIT, 'contact subscriber'
+            lambda: h.node.outputs.contact.get_subscription_count() >= 1,
+            WAIT,
+            'contact subscriber',
         )
         h.feed(bag, stop=19.5)
         before = [m for m in h.estimates if m.inertia.m > 0]

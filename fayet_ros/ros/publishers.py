@@ -1,0 +1,200 @@
+"""What ``fayet_node`` publishes, and how each message is filled: the estimate (``inertia``,
+``~/pseudo_inertia``, ``~/bias``, ``~/markers``, all latched), "no estimate" when it is
+withdrawn, ``~/contact_wrench`` per input wrench, and ``/diagnostics``. The node decides when;
+the frames come from it (B for the estimate, the wrench's own frame for the bias and the
+contact wrench).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import InertiaStamped, WrenchStamped
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
+from visualization_msgs.msg import Marker, MarkerArray
+
+from fayet_ros.core.stamps import NS
+from fayet_ros.pipeline.identifier import Estimate, Identifier
+from fayet_ros.report import report
+from fayet_ros.report.markers import Shape, estimate_shapes, shapes
+from fayet_ros.robot.live import LiveJointStates
+
+__all__ = ['Publishers', 'LATCHED', 'time_msg', 'markers_msg', 'status_msg']
+
+# a subscriber that joins late gets the latest message (the estimate, or after a reset the
+# m = 0 of "no estimate"), and only that
+LATCHED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+_CONTACT_WAIT = 5_000_000_000  # ns a wrench stamp waits for its contact wrench, at most
+_CONTACT_BURST = 50  # contact wrenches published per callback at least
+_LEVELS = {
+    'OK': DiagnosticStatus.OK,
+    'WARN': DiagnosticStatus.WARN,
+    'ERROR': DiagnosticStatus.ERROR,
+}
+
+
+def time_msg(stamp_ns: int) -> Time:
+    sec, nsec = divmod(int(stamp_ns), NS)
+    return Time(sec=int(sec), nanosec=int(nsec))
+
+
+def markers_msg(drawn: list[Shape], header: Header) -> MarkerArray:
+    """``~/markers``: one Marker per shape (:mod:`fayet_ros.report.markers`)."""
+    out = MarkerArray()
+    for s in drawn:
+        m = Marker(header=header, ns=s.ns, id=s.id, frame_locked=True)
+        m.type = Marker.CUBE if s.kind == 'cube' else Marker.SPHERE
+        m.action = Marker.ADD if s.visible else Marker.DELETE
+        p, o, c = m.pose.position, m.pose.orientation, m.color
+        p.x, p.y, p.z = (float(v) for v in s.position)
+        o.x, o.y, o.z, o.w = (float(v) for v in s.orientation)
+        m.scale.x, m.scale.y, m.scale.z = (float(v) for v in s.scale)
+        c.r, c.g, c.b, c.a = (float(v) for v in s.color)
+        out.markers.append(m)
+    return out
+
+
+def status_msg(status: report.Status, *, name: str, hardware_id: str) -> DiagnosticStatus:
+    """The node's status (:func:`fayet_ros.report.report.node_status`) as a message."""
+    return DiagnosticStatus(
+        level=_LEVELS[status.level],
+        name=name,
+        message=status.message,
+        hardware_id=hardware_id,
+        values=[KeyValue(key=k, value=v) for k, v in status.values],
+    )
+
+
+def _recent_stamps(stamps: np.ndarray) -> np.ndarray:
+    """The stamps within _CONTACT_WAIT of the newest (older ones will never be reached)."""
+    return stamps[stamps >= stamps.max() - _CONTACT_WAIT] if stamps.size else stamps
+
+
+class Publishers:
+    """The node's publishers, and what it has published since the last reset
+    (``published`` on ``inertia``, ``matrices`` on ``~/pseudo_inertia``; ``contacts`` since
+    it started)."""
+
+    def __init__(self, node: Node) -> None:
+        self.inertia = node.create_publisher(InertiaStamped, 'inertia', LATCHED)
+        self.matrix = node.create_publisher(Float64MultiArray, '~/pseudo_inertia', LATCHED)
+        self.bias = node.create_publisher(WrenchStamped, '~/bias', LATCHED)
+        self.markers = node.create_publisher(MarkerArray, '~/markers', LATCHED)
+        # the recorded wrench minus the bias and what the payload explains, one per input
+        # wrench (computed only while someone subscribes, when a window brought new samples;
+        # a window's worth goes out at a few times the input rate over the next callbacks,
+        # not as one burst of a thousand messages)
+        self.contact = node.create_publisher(WrenchStamped, '~/contact_wrench', 1000)
+        self.diagnostics = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.published = 0
+        self.matrices = 0
+        self.contacts = 0
+        self._contact_queue = np.zeros(0, np.int64)  # wrench stamps waiting for it [ns]
+        self._contact_out = np.zeros((0, 7))  # ready to publish: stamp, force, torque
+
+    def estimate(
+        self, estimate: Estimate, *, frame: str, wrench_frame: str, robot: LiveJointStates | None
+    ) -> None:
+        """Every estimate on ``~/markers`` and ``~/pseudo_inertia``, and on ``~/bias`` when
+        the bias is estimated; on ``inertia`` only when nothing is withheld."""
+        params = estimate.parameters
+        header = Header(stamp=time_msg(estimate.stamp), frame_id=frame)
+        drawn = estimate_shapes(params, estimate.uncertainty, estimate.Z)
+        self.markers.publish(markers_msg(drawn, header))  # every estimate, withheld too
+        if params is not None and not estimate.withheld:
+            msg = InertiaStamped()
+            msg.header.stamp = time_msg(estimate.stamp)
+            msg.header.frame_id = frame
+            report.fill_inertia(msg.inertia, params)
+            self.inertia.publish(msg)
+            self.published += 1
+        matrix = Float64MultiArray()
+        matrix.layout.dim = [
+            MultiArrayDimension(label='row', size=4, stride=16),
+            MultiArrayDimension(label='column', size=4, stride=4),
+        ]
+        matrix.layout.data_offset = 0
+        matrix.data = [float(x) for x in estimate.H.reshape(-1)]
+        self.matrix.publish(matrix)
+        self.matrices += 1
+        if estimate.bias is not None:
+            # in the recorded wrench's own frame and axes, as the diagnostics (report.Frames)
+            moved = robot.wrench if robot is not None else None
+            force, torque = report.in_wrench_frame(estimate.bias, moved)
+            bias = WrenchStamped()
+            bias.header.stamp = time_msg(estimate.stamp)
+            bias.header.frame_id = wrench_frame
+            f, t = bias.wrench.force, bias.wrench.torque
+            f.x, f.y, f.z = (float(v) for v in force)
+            t.x, t.y, t.z = (float(v) for v in torque)
+            self.bias.publish(bias)
+
+    def withdrawn(self, stamp: Any, frame: str) -> None:
+        """ "No estimate" on the latched ``inertia``: an InertiaStamped with m = 0 (and zero
+        COM and inertia), so that a subscriber joining later does not get the old payload;
+        the markers deleted."""
+        msg = InertiaStamped()
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame
+        self.inertia.publish(msg)  # every field 0: m = 0 means "no estimate"
+        self.markers.publish(markers_msg(shapes(None), msg.header))
+
+    def contact_wrench(
+        self,
+        identifier: Identifier,
+        stamps: np.ndarray,
+        *,
+        new_samples: bool,
+        frame: str,
+        robot: LiveJointStates | None,
+    ) -> None:
+        """``~/contact_wrench`` for the wrench stamps known so far, once the filtered samples
+        reach them (a filter delay later: computed when a window brought new ones); only
+        while subscribed."""
+        subscribed = self.contact.get_subscription_count() > 0
+        identifier.keep_recent = subscribed
+        if not subscribed:
+            self._contact_queue = self._contact_queue[:0]
+            return
+        queue = np.concatenate([self._contact_queue, stamps])
+        contact = identifier.contact_wrench(queue) if new_samples else None
+        if contact is None:  # nothing new, or no estimate that fits: nothing to take out
+            self._contact_queue = _recent_stamps(queue)
+        else:
+            ready = np.all(np.isfinite(contact), axis=1)
+            force, torque = contact[ready, :3], contact[ready, 3:]
+            moved = robot.wrench if robot is not None else None
+            if moved is not None and len(force):
+                force, torque = moved.back(force, torque)  # in the sensor's own axes
+            self._contact_queue = _recent_stamps(queue[~ready])
+            rows = np.column_stack([queue[ready], force, torque])
+            self._contact_out = np.concatenate([self._contact_out, rows])
+        out = self._contact_out
+        n = max(_CONTACT_BURST, 4 * len(stamps))
+        now, self._contact_out = out[:n], out[n:]
+        for row in now.tolist():
+            msg = WrenchStamped()
+            msg.header.stamp = time_msg(int(row[0]))
+            msg.header.frame_id = frame
+            w = msg.wrench
+            w.force.x, w.force.y, w.force.z = row[1:4]
+            w.torque.x, w.torque.y, w.torque.z = row[4:7]
+            self.contact.publish(msg)
+        self.contacts += len(now)
+
+    def status(self, status: DiagnosticStatus, stamp: Any) -> None:
+        """One status on ``/diagnostics``."""
+        msg = DiagnosticArray()
+        msg.header.stamp = stamp
+        msg.status = [status]
+        self.diagnostics.publish(msg)

@@ -16,6 +16,8 @@ inertia about the centre of mass, Frobenius norm relative [%].
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
+from dataclasses import dataclass, field
 import os
 from pathlib import Path
 import signal
@@ -87,69 +89,121 @@ def _tail(log: IO[str], lines: int = 10) -> str:
     return ''.join(log.readlines()[-lines:])
 
 
-def run(path: str, *, rate: float, window: float, out: IO[str] = sys.stdout) -> int:
-    """The demo; returns the exit status."""
-    try:
-        record = bag.read_inertia(path)
-        truth = (
-            None if record is None else InertialParameters(record.mass, record.com, record.inertia)
+@dataclass
+class _Bag:
+    """What the demo plays: the topics, the data's first and last stamps [s], whether the
+    poses are joint states, the ground truth (None if the bag has none)."""
+
+    path: str
+    pose_topic: str
+    wrench_topic: str
+    t_first: float
+    t_last: float
+    robot: bool
+    truth: InertialParameters | None
+
+
+def _bag(path: str) -> _Bag:
+    record = bag.read_inertia(path)
+    truth = None if record is None else InertialParameters(record.mass, record.com, record.inertia)
+    return _Bag(path, *_topics(path), truth)
+
+
+class _Printer:
+    """Prints the banner, then a line per estimate as it arrives (with its errors against
+    the truth); keeps the estimates and the flushes the node's diagnostics count."""
+
+    def __init__(self, b: _Bag, out: IO[str]) -> None:
+        self.bag, self.out = b, out
+        self.estimates: list[Any] = []
+        self.flushes = 0
+
+    def banner(self, rate: float, window: float) -> None:
+        b, out = self.bag, self.out
+        print(
+            f'fayet_ros live demo: {b.path} ({b.t_last - b.t_first:.1f} s of data) played at '
+            f'{rate:g}x real time, one estimate per {window:g} s of data'
+            + (', poses from the joint states and the URDF' if b.robot else ''),
+            file=out,
         )
-        pose_topic, wrench_topic, t_first, t_last, robot = _topics(path)
-    except bag.BagError as err:
-        print(f'error: {err}', file=sys.stderr)
-        return 1
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_DOMAIN_ID', '42')
-    env = dict(os.environ)
-    # imported here: the environment above must be in place before DDS starts
+        header = f'{"t [s]":>7}  {"mass [kg]":>10}  {"com [mm]":<24}  {"moments [g m^2]":<26}'
+        if b.truth is not None:
+            print(
+                f'truth: m {b.truth.mass:.5f} kg, com {_vec(b.truth.com, 1e3, 2)} mm, '
+                f'principal moments {_vec(b.truth.principal_moments, 1e3, 4)} g m^2',
+                file=out,
+            )
+            header += f'  {"mass %":>7}  {"com mm":>7}  {"I %":>6}'
+        print(header, file=out)
+
+    def on_estimate(self, msg: Any) -> None:
+        self.estimates.append(msg)
+        p = report.parameters_of_inertia(msg.inertia)
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec / NS - self.bag.t_first
+        line = (
+            f'{t:7.2f}  {p.mass:10.5f}  {_vec(p.com, 1e3, 2):<24}  '
+            f'{_vec(p.principal_moments, 1e3, 4):<26}'
+        )
+        if self.bag.truth is not None:
+            e = _errors(p, self.bag.truth)
+            line += f'  {e[0]:7.4f}  {e[1]:7.3f}  {e[2]:6.3f}'
+        print(line, file=self.out, flush=True)
+
+    def on_diagnostics(self, msg: Any) -> None:
+        for status in msg.status:
+            if status.name == 'fayet_node: identification':
+                values = {kv.key: kv.value for kv in status.values}
+                self.flushes = max(self.flushes, int(values.get('flushes', '0')))
+
+
+def _node_command(ns: str, window: float, robot: bool) -> list[str]:
+    return [
+        sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-r', f'__ns:={ns}',
+        '-r', '/diagnostics:=diagnostics',
+        '-p', f'window:={window}', '-p', f'flush_after:={_FLUSH_AFTER}',
+        *(['-p', 'pose_source:=joint_states'] if robot else []),
+    ]  # fmt: skip
+
+
+def _play_command(b: _Bag, ns: str, rate: float) -> list[str]:
+    pose_name = 'joint_states' if b.robot else 'pose'
+    return [
+        sys.executable, '-m', 'fayet_ros.ros.play', b.path, '--rate', str(rate),
+        '--topics', b.pose_topic, b.wrench_topic, *([_DESCRIPTION] if b.robot else []),
+        '--wait-timeout', '10', '--quiet',
+        '--ros-args', '-r', f'{b.pose_topic}:={ns}/{pose_name}',
+        '-r', f'{b.wrench_topic}:={ns}/wrench',
+        *(['-r', f'{_DESCRIPTION}:={ns}/robot_description'] if b.robot else []),
+    ]  # fmt: skip
+
+
+def _spin_until(
+    listener: Any, done: Callable[[], bool], deadline: float, node: subprocess.Popen
+) -> None:
+    """Spin the listener until ``done()``, the deadline (monotonic) or the node's end."""
+    import rclpy
+
+    while not done() and time.monotonic() < deadline and node.poll() is None:
+        rclpy.spin_once(listener, timeout_sec=0.05)
+
+
+@dataclass
+class _Logs:
+    """The node's and the player's output, and their exit statuses once stopped."""
+
+    node: IO[str] = field(default_factory=lambda: tempfile.TemporaryFile('w+'))
+    play: IO[str] = field(default_factory=lambda: tempfile.TemporaryFile('w+'))
+    codes: list[int | None] = field(default_factory=list)
+
+
+def _play(b: _Bag, printer: _Printer, *, rate: float, window: float, logs: _Logs) -> None:
+    """Start the node, wait for its publisher, play the bag into it, wait for the flush at
+    the end; the processes are stopped and their exit statuses in ``logs.codes``."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import InertiaStamped
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    seconds = t_last - t_first
-    print(
-        f'fayet_ros live demo: {path} ({seconds:.1f} s of data) played at {rate:g}x real '
-        f'time, one estimate per {window:g} s of data'
-        + (', poses from the joint states and the URDF' if robot else ''),
-        file=out,
-    )
-    if truth is not None:
-        moments = truth.principal_moments
-        print(
-            f'truth: m {truth.mass:.5f} kg, com {_vec(truth.com, 1e3, 2)} mm, '
-            f'principal moments {_vec(moments, 1e3, 4)} g m^2',
-            file=out,
-        )
-    header = f'{"t [s]":>7}  {"mass [kg]":>10}  {"com [mm]":<24}  {"moments [g m^2]":<26}'
-    if truth is not None:
-        header += f'  {"mass %":>7}  {"com mm":>7}  {"I %":>6}'
-    print(header, file=out)
-
-    estimates: list[Any] = []
-    flushes = [0]
-
-    def on_estimate(msg: Any) -> None:
-        estimates.append(msg)
-        p = report.parameters_of_inertia(msg.inertia)
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec / NS - t_first
-        line = (
-            f'{t:7.2f}  {p.mass:10.5f}  {_vec(p.com, 1e3, 2):<24}  '
-            f'{_vec(p.principal_moments, 1e3, 4):<26}'
-        )
-        if truth is not None:
-            e = _errors(p, truth)
-            line += f'  {e[0]:7.4f}  {e[1]:7.3f}  {e[2]:6.3f}'
-        print(line, file=out, flush=True)
-
-    def on_diagnostics(msg: Any) -> None:
-        for status in msg.status:
-            if status.name == 'fayet_node: identification':
-                values = {kv.key: kv.value for kv in status.values}
-                flushes[0] = max(flushes[0], int(values.get('flushes', '0')))
-
-    node_log = tempfile.TemporaryFile('w+')
-    play_log = tempfile.TemporaryFile('w+')
     procs: list[subprocess.Popen] = []
     rclpy.init(args=['fayet_demo'])
     try:
@@ -162,68 +216,67 @@ def run(path: str, *, rate: float, window: float, out: IO[str] = sys.stdout) -> 
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
-        estimate_sub = listener.create_subscription(
-            InertiaStamped, 'inertia', on_estimate, latched
+        estimates = listener.create_subscription(
+            InertiaStamped, 'inertia', printer.on_estimate, latched
         )
-        listener.create_subscription(DiagnosticArray, 'diagnostics', on_diagnostics, 10)
-        node_cmd = [
-            sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-r', f'__ns:={ns}',
-            '-r', '/diagnostics:=diagnostics',
-            '-p', f'window:={window}', '-p', f'flush_after:={_FLUSH_AFTER}',
-            *(['-p', 'pose_source:=joint_states'] if robot else []),
-        ]  # fmt: skip
-        procs.append(subprocess.Popen(node_cmd, env=env, stdout=node_log, stderr=node_log))
+        listener.create_subscription(DiagnosticArray, 'diagnostics', printer.on_diagnostics, 10)
+        env = dict(os.environ)
+        node = subprocess.Popen(
+            _node_command(ns, window, b.robot), env=env, stdout=logs.node, stderr=logs.node
+        )
+        procs.append(node)
         # play only once the node's estimates reach us, so that none is missed
-        ready = time.monotonic() + 15.0
-        while estimate_sub.get_publisher_count() < 1 and time.monotonic() < ready:
-            rclpy.spin_once(listener, timeout_sec=0.05)
-            if procs[0].poll() is not None:
-                break
-        pose_name = 'joint_states' if robot else 'pose'
-        extra = [_DESCRIPTION] if robot else []
-        play_cmd = [
-            sys.executable, '-m', 'fayet_ros.ros.play', path, '--rate', str(rate),
-            '--topics', pose_topic, wrench_topic, *extra, '--wait-timeout', '10', '--quiet',
-            '--ros-args', '-r', f'{pose_topic}:={ns}/{pose_name}',
-            '-r', f'{wrench_topic}:={ns}/wrench',
-            *(['-r', f'{_DESCRIPTION}:={ns}/robot_description'] if robot else []),
-        ]  # fmt: skip
-        procs.append(subprocess.Popen(play_cmd, env=env, stdout=play_log, stderr=play_log))
-        node_proc, play_proc = procs
-        deadline = time.monotonic() + 20.0 + 1.5 * seconds / rate
-        while play_proc.poll() is None and time.monotonic() < deadline:
-            rclpy.spin_once(listener, timeout_sec=0.05)
-            if node_proc.poll() is not None:
-                break
+        _spin_until(
+            listener, lambda: estimates.get_publisher_count() >= 1, time.monotonic() + 15.0, node
+        )
+        play = subprocess.Popen(
+            _play_command(b, ns, rate), env=env, stdout=logs.play, stderr=logs.play
+        )
+        procs.append(play)
+        deadline = time.monotonic() + 20.0 + 1.5 * (b.t_last - b.t_first) / rate
+        _spin_until(listener, lambda: play.poll() is not None, deadline, node)
         # the node processes the data to their end once the stream has been quiet a while
-        settle = time.monotonic() + _FLUSH_AFTER + 5.0
-        while flushes[0] < 1 and time.monotonic() < min(settle, deadline + 5.0):
-            rclpy.spin_once(listener, timeout_sec=0.05)
-            if node_proc.poll() is not None:
-                break
+        settle = min(time.monotonic() + _FLUSH_AFTER + 5.0, deadline + 5.0)
+        _spin_until(listener, lambda: printer.flushes >= 1, settle, node)
         for _ in range(5):
             rclpy.spin_once(listener, timeout_sec=0.02)
         listener.destroy_node()
+    finally:
+        logs.codes = [_stop(p) for p in reversed(procs)][::-1]  # the player first
+        rclpy.try_shutdown()
+
+
+def run(path: str, *, rate: float, window: float, out: IO[str] = sys.stdout) -> int:
+    """The demo; returns the exit status."""
+    try:
+        b = _bag(path)
+    except bag.BagError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 1
+    # before DDS starts (rclpy is imported by _play, the processes inherit it)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', '42')
+    printer = _Printer(b, out)
+    printer.banner(rate, window)
+    logs = _Logs()
+    try:
+        _play(b, printer, rate=rate, window=window, logs=logs)
     except KeyboardInterrupt:
         print('interrupted', file=sys.stderr)
         return 130
-    finally:
-        codes = [_stop(p) for p in reversed(procs)]
-        rclpy.try_shutdown()
-    node_code, play_code = (codes[1], codes[0]) if len(codes) == 2 else (None, None)
+    node_code, play_code = logs.codes if len(logs.codes) == 2 else (None, None)
     if play_code not in (0, None):
-        print(f'error: fayet_play failed ({play_code}):\n{_tail(play_log)}', file=sys.stderr)
+        print(f'error: fayet_play failed ({play_code}):\n{_tail(logs.play)}', file=sys.stderr)
         return 1
-    if not estimates:
+    if not printer.estimates:
         print(
             f'error: no estimate arrived from fayet_node (exit status {node_code}; it '
             f'publishes once mass, COM and inertia are identified, after 12 s of data or '
-            f'more):\n'
-            f'{_tail(node_log)}',
+            f'more):\n{_tail(logs.node)}',
             file=sys.stderr,
         )
         return 1
-    _final_table(estimates[-1], truth, out)
+    _final_table(printer.estimates[-1], b.truth, out)
     return 0
 
 

@@ -17,10 +17,9 @@ Words used here:
 
 Pacing is by deadline: a message is due at ``start + (log time - first log time) / rate``
 on ``time.perf_counter``; the player sleeps only when the next message is more than a
-millisecond ahead, so messages due within that millisecond go out as one batch.
-Measured into fayet_node (best-effort input): no message lost at 5x real time with 1 kHz
-wrench + 500 Hz pose; as fast as possible (about 40 000 messages/s) outruns it and 1-7 %
-are lost, so give a finite rate when every message counts.
+millisecond ahead, so messages due within that millisecond go out as one batch. As fast
+as possible outruns a best-effort subscriber such as fayet_node: give a finite rate when
+every message counts.
 """
 
 from __future__ import annotations
@@ -56,12 +55,10 @@ _AHEAD = 0.001  # s: sleep only when the next message is due later than this
 _SLICE = 0.05  # s: longest single sleep (progress and clock keep running in long gaps)
 _DEPTH = 1000  # history depth of the stream publishers
 # s after the subscribers are matched, for their side of the match: a best-effort reader
-# that has not yet matched the writer drops what it is sent. With 0.2 s a node that had just
-# started missed 4 pose + 17 wrench messages (of 200 + 1000) of a 3x play in about 1 of 15 tries
-# (rare enough that 0.5 s is not shown to cure it, only to cost nothing)
+# that has not yet matched the writer drops what it is sent
 _SETTLE = 0.5
 # s to stay alive after the last message: best-effort readers do not acknowledge, and
-# messages still in transit when the process ends are lost (measured: the last 1-3)
+# messages still in transit when the process ends are lost
 _LINGER = 0.5
 _LATCHED_TYPES = (INERTIA_TYPE,)
 _LATCHED_TOPICS = ('/tf_static', '/robot_description')

@@ -14,20 +14,14 @@ from rosbags.typesys import Stores, get_typestore
 from fayet_ros import bag
 from fayet_ros.bag import cdr
 from fayet_ros.bag import mcap_index as bag_fast
+from fayet_ros.bag import messages as bag_messages
 from fayet_ros.bag import reader as bag_reader
 from fayet_ros.bag import source as bag_source
-from fayet_ros.bag.reader import (
-    BagError,
-    Chunk,
-    InertiaRecord,
-    PoseArrays,
-    TopicInfo,
-    WrenchArrays,
-    iter_chunks,
-    list_topics,
-    read_inertia,
-    write_bag,
-)
+from fayet_ros.bag.arrays import Chunk, InertiaRecord, PoseArrays, WrenchArrays
+from fayet_ros.bag.damage import Read
+from fayet_ros.bag.errors import BagError, TopicInfo
+from fayet_ros.bag.reader import iter_chunks, list_topics, read_inertia
+from fayet_ros.bag.writer import write_bag
 
 STORAGES = ['mcap', 'sqlite3']
 T0 = 1_700_000_000_123_456_789  # ns, an arbitrary epoch stamp with sub-second digits
@@ -154,7 +148,7 @@ def reader_messages(
     """(code, CDR bytes, log time) of every message of code's topics with log times in
     [start, stop) through bag's reader paths (fast: the indexed MCAP path where it applies),
     and the paths taken."""
-    read = bag_source.Read()
+    read = Read()
     blocks = bag_source.reader_blocks(
         reader, code, read, bag_source.Cursor(), fast=fast, start=start, stop=stop
     )
@@ -345,7 +339,7 @@ def test_encoder_equals_serialize_cdr(tmp_path: Path) -> None:
         stamps = T0 + rng.integers(-(10**12), 10**12, 5)
         stamps[0] = -1  # before the epoch: sec = -1, nanosec = 999999999
         values = rng.normal(size=(5, 7))
-        raw, length = bag_reader._encode_stamped(stamps, values, fid, 'pose')
+        raw, length = cdr.encode_stamped(stamps, values, fid, 'pose')
         assert len(raw) == 5 * length
         for k in range(5):
             ref = TYPESTORE.serialize_cdr(pose_msg(int(stamps[k]), fid, values[k]), bag.POSE_TYPE)
@@ -354,7 +348,7 @@ def test_encoder_equals_serialize_cdr(tmp_path: Path) -> None:
 
 def test_decoder_refuses_garbage_with_bag_error() -> None:
     with pytest.raises(BagError, match='not a valid geometry_msgs/msg/PoseStamped'):
-        bag_reader._decode_stamped(
+        bag_messages.decode_stamped(
             [b'\x00\x01\x00\x00\x01'], 7, bag.POSE_TYPE, cdr.pose_floats, '/p'
         )
 
@@ -399,7 +393,7 @@ def write_raw_mcap(
         ]
         stamps = np.array([t for t, _ in events], np.int64)
         raws = [
-            bag_reader._encode_stamped(stamps, rng.normal(size=(stamps.size, n)), 'f' * n, 'x')
+            cdr.encode_stamped(stamps, rng.normal(size=(stamps.size, n)), 'f' * n, 'x')
             for n in (7, 6)
         ]
         for k, (t, code) in enumerate(events):

@@ -18,19 +18,18 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StorageP
 from support import message_spans
 
 from fayet_ros import bag
+from fayet_ros.bag.arrays import PoseArrays, WrenchArrays
+from fayet_ros.bag.damage import Salvage
+from fayet_ros.bag.errors import BagError
 from fayet_ros.bag.reader import (
-    BagError,
-    PoseArrays,
-    Salvage,
-    WrenchArrays,
     iter_chunks,
     iter_raw,
     list_topics,
     read_inertia,
     salvage_report,
     time_range,
-    write_bag,
 )
+from fayet_ros.bag.writer import write_bag
 
 T0 = 1_700_000_000_123_456_789
 TOPICS = {'pose_topic': '/pose', 'wrench_topic': '/wrench'}

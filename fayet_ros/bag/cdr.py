@@ -1,14 +1,19 @@
-"""Vectorised decoding of serialized stamped messages (numpy only, no ROS, no rosbags).
+"""Vectorised CDR of serialized messages (numpy only, no ROS, no rosbags): stamped messages
+decoded and encoded, JointStates decoded.
 
-PoseStamped and WrenchStamped are a header and then a fixed number of float64. Serialized as
-little-endian plain CDR (XCDR1, what rmw_fastrtps and rosbag2 write), their bytes are, from
-the start of the buffer: 0 encapsulation ``00 01``, 2 options, 4 int32 ``stamp.sec``, 8 uint32
-``stamp.nanosec``, 12 uint32 ``s = len(frame_id) + 1``, 16 ``frame_id`` and a NUL, padding to
-8-byte alignment (counted after the 4-byte encapsulation), then the floats at
-``4 + 8 ceil((12 + s) / 8)``. Messages of one length share one layout, so a whole group is
-one 2-D byte array viewed as columns. Anything else (big-endian, other encodings, damaged
-bytes) is left to the caller's deserializer: rosbags' in :mod:`fayet_ros.bag.reader`, rclpy's in
-the node.
+PoseStamped, WrenchStamped and InertiaStamped are a header and then a fixed number of
+float64. Serialized as little-endian plain CDR (XCDR1, what rmw_fastrtps and rosbag2 write),
+their bytes are, from the start of the buffer::
+
+    0   encapsulation header 00 01 00 00 (CDR_LE)
+    4   int32 stamp.sec          8   uint32 stamp.nanosec
+    12  uint32 s = len(frame_id) + 1     16  frame_id bytes, NUL
+    4 + p  float64 fields, p = 8 * ceil((12 + s) / 8) (alignment counts after the header)
+
+so messages of one byte length L share p = L - 4 - 8 k (k float64 fields): a whole group is
+one (m, L) uint8 array whose columns are viewed as the fields. Anything else (big-endian,
+other encodings, damaged bytes) is left to the caller's deserializer: rosbags' in
+:mod:`fayet_ros.bag.messages`, rclpy's in the node.
 """
 
 from __future__ import annotations
@@ -18,10 +23,13 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from fayet_ros.bag.errors import BagError
 from fayet_ros.core.stamps import NS
 
 __all__ = [
     'decode_stamped',
+    'encode_stamped',
+    'inertia_floats',
     'pose_floats',
     'wrench_floats',
     'JointStateLayout',
@@ -44,7 +52,7 @@ def decode_stamped(
     if n == 0:
         return stamps, values, done, first_frame_id
     lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
-    # one length (one frame_id) is the common case; np.unique's first call costs 14 ms
+    # one length (one frame_id) is the common case, and np.unique is slow to start
     lo, hi = int(lengths.min()), int(lengths.max())
     unique = np.array([lo]) if lo == hi else np.unique(lengths)
     for length in unique.tolist():
@@ -79,6 +87,31 @@ def decode_stamped(
     return stamps, values, done, first_frame_id
 
 
+def encode_stamped(
+    stamps: NDArray[np.int64], values: NDArray[np.float64], frame_id: str, what: str
+) -> tuple[bytes, int]:
+    """Stamped messages (header + float64 body) serialized as CDR_LE, all of one length: the
+    messages concatenated, and the length of one."""
+    n, nfloat = values.shape
+    fid = frame_id.encode('utf-8') + b'\x00'
+    pad_end = (12 + len(fid) + 7) // 8 * 8
+    length = 4 + pad_end + 8 * nfloat
+    sec, nsec = np.divmod(stamps, NS)
+    if n and (sec.min() < -(2**31) or sec.max() >= 2**31):
+        raise BagError(
+            f'expected {what} stamps within the int32 seconds of builtin_interfaces/Time, '
+            f'got {int(stamps.min())} .. {int(stamps.max())} ns'
+        )
+    buf = np.zeros((n, length), np.uint8)
+    buf[:, 1] = 1  # CDR_LE encapsulation 00 01 00 00
+    buf[:, 4:8] = sec.astype('<i4').view(np.uint8).reshape(n, 4)
+    buf[:, 8:12] = nsec.astype('<u4').view(np.uint8).reshape(n, 4)
+    buf[:, 12:16] = np.frombuffer(np.array(len(fid), '<u4').tobytes(), np.uint8)
+    buf[:, 16 : 16 + len(fid)] = np.frombuffer(fid, np.uint8)
+    buf[:, 4 + pad_end :] = values.astype('<f8').view(np.uint8).reshape(n, 8 * nfloat)
+    return buf.tobytes(), length
+
+
 # The float fields of a deserialized message, in the order of the serialized body: the
 # fallback for what decode_stamped leaves undecoded (any message class with these fields:
 # rosbags' or rclpy's).
@@ -92,6 +125,12 @@ def wrench_floats(msg: Any) -> list[float]:
     """WrenchStamped: force x, y, z, torque x, y, z."""
     f, t = msg.wrench.force, msg.wrench.torque
     return [f.x, f.y, f.z, t.x, t.y, t.z]
+
+
+def inertia_floats(msg: Any) -> list[float]:
+    """InertiaStamped: m, com x, y, z, ixx, ixy, ixz, iyy, iyz, izz."""
+    m = msg.inertia
+    return [m.m, m.com.x, m.com.y, m.com.z, m.ixx, m.ixy, m.ixz, m.iyy, m.iyz, m.izz]
 
 
 # ---------------------------------------------------------------------- sensor_msgs/JointState

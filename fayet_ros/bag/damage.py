@@ -1,15 +1,14 @@
-"""What a read of a damaged bag met: :class:`Salvage` (the report) and :class:`Tally`.
-
-A leaf module (nothing of the package imported), so that :mod:`fayet_ros.bag.reader` offers
-:class:`Salvage` without loading the readers of :mod:`fayet_ros.bag.salvage`, which only a
-damaged bag needs. What the counts count: see :mod:`fayet_ros.bag.salvage`.
+"""What a read of a bag met: :class:`Read` (the paths it took, the messages it delivered and
+left out), and for a damaged bag :class:`Tally` (the running count) and :class:`Salvage`
+(the report). Apart from the salvage readers, which only a damaged bag loads; what the
+counts count: :mod:`fayet_ros.bag.salvage`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-__all__ = ['Salvage', 'Tally']
+__all__ = ['Read', 'Salvage', 'Tally']
 
 
 @dataclass(frozen=True)
@@ -33,9 +32,7 @@ class Salvage:
 
 class Tally:
     """The running count of one read of a damaged bag; :meth:`freeze` gives the Salvage.
-
-    (A plain class, not a dataclass: one dataclass costs 0.3 ms of every start-up.)
-    """
+    (A plain class: every start-up imports it, and a dataclass is slow to create.)"""
 
     def __init__(self, reasons: list[str] | None = None) -> None:
         self.reasons: list[str] = list(reasons or [])
@@ -58,3 +55,39 @@ class Tally:
         if len(self.reasons) > 3:
             shown.append(f'and {len(self.reasons) - 3} more problems')
         return Salvage('; '.join(shown), self.messages, self.bytes_skipped, self.chunks_lost)
+
+
+class Read:
+    """One read of a bag: the paths it took ('indexed', 'rosbags', 'salvage'), the messages
+    it delivered, those left out because they do not decode as their type, and once damage
+    was met, the tally of the salvage."""
+
+    def __init__(self) -> None:
+        self.paths: list[str] = []
+        self.tally: Tally | None = None
+        self.delivered = 0  # messages delivered by every path of this read
+        self.undecodable = 0  # messages left out because they do not decode as their type
+        self.why_undecodable = ''
+
+    def damaged(self, reason: str) -> Tally:
+        if self.tally is None:
+            self.tally = Tally()
+        self.tally.note(reason)
+        return self.tally
+
+    def left_out(self, n: int, why: str) -> None:
+        if self.tally is None:
+            self.tally = Tally()
+        self.undecodable += n
+        self.delivered -= n
+        self.why_undecodable = self.why_undecodable or why
+
+    @property
+    def salvaged(self) -> Salvage | None:
+        if self.tally is None:
+            return None
+        tally = self.tally
+        if self.undecodable:
+            tally = tally.copy()
+            tally.note(f'{self.undecodable} messages that do not decode were left out')
+        return replace(tally.freeze(), messages=self.delivered)

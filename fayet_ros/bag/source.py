@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from collections.abc import Generator, Iterator
 from contextlib import suppress
-from dataclasses import dataclass, replace
 from itertools import islice
 import os
 from pathlib import Path
@@ -25,43 +24,23 @@ import numpy as np
 from rosbags.rosbag2 import Reader
 
 from fayet_ros.bag import mcap_index as bag_fast
-from fayet_ros.bag.damage import Salvage, Tally
+from fayet_ros.bag.damage import Read
+from fayet_ros.bag.errors import BagError, TopicInfo, read_failed
+from fayet_ros.bag.messages import MAX_LOG_NS
 from fayet_ros.errors import one_line
 
 if TYPE_CHECKING:
+    from fayet_ros.bag.damage import Tally
     from fayet_ros.bag.salvage import RawBlock
+    from fayet_ros.bag.salvage_mcap import McapFile
+    from fayet_ros.bag.salvage_sqlite import SqliteFile
 
-__all__ = [
-    'BagError',
-    'Block',
-    'Cursor',
-    'Read',
-    'Source',
-    'TopicInfo',
-    'one_line',
-    'read_failed',
-    'reader_blocks',
-    'storage_files',
-]
+__all__ = ['Block', 'Cursor', 'Source', 'reader_blocks', 'storage_files']
 
-MAX_LOG_NS = 2**63 - 1
 SUFFIXES = ('.mcap', '.db3')
 
 # topic codes (0 pose, 1 wrench), CDR bytes and log times [ns] of consecutive messages
 Block = bag_fast.Block
-
-
-class BagError(Exception):
-    """A bag cannot be read or written as asked (the one exception type of this layer)."""
-
-
-@dataclass(frozen=True)
-class TopicInfo:
-    """One topic of a bag: name, message type and message count."""
-
-    name: str
-    msgtype: str
-    count: int
 
 
 def storage_files(bag: Path) -> list[Path]:
@@ -77,11 +56,6 @@ def storage_files(bag: Path) -> list[Path]:
     return sorted((p for p in bag.iterdir() if p.suffix in SUFFIXES and p.is_file()), key=order)
 
 
-def read_failed(bag: Path, err: BaseException | str) -> BagError:
-    text = err if isinstance(err, str) else one_line(err)
-    return BagError(f'cannot read bag {str(bag)!r} (damaged or truncated?): {text}')
-
-
 def _rosbags_reader(path: Path) -> Reader:
     reader = Reader(path)
     reader.open()
@@ -95,41 +69,6 @@ def _opens(path: Path) -> bool:
     except Exception:
         return False
     return True
-
-
-class Read:
-    """One read of a bag: the paths it took and, once damage was met, the tally of the
-    salvage."""
-
-    def __init__(self) -> None:
-        self.paths: list[str] = []
-        self.tally: Tally | None = None
-        self.delivered = 0  # messages delivered by every path of this read
-        self.undecodable = 0  # messages left out because they do not decode as their type
-        self.why_undecodable = ''
-
-    def damaged(self, reason: str) -> Tally:
-        if self.tally is None:
-            self.tally = Tally()
-        self.tally.note(reason)
-        return self.tally
-
-    def left_out(self, n: int, why: str) -> None:
-        if self.tally is None:
-            self.tally = Tally()
-        self.undecodable += n
-        self.delivered -= n
-        self.why_undecodable = self.why_undecodable or why
-
-    @property
-    def salvaged(self) -> Salvage | None:
-        if self.tally is None:
-            return None
-        tally = self.tally
-        if self.undecodable:
-            tally = tally.copy()
-            tally.note(f'{self.undecodable} messages that do not decode were left out')
-        return replace(tally.freeze(), messages=self.delivered)
 
 
 class Scan:
@@ -283,21 +222,36 @@ class Source:
             )
 
     def _salvage_blocks(self, read: Read, readers: list[Any]) -> Iterator[RawBlock]:
-        from fayet_ros.bag import salvage  # only for damaged bags
+        from fayet_ros.bag.salvage import SalvageError, unzstd  # only for damaged bags
 
         tally = read.tally if read.tally is not None else read.damaged(str(self.damage))
         if self.reader is not None:
             self.per_message_zstd = _per_message_zstd(self.bag)
         for path in self.files:
-            rd = salvage.storage_reader(path, tally)
+            rd = _salvage_reader(path, tally)
             readers.append(rd)
             try:
                 blocks = rd.blocks()
-                yield from salvage.unzstd(blocks, tally) if self.per_message_zstd else blocks
-            except salvage.SalvageError as err:
+                yield from unzstd(blocks, tally) if self.per_message_zstd else blocks
+            except SalvageError as err:
                 raise read_failed(self.bag, f'{"; ".join(tally.reasons)}; {err}') from err
             except OSError as err:
                 raise read_failed(self.bag, err) from err
+
+
+def _salvage_reader(path: Path, tally: Tally) -> McapFile | SqliteFile:
+    """The salvage reader of a storage file, by its suffix."""
+    from fayet_ros.bag.salvage import SalvageError
+
+    if path.suffix == '.mcap':
+        from fayet_ros.bag.salvage_mcap import McapFile
+
+        return McapFile(path, tally)
+    if path.suffix == '.db3':
+        from fayet_ros.bag.salvage_sqlite import SqliteFile
+
+        return SqliteFile(path, tally)
+    raise SalvageError(f'cannot salvage {path.name}: expected a .mcap or .db3 file')
 
 
 def _per_message_zstd(bag: Path) -> bool:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from fayet_ros.bag.reader import BagError
+from fayet_ros.bag.errors import BagError
 from fayet_ros.cli.identify import CliError, _Parser
 from fayet_ros.core.uncertainty import IDENTIFIED_COM, IDENTIFIED_INERTIA, IDENTIFIED_MASS
 from fayet_ros.excite import trajectory
@@ -211,7 +211,8 @@ def _model(args: argparse.Namespace) -> tuple[RobotModel, str]:
         raise CliError('give the robot as --urdf FILE or as --robot-description BAG')
     if args.urdf is not None:
         return load_urdf(args.urdf), args.urdf
-    from fayet_ros.bag.robot_messages import ROBOT_DESCRIPTION, read_string
+    from fayet_ros.bag.messages import ROBOT_DESCRIPTION
+    from fayet_ros.bag.robot_messages import read_string
 
     text = read_string(args.robot_description, ROBOT_DESCRIPTION)
     if text is None:

@@ -56,7 +56,7 @@ from fayet_ros.preprocess.stages.fir import smallest_cutoff
 from fayet_ros.preprocess.stages.gaps import Gaps
 
 if TYPE_CHECKING:  # the simulator imports scipy: not on the offline path
-    from fayet_ros.bag.robot_messages import RobotChunk
+    from fayet_ros.bag.arrays import RobotChunk
     from fayet_ros.robot.model import JointStatePoses, RobotModel
     from fayet_ros.robot.tf import TfPoses
     from fayet_ros.sim.arm import ArmRecording
@@ -693,7 +693,8 @@ class _TfSource:
 
 
 def _robot_model(path: str, robot: RobotInput) -> tuple[RobotModel, str]:
-    from fayet_ros.bag.robot_messages import ROBOT_DESCRIPTION, read_string
+    from fayet_ros.bag.messages import ROBOT_DESCRIPTION
+    from fayet_ros.bag.robot_messages import read_string
     from fayet_ros.robot.urdf import load_urdf, parse_urdf
 
     if robot.urdf is not None:

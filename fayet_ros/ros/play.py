@@ -47,7 +47,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from fayet_ros.bag.reader import INERTIA_TYPE, BagError, Salvage, iter_raw, list_topics, time_range
+from fayet_ros.bag.damage import Salvage
+from fayet_ros.bag.errors import BagError
+from fayet_ros.bag.messages import INERTIA_TYPE
+from fayet_ros.bag.reader import iter_raw, list_topics, time_range
 from fayet_ros.core.stamps import NS
 
 __all__ = ['BagSource', 'PlaySettings', 'Player', 'main']

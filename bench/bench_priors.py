@@ -1,6 +1,6 @@
 """Priors on light, slender and multi-material tools (docs/method.md §3.14): figures.
 
-Each tool of :data:`fayet_ros.sim.simulate.TOOLS` (boxes and cylinders of per-part densities;
+Each tool of :data:`fayet_ros.sim.tools.TOOLS` (boxes and cylinders of per-part densities;
 the multi-material ones make a uniform-density prior wrong by 14-29 %) is held by an F/T
 sensor (body-frame wrench, its offset estimated) under a stop-and-go program of 4 moves
 (10 s at 100 Hz: 1 s at rest, then moves of 1.5 s each followed by 0.75 s at rest), wrench

@@ -24,7 +24,7 @@ from fayet_ros.excite.motion import body_motion, position_jacobian
 from fayet_ros.excite.static import static_motion, static_poses
 from fayet_ros.report import markers
 from fayet_ros.robot.urdf import parse_urdf
-from fayet_ros.sim.simulate import inverse_dynamics
+from fayet_ros.sim.dynamics import inverse_dynamics
 
 ARM = parse_urdf(sim.urdf_text())
 START = np.array([0.0, -1.7, 1.6, -1.5, -1.4, 0.0])  # the bundled recording's q0

@@ -60,7 +60,7 @@ if TYPE_CHECKING:  # the simulator imports scipy: not on the offline path
     from fayet_ros.robot.model import JointStatePoses, RobotModel
     from fayet_ros.robot.tf import TfPoses
     from fayet_ros.sim.arm import ArmRecording
-    from fayet_ros.sim.simulate import Recording
+    from fayet_ros.sim.recording import Recording
 
 __all__ = [
     'TRUTH_TOPIC',
@@ -558,7 +558,7 @@ def bag_sums(
 
 
 def write_recording(rec: Recording, path: str, *, storage: str = 'mcap') -> None:
-    """Write a simulated :class:`fayet_ros.sim.simulate.Recording` as a rosbag2: ``/pose``,
+    """Write a simulated :class:`fayet_ros.sim.recording.Recording` as a rosbag2: ``/pose``,
     ``/wrench`` and the truth on ``/ground_truth/inertia``."""
     wrench_frame_id = 'body' if rec.wrench_frame == 'body' else 'world'
     bag.write_bag(

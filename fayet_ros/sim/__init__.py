@@ -1,5 +1,5 @@
-"""The analytic simulator: motions, Newton-Euler, noise, damage, contacts, the scenarios
-(payload, paper, arm)."""
+"""The analytic simulator: motions, Newton–Euler, sampling and noise, the sensor, contacts,
+damage, the scenarios (paper, payload, tools, arm)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from typing import TYPE_CHECKING
 
 from fayet_ros._exports import lazy
 
-if TYPE_CHECKING:
-    from fayet_ros.sim.arm import (
+if TYPE_CHECKING:  # the names of _WHERE, for the type checker
+    from fayet_ros.sim.arm import (  # noqa: F401
         ARM_NOISY,
         ARM_SENSOR,
         JOINT_NAMES,
@@ -28,155 +28,68 @@ if TYPE_CHECKING:
         tf_of_joint_states,
         urdf_text,
     )
-    from fayet_ros.sim.simulate import (
+    from fayet_ros.sim.contacts import (  # noqa: F401
         CONTACT_RAMP,
-        NOISY,
+        Contact,
+        contact_wrench_at,
+        pushes,
+        with_contacts,
+    )
+    from fayet_ros.sim.defects import DamagedStreams, damage  # noqa: F401
+    from fayet_ros.sim.dynamics import constant_force_motion, inverse_dynamics  # noqa: F401
+    from fayet_ros.sim.motions import MotionSamples, StopAndGo, SumOfSines, stop_and_go  # noqa: F401
+    from fayet_ros.sim.paper import (  # noqa: F401
         PAPER_FORCE_DIRECTION,
         PAPER_FORCES,
-        STAMP_ORIGIN_NS,
-        TOOLS,
-        Contact,
-        DamagedStreams,
-        MotionSamples,
-        Noise,
-        Part,
-        Recording,
-        Sensor,
-        StopAndGo,
-        SumOfSines,
-        Tool,
-        constant_force_motion,
-        contact_wrench_at,
-        damage,
-        inverse_dynamics,
-        light_tool_body,
-        measured,
-        needle_file_body,
         paper_experiment,
         paper_parallelepiped,
+    )
+    from fayet_ros.sim.payload import (  # noqa: F401
         payload_body,
         payload_body_plus,
         payload_experiment,
-        pushes,
-        quantise,
-        record,
-        stop_and_go,
         stop_and_go_experiment,
-        with_contacts,
     )
+    from fayet_ros.sim.recording import NOISY, STAMP_ORIGIN_NS, Noise, Recording, record  # noqa: F401
+    from fayet_ros.sim.sensor import Sensor, measured, quantise  # noqa: F401
+    from fayet_ros.sim.tools import TOOLS, Part, Tool, light_tool_body, needle_file_body  # noqa: F401
 
-__all__ = [
-    'SumOfSines',
-    'MotionSamples',
-    'Noise',
-    'NOISY',
-    'Sensor',
-    'measured',
-    'Recording',
-    'inverse_dynamics',
-    'constant_force_motion',
-    'Part',
-    'Tool',
-    'TOOLS',
-    'record',
-    'STAMP_ORIGIN_NS',
-    'PAPER_FORCE_DIRECTION',
-    'PAPER_FORCES',
-    'paper_parallelepiped',
-    'payload_body',
-    'paper_experiment',
-    'payload_experiment',
-    'DamagedStreams',
-    'damage',
-    'light_tool_body',
-    'needle_file_body',
-    'StopAndGo',
-    'stop_and_go',
-    'stop_and_go_experiment',
-    'quantise',
-    'Contact',
-    'CONTACT_RAMP',
-    'contact_wrench_at',
-    'with_contacts',
-    'pushes',
-    'payload_body_plus',
-    'UR5E_DH',
-    'JOINT_NAMES',
-    'WORLD',
-    'SENSOR',
-    'ArmSetup',
-    'FourierTrajectory',
-    'JointMotion',
-    'SplineTrajectory',
-    'ArmRecording',
-    'ArmNoise',
-    'ARM_NOISY',
-    'ARM_SENSOR',
-    'urdf_text',
-    'dh_transforms',
-    'sensor_motion',
-    'arm_payload',
-    'arm_experiment',
-    'tf_of_joint_states',
-]
-__getattr__ = lazy(
-    __name__,
-    {
-        'simulate': [
-            'SumOfSines',
-            'MotionSamples',
-            'Noise',
-            'NOISY',
-            'Sensor',
-            'measured',
-            'Recording',
-            'inverse_dynamics',
-            'constant_force_motion',
-            'Part',
-            'Tool',
-            'TOOLS',
-            'record',
-            'STAMP_ORIGIN_NS',
-            'PAPER_FORCE_DIRECTION',
-            'PAPER_FORCES',
-            'paper_parallelepiped',
-            'payload_body',
-            'paper_experiment',
-            'payload_experiment',
-            'DamagedStreams',
-            'damage',
-            'light_tool_body',
-            'needle_file_body',
-            'StopAndGo',
-            'stop_and_go',
-            'stop_and_go_experiment',
-            'quantise',
-            'Contact',
-            'CONTACT_RAMP',
-            'contact_wrench_at',
-            'with_contacts',
-            'pushes',
-            'payload_body_plus',
-        ],
-        'arm': [
-            'UR5E_DH',
-            'JOINT_NAMES',
-            'WORLD',
-            'SENSOR',
-            'ArmSetup',
-            'FourierTrajectory',
-            'JointMotion',
-            'SplineTrajectory',
-            'ArmRecording',
-            'ArmNoise',
-            'ARM_NOISY',
-            'ARM_SENSOR',
-            'urdf_text',
-            'dh_transforms',
-            'sensor_motion',
-            'arm_payload',
-            'arm_experiment',
-            'tf_of_joint_states',
-        ],
-    },
-)
+#: module -> the public names it defines (imported when first asked for)
+_WHERE = {
+    'motions': ['SumOfSines', 'MotionSamples', 'StopAndGo', 'stop_and_go'],
+    'dynamics': ['inverse_dynamics', 'constant_force_motion'],
+    'recording': ['Noise', 'NOISY', 'Recording', 'record', 'STAMP_ORIGIN_NS'],
+    'sensor': ['Sensor', 'measured', 'quantise'],
+    'paper': ['PAPER_FORCE_DIRECTION', 'PAPER_FORCES', 'paper_parallelepiped', 'paper_experiment'],
+    'payload': [
+        'payload_body',
+        'payload_body_plus',
+        'payload_experiment',
+        'stop_and_go_experiment',
+    ],
+    'contacts': ['Contact', 'CONTACT_RAMP', 'contact_wrench_at', 'with_contacts', 'pushes'],
+    'defects': ['DamagedStreams', 'damage'],
+    'tools': ['Part', 'Tool', 'TOOLS', 'light_tool_body', 'needle_file_body'],
+    'arm': [
+        'UR5E_DH',
+        'JOINT_NAMES',
+        'WORLD',
+        'SENSOR',
+        'ArmSetup',
+        'FourierTrajectory',
+        'JointMotion',
+        'SplineTrajectory',
+        'ArmRecording',
+        'ArmNoise',
+        'ARM_NOISY',
+        'ARM_SENSOR',
+        'urdf_text',
+        'dh_transforms',
+        'sensor_motion',
+        'arm_payload',
+        'arm_experiment',
+        'tf_of_joint_states',
+    ],
+}
+__all__ = [name for names in _WHERE.values() for name in names]
+__getattr__ = lazy(__name__, _WHERE)

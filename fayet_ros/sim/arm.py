@@ -22,14 +22,13 @@ Symbols (SI units, world frame W = the URDF root ``world``, z up):
 
 - S: the sensor's measuring frame, fixed to ``tool0`` (DH frame 6) by ``X_6_S`` (an offset and
   a rotation); the payload is the body, its reference point A the origin of S; its wrench in S
-  axes comes from Newton–Euler (:func:`fayet_ros.sim.simulate.inverse_dynamics`), then what the
-  sensor does to it (:class:`fayet_ros.sim.simulate.Sensor`: sign, bias and drift in S axes,
+  axes comes from Newton–Euler (:func:`fayet_ros.sim.dynamics.inverse_dynamics`), then what the
+  sensor does to it (:class:`fayet_ros.sim.sensor.Sensor`: sign, bias and drift in S axes,
   stamp offset), noise and the converter's resolution
 - stamp offset (``Sensor.stamp_offset``): the wrench's header stamps are its sampling times
   plus it (> 0: stamped late), as when the sensor's clock or driver lags the robot's
 
-Numpy only (part of the ROS-free core); the recording is written by
-:mod:`fayet_ros.bag.robot_messages`.
+No ROS here; the recording is written by :mod:`fayet_ros.bag.robot_messages`.
 """
 
 from __future__ import annotations
@@ -45,14 +44,11 @@ from fayet_ros.bag.arrays import JointStates
 from fayet_ros.core.inertia import InertialParameters, box, composite, cylinder
 from fayet_ros.core.rotations import matrix_to_quaternion, rotation_vector_to_matrix
 from fayet_ros.robot.model import RobotModel
-from fayet_ros.sim.simulate import (
-    STAMP_ORIGIN_NS,
-    Contact,
-    MotionSamples,
-    Sensor,
-    contact_wrench_at,
-    inverse_dynamics,
-)
+from fayet_ros.sim.contacts import Contact, contact_wrench_at
+from fayet_ros.sim.dynamics import inverse_dynamics
+from fayet_ros.sim.motions import MotionSamples
+from fayet_ros.sim.recording import STAMP_ORIGIN_NS
+from fayet_ros.sim.sensor import Sensor
 
 __all__ = [
     'UR5E_DH',
@@ -226,7 +222,7 @@ def sensor_motion(
     setup: ArmSetup = ArmSetup(),
 ) -> MotionSamples:
     """Pose of S in W and its exact velocities and accelerations (module docstring's forward
-    recursion), as the simulator's :class:`~fayet_ros.sim.simulate.MotionSamples`."""
+    recursion), as the simulator's :class:`~fayet_ros.sim.motions.MotionSamples`."""
     X0 = setup.world_to_dh_base()
     X = X0 @ dh_transforms(q)  # X_W_i
     n = q.shape[0]
@@ -420,9 +416,9 @@ def arm_experiment(
     ``sensor`` reports it (its header stamps ``sensor.stamp_offset`` [s] after its sampling
     times). ``trajectory``: the joints' motion (default: a seeded
     :class:`FourierTrajectory`; a :class:`SplineTrajectory` of a trajectory file).
-    ``contacts`` (:class:`fayet_ros.sim.simulate.Contact`, in S axes, times from the first
+    ``contacts`` (:class:`fayet_ros.sim.contacts.Contact`, in S axes, times from the first
     wrench sample) are added to the wrench on the payload before the sensor's sign and offset,
-    as :func:`fayet_ros.sim.simulate.with_contacts` does."""
+    as :func:`fayet_ros.sim.contacts.with_contacts` does."""
     for name, value in (('duration', duration), ('joint_rate', joint_rate),
                         ('wrench_rate', wrench_rate)):  # fmt: skip
         if not value > 0:

@@ -25,7 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Any
+from typing import Any, Sequence
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '57')
@@ -80,14 +80,25 @@ def env() -> dict[str, str]:
 
 
 def run(
-    bag_path: Path, *, rate: float, seconds: float, ns: str, contact: bool = False
+    bag_path: Path,
+    *,
+    rate: float,
+    seconds: float,
+    ns: str,
+    contact: bool = False,
+    best_effort: bool = False,
+    lag: bool = False,
+    parameters: Sequence[str] = (),
+    topics: Sequence[str] = ('/pose', '/wrench'),
 ) -> dict[str, Any]:
     """One playback into a fresh node; the figures of it. ``contact``: a subscriber of
-    ``~/contact_wrench`` too (the node computes it only while someone subscribes)."""
+    ``~/contact_wrench`` too (the node computes it only while someone subscribes), logged as
+    (arrival, header stamp); ``best_effort``: its reliability; ``lag``: the input wrench logged
+    likewise. ``parameters``: the node's ``name:=value``; ``topics``: the ones played."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
     import rclpy
-    from rclpy.qos import QoSProfile
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     windows: dict[int, dict[str, str]] = {}
     rss_at: dict[float, float] = {}
@@ -95,6 +106,7 @@ def run(
         [
             sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-r', f'__ns:={ns}',
             '-r', '/diagnostics:=diagnostics', '--log-level', 'warn',
+            *[x for p in parameters for x in ('-p', p)],
         ],
         env=env(),
         stdout=subprocess.DEVNULL,
@@ -116,12 +128,24 @@ def run(
     sub = listener.create_subscription(
         DiagnosticArray, 'diagnostics', on_diagnostics, QoSProfile(depth=1000)
     )
-    contacts: list[int] = []
+    contacts: list[tuple[float, int]] = []
+    inputs: list[tuple[float, int]] = []
+
+    def logger(log: list[tuple[float, int]]) -> Any:
+        return lambda m: log.append(
+            (time.monotonic(), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        )
+
     if contact:
+        reliability = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
         listener.create_subscription(
-            WrenchStamped, f'{ns}/fayet_node/contact_wrench',
-            lambda m: contacts.append(1), QoSProfile(depth=1000),
+            WrenchStamped, f'{ns}/fayet_node/contact_wrench', logger(contacts),
+            QoSProfile(depth=1000, reliability=reliability),
         )  # fmt: skip
+    if lag:
+        listener.create_subscription(
+            WrenchStamped, f'{ns}/wrench', logger(inputs), QoSProfile(depth=1000)
+        )
     try:
         deadline = time.monotonic() + 20
         while sub.get_publisher_count() < 1 and time.monotonic() < deadline:
@@ -129,8 +153,8 @@ def run(
         player = subprocess.Popen(
             [
                 sys.executable, '-m', 'fayet_ros.ros.play', str(bag_path), '--rate', str(rate),
-                '--duration', str(seconds), '--topics', '/pose', '/wrench', '--wait-timeout',
-                '10', '--ros-args', '-r', f'/pose:={ns}/pose', '-r', f'/wrench:={ns}/wrench',
+                '--duration', str(seconds), '--topics', *topics, '--wait-timeout', '10',
+                '--ros-args', *[x for t in topics for x in ('-r', f'{t}:={ns}{t}')],
             ],
             env=env(),
             stdout=subprocess.DEVNULL,
@@ -180,6 +204,7 @@ def run(
         'rate': rate,
         'seconds': seconds,
         'sent': (sent.get('/pose', 0), sent.get('/wrench', 0)),
+        'sent_by_topic': sent,
         'received': (
             int(last.get('pose messages received', 0)),
             int(last.get('wrench messages received', 0)),
@@ -195,6 +220,9 @@ def run(
         'mass': last.get('mass (kg)', '?'),
         'contact': contact,
         'contacts': (len(contacts), int(last.get('contact wrenches published', 0))),
+        'contact_log': contacts,
+        'input_log': inputs,
+        'diagnostics': last,
     }
 
 

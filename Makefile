@@ -15,7 +15,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: venv test test-install demo demo-arm demo-excite bags bench accuracy profile lint format typecheck check clean FORCE
+.PHONY: venv test test-install demo demo-arm demo-excite bags bench bench-targets accuracy profile lint format typecheck check clean FORCE
 
 # The package is installed editable in setuptools' "strict" mode: a plain path entry to a tree
 # of links to the sources (build/__editable__.*), no import hook (60 ms of start-up) and no
@@ -80,6 +80,10 @@ bags: $(LINKED)
 
 bench: $(LINKED)
 	$(PY) bench/run.py
+
+# every row of the speed targets measured side by side in one run (also the end of make bench)
+bench-targets: $(LINKED)
+	$(PY) bench/bench_targets.py
 
 # the README's table of measured accuracy on the bundled bags
 accuracy: $(LINKED)

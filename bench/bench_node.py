@@ -21,6 +21,7 @@ import os
 from pathlib import Path
 import signal
 import statistics
+import struct
 import subprocess
 import sys
 import tempfile
@@ -93,11 +94,13 @@ def run(
 ) -> dict[str, Any]:
     """One playback into a fresh node; the figures of it. ``contact``: a subscriber of
     ``~/contact_wrench`` too (the node computes it only while someone subscribes), logged as
-    (arrival, header stamp); ``best_effort``: its reliability; ``lag``: the input wrench logged
-    likewise. ``parameters``: the node's ``name:=value``; ``topics``: the ones played."""
+    (arrival, header stamp); ``best_effort``: its reliability; ``lag``: the input poses logged
+    likewise (their arrivals date the player's schedule). ``parameters``: the node's
+    ``name:=value``; ``topics``: the ones played."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import WrenchStamped
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
     import rclpy
+    import rclpy.executors
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     windows: dict[int, dict[str, str]] = {}
@@ -114,6 +117,10 @@ def run(
     )  # fmt: skip
     rclpy.init(args=['bench_node'])
     listener = rclpy.create_node('bench_listener', namespace=ns)
+    # one executor for the whole run: rclpy.spin_once(node) adds and removes the node at each
+    # call, a new wait set per callback, too slow for kHz topics on a loaded machine
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(listener)
 
     def on_diagnostics(msg: Any) -> None:
         for status in msg.status:
@@ -132,24 +139,27 @@ def run(
     inputs: list[tuple[float, int]] = []
 
     def logger(log: list[tuple[float, int]]) -> Any:
-        return lambda m: log.append(
-            (time.monotonic(), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
-        )
+        # raw CDR, no message object: the header stamp follows the 4-byte encapsulation
+        def on_raw(raw: bytes) -> None:
+            sec, nanosec = struct.unpack_from('<iI', raw, 4)
+            log.append((time.monotonic(), sec * 1_000_000_000 + nanosec))
+
+        return on_raw
 
     if contact:
         reliability = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
         listener.create_subscription(
             WrenchStamped, f'{ns}/fayet_node/contact_wrench', logger(contacts),
-            QoSProfile(depth=1000, reliability=reliability),
+            QoSProfile(depth=1000, reliability=reliability), raw=True,
         )  # fmt: skip
     if lag:
         listener.create_subscription(
-            WrenchStamped, f'{ns}/wrench', logger(inputs), QoSProfile(depth=1000)
+            PoseStamped, f'{ns}/pose', logger(inputs), QoSProfile(depth=1000), raw=True
         )
     try:
         deadline = time.monotonic() + 20
         while sub.get_publisher_count() < 1 and time.monotonic() < deadline:
-            rclpy.spin_once(listener, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
         player = subprocess.Popen(
             [
                 sys.executable, '-m', 'fayet_ros.ros.play', str(bag_path), '--rate', str(rate),
@@ -163,9 +173,12 @@ def run(
         )  # fmt: skip
         cpu0, wall0 = cpu_seconds(node.pid), time.monotonic()
         play_cpu0 = cpu_seconds(player.pid)
-        play_cpu = 0.0
+        play_cpu, read_at = 0.0, 0.0
         while player.poll() is None:
-            rclpy.spin_once(listener, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() < read_at:
+                continue  # /proc read a few times a second, not once per message
+            read_at = time.monotonic() + 0.2
             try:
                 play_cpu = cpu_seconds(player.pid) - play_cpu0
             except (FileNotFoundError, ProcessLookupError):
@@ -175,7 +188,7 @@ def run(
         # the end of the stream: the node flushes it after 1 s of silence
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:
-            rclpy.spin_once(listener, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
             if windows and int(windows[max(windows)]['flushes']) >= 1:
                 break
         rss_end = rss_mb(node.pid)
@@ -185,6 +198,7 @@ def run(
             node.wait(10)
         except subprocess.TimeoutExpired:
             node.kill()
+        executor.shutdown()
         listener.destroy_node()
         rclpy.try_shutdown()
     line = next((x for x in play_err.splitlines() if 'published' in x), '')

@@ -17,8 +17,9 @@ script (bench/plain_identify.py) as the baseline where there is one:
    from the diagnostics, median and max
 6. ``~/contact_wrench`` to a best-effort subscriber at 2x on a noisy 30 s payload recording
    with three 5-15 N pushes: input wrench stamps that arrive as contact wrenches, one message
-   per input, lag from an input wrench's arrival at a subscriber in this process to its
-   contact wrench's arrival there
+   per input (the node's count against the player's), and the lag from an input wrench's
+   publication (its due time in fayet_play's pacing, dated by the input poses' arrivals) to
+   its contact wrench's arrival
 
     python bench/bench_targets.py        (make bench-targets)
 
@@ -45,6 +46,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / 'bench'))
 
 import bench_node  # noqa: E402
+import numpy as np  # noqa: E402
 from run import timed  # noqa: E402
 
 BIN = Path(sys.executable).parent
@@ -164,11 +166,10 @@ def row_solve(tmp: Path) -> list[Row]:
 
     tool = next(t for t in sim.TOOLS if t.name == 'ruler')
     p = tool.body
-    inertia = [p.inertia[0, 0], p.inertia[1, 1], p.inertia[2, 2]]
-    inertia += [p.inertia[0, 1], p.inertia[0, 2], p.inertia[1, 2]]
+    inertia = [float(p.inertia[i, j]) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))]
     bag = simulate(
         tmp / 'ruler', '--duration', '20', '--noise-force', '0.2', '--noise-torque', '0.01',
-        '--payload-mass', repr(p.mass), '--payload-com', *map(repr, p.com.tolist()),
+        '--payload-mass', repr(float(p.mass)), '--payload-com', *map(repr, p.com.tolist()),
         '--payload-inertia', *map(repr, inertia),
     )  # fmt: skip
     lo, hi = tool.bounding_box
@@ -184,7 +185,7 @@ def row_solve(tmp: Path) -> list[Row]:
     return [
         (
             f'5 node solve, {1e3 * p.mass:.0f} g ruler + box, 0.5 s windows',
-            f'median {med:.1f} ms, max {top:.1f} ms ({len(s)} windows)',
+            f'median {med:.1f} ms, max {top:.1f} ms ({len(s)} solves, {r["windows"]} windows)',
             '-',
             'med <= 20, max <= 60 ms',
             met(med <= 20 and top <= 60),
@@ -195,21 +196,24 @@ def row_solve(tmp: Path) -> list[Row]:
 
 def row_contact(tmp: Path) -> list[Row]:
     bag = simulate(tmp / 'pushes', '--noisy', '--pushes', '3', '--seed', '3')
+    rate = 2.0
     r = bench_node.run(
-        bag, rate=2.0, seconds=30.0, ns=f'/targets_{os.getpid()}_contact', contact=True,
+        bag, rate=rate, seconds=30.0, ns=f'/targets_{os.getpid()}_contact', contact=True,
         best_effort=True, lag=True,
     )  # fmt: skip
     sent = r['sent_by_topic'].get('/wrench', 0)
-    inputs = dict((stamp, t) for t, stamp in r['input_log'])
-    contacts = r['contact_log']
-    stamps = [stamp for _, stamp in contacts]
-    unique = set(stamps)
-    matched = unique & set(inputs)
-    share = len(matched) / max(sent, 1)
-    one_each = len(stamps) == len(unique) and unique <= set(inputs)
-    lags = [t - inputs[stamp] for t, stamp in contacts if stamp in inputs]
-    lag = statistics.median(lags) if lags else float('nan')
     published = r['contacts'][1]
+    log = np.array(r['contact_log'], dtype=float).reshape(-1, 2)
+    poses = np.array(r['input_log'], dtype=float).reshape(-1, 2)
+    # a message is due at start + log time / rate (log time = header stamp in these bags):
+    # the earliest pose arrivals date the start
+    start = float(np.min(poses[:, 0] - poses[:, 1] / NS / rate)) if len(poses) else np.nan
+    lags = log[:, 0] - (start + log[:, 1] / NS / rate)
+    lag = float(np.median(lags)) if len(lags) else float('nan')
+    stamps = np.round(log[:, 1] / 1e3)  # to the microsecond: the stamps' float rounding
+    unique = len(np.unique(stamps))
+    share = unique / max(sent, 1)
+    one_each = published == sent and unique == len(stamps)
     return [
         (
             '6 ~/contact_wrench best effort, 2x',
@@ -221,12 +225,12 @@ def row_contact(tmp: Path) -> list[Row]:
         ),
         (
             '6 ... one message per input',
-            f'{met(one_each)} ({len(stamps)} received, {len(unique)} stamps, node published '
-            f'{published}, {sent} inputs sent)',
+            f'{met(one_each)} (node published {published} for {sent} inputs; {len(stamps)} '
+            f'received, {unique} stamps)',
             '-',
             'yes',
             met(one_each),
-            'bursts of 0.5 s',
+            '0.5 s bursts',
         ),
     ]
 
@@ -263,7 +267,7 @@ def main() -> int:
             try:
                 rows += step(Path(tmp))
             except (Exception, SystemExit) as e:  # a failing row must not hide the others
-                rows.append((name, f'failed: {e}', '-', '-', '-', '-'))
+                rows.append((name, f'failed: {str(e)[:120]}', '-', '-', '-', '-'))
             print(f'{time.monotonic() - started:.0f} s', flush=True)
     header: Row = ('row', 'measured', 'baseline (plain)', 'target', 'met', "issue's today")
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
@@ -272,8 +276,8 @@ def main() -> int:
         print(' | '.join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
     print(
         f'\n# load average after: {load()}; {time.monotonic() - t0:.0f} s in all; '
-        'lag (row 6): arrival of the input wrench at a subscriber in this process to that of '
-        'its contact wrench'
+        "lag (row 6): a contact wrench's arrival less its input wrench's due time in "
+        "fayet_play's pacing, dated by the input poses' arrivals in this process"
     )
     return 0
 

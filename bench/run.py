@@ -1,5 +1,6 @@
 """`make bench`: speed and memory of the offline path (and of the node, bench_node.py, of
-large meshes as priors, bench_meshes.py, and of the fleet, bench_fleet.py).
+large meshes as priors, bench_meshes.py, of the fleet, bench_fleet.py, and last the speed
+targets side by side, bench_targets.py).
 
 Prints figures; asserts nothing (the targets are stated beside the figures).
 """
@@ -109,6 +110,8 @@ def main() -> int:
     if fleet_bench.exists():
         print('\n# fleet (bench/bench_fleet.py)', flush=True)
         subprocess.run([sys.executable, str(fleet_bench)], check=False)
+    print('\n# the speed targets side by side (bench/bench_targets.py)', flush=True)
+    subprocess.run([sys.executable, str(REPO / 'bench' / 'bench_targets.py')], check=False)
     return 0
 
 

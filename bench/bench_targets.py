@@ -214,6 +214,8 @@ def row_contact(tmp: Path) -> list[Row]:
     unique = len(np.unique(stamps))
     share = unique / max(sent, 1)
     one_each = published == sent and unique == len(stamps)
+    # bursts: the longest silence between two arrivals (inputs come every 0.5 ms at 2x)
+    gap = float(np.max(np.diff(np.sort(log[:, 0])))) if len(log) > 1 else float('nan')
     return [
         (
             '6 ~/contact_wrench best effort, 2x',
@@ -226,7 +228,7 @@ def row_contact(tmp: Path) -> list[Row]:
         (
             '6 ... one message per input',
             f'{met(one_each)} (node published {published} for {sent} inputs; {len(stamps)} '
-            f'received, {unique} stamps)',
+            f'received, {unique} stamps; longest gap between arrivals {1e3 * gap:.0f} ms)',
             '-',
             'yes',
             met(one_each),

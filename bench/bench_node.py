@@ -21,11 +21,12 @@ import os
 from pathlib import Path
 import signal
 import statistics
+import struct
 import subprocess
 import sys
 import tempfile
 import time
-from typing import Any
+from typing import Any, Sequence
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '57')
@@ -80,14 +81,27 @@ def env() -> dict[str, str]:
 
 
 def run(
-    bag_path: Path, *, rate: float, seconds: float, ns: str, contact: bool = False
+    bag_path: Path,
+    *,
+    rate: float,
+    seconds: float,
+    ns: str,
+    contact: bool = False,
+    best_effort: bool = False,
+    lag: bool = False,
+    parameters: Sequence[str] = (),
+    topics: Sequence[str] = ('/pose', '/wrench'),
 ) -> dict[str, Any]:
     """One playback into a fresh node; the figures of it. ``contact``: a subscriber of
-    ``~/contact_wrench`` too (the node computes it only while someone subscribes)."""
+    ``~/contact_wrench`` too (the node computes it only while someone subscribes), logged as
+    (arrival, header stamp); ``best_effort``: its reliability; ``lag``: the input poses logged
+    likewise (their arrivals date the player's schedule). ``parameters``: the node's
+    ``name:=value``; ``topics``: the ones played."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import WrenchStamped
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
     import rclpy
-    from rclpy.qos import QoSProfile
+    import rclpy.executors
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     windows: dict[int, dict[str, str]] = {}
     rss_at: dict[float, float] = {}
@@ -95,6 +109,7 @@ def run(
         [
             sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-r', f'__ns:={ns}',
             '-r', '/diagnostics:=diagnostics', '--log-level', 'warn',
+            *[x for p in parameters for x in ('-p', p)],
         ],
         env=env(),
         stdout=subprocess.DEVNULL,
@@ -102,6 +117,10 @@ def run(
     )  # fmt: skip
     rclpy.init(args=['bench_node'])
     listener = rclpy.create_node('bench_listener', namespace=ns)
+    # one executor for the whole run: rclpy.spin_once(node) adds and removes the node at each
+    # call, a new wait set per callback, too slow for kHz topics on a loaded machine
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(listener)
 
     def on_diagnostics(msg: Any) -> None:
         for status in msg.status:
@@ -116,21 +135,36 @@ def run(
     sub = listener.create_subscription(
         DiagnosticArray, 'diagnostics', on_diagnostics, QoSProfile(depth=1000)
     )
-    contacts: list[int] = []
+    contacts: list[tuple[float, int]] = []
+    inputs: list[tuple[float, int]] = []
+
+    def logger(log: list[tuple[float, int]]) -> Any:
+        # raw CDR, no message object: the header stamp follows the 4-byte encapsulation
+        def on_raw(raw: bytes) -> None:
+            sec, nanosec = struct.unpack_from('<iI', raw, 4)
+            log.append((time.monotonic(), sec * 1_000_000_000 + nanosec))
+
+        return on_raw
+
     if contact:
+        reliability = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
         listener.create_subscription(
-            WrenchStamped, f'{ns}/fayet_node/contact_wrench',
-            lambda m: contacts.append(1), QoSProfile(depth=1000),
+            WrenchStamped, f'{ns}/fayet_node/contact_wrench', logger(contacts),
+            QoSProfile(depth=1000, reliability=reliability), raw=True,
         )  # fmt: skip
+    if lag:
+        listener.create_subscription(
+            PoseStamped, f'{ns}/pose', logger(inputs), QoSProfile(depth=1000), raw=True
+        )
     try:
         deadline = time.monotonic() + 20
         while sub.get_publisher_count() < 1 and time.monotonic() < deadline:
-            rclpy.spin_once(listener, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
         player = subprocess.Popen(
             [
                 sys.executable, '-m', 'fayet_ros.ros.play', str(bag_path), '--rate', str(rate),
-                '--duration', str(seconds), '--topics', '/pose', '/wrench', '--wait-timeout',
-                '10', '--ros-args', '-r', f'/pose:={ns}/pose', '-r', f'/wrench:={ns}/wrench',
+                '--duration', str(seconds), '--topics', *topics, '--wait-timeout', '10',
+                '--ros-args', *[x for t in topics for x in ('-r', f'{t}:={ns}{t}')],
             ],
             env=env(),
             stdout=subprocess.DEVNULL,
@@ -139,9 +173,12 @@ def run(
         )  # fmt: skip
         cpu0, wall0 = cpu_seconds(node.pid), time.monotonic()
         play_cpu0 = cpu_seconds(player.pid)
-        play_cpu = 0.0
+        play_cpu, read_at = 0.0, 0.0
         while player.poll() is None:
-            rclpy.spin_once(listener, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() < read_at:
+                continue  # /proc read a few times a second, not once per message
+            read_at = time.monotonic() + 0.2
             try:
                 play_cpu = cpu_seconds(player.pid) - play_cpu0
             except (FileNotFoundError, ProcessLookupError):
@@ -151,7 +188,7 @@ def run(
         # the end of the stream: the node flushes it after 1 s of silence
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:
-            rclpy.spin_once(listener, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
             if windows and int(windows[max(windows)]['flushes']) >= 1:
                 break
         rss_end = rss_mb(node.pid)
@@ -161,6 +198,7 @@ def run(
             node.wait(10)
         except subprocess.TimeoutExpired:
             node.kill()
+        executor.shutdown()
         listener.destroy_node()
         rclpy.try_shutdown()
     line = next((x for x in play_err.splitlines() if 'published' in x), '')
@@ -180,6 +218,7 @@ def run(
         'rate': rate,
         'seconds': seconds,
         'sent': (sent.get('/pose', 0), sent.get('/wrench', 0)),
+        'sent_by_topic': sent,
         'received': (
             int(last.get('pose messages received', 0)),
             int(last.get('wrench messages received', 0)),
@@ -195,6 +234,9 @@ def run(
         'mass': last.get('mass (kg)', '?'),
         'contact': contact,
         'contacts': (len(contacts), int(last.get('contact wrenches published', 0))),
+        'contact_log': contacts,
+        'input_log': inputs,
+        'diagnostics': last,
     }
 
 

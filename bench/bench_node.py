@@ -67,6 +67,18 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+def runqueue_seconds(pid: int) -> float:
+    """Time the threads of a process waited, runnable, for a core [s] (schedstat): on a
+    loaded machine, what the CPU share does not show."""
+    total = 0
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            total += int((task / 'schedstat').read_text().split()[1])
+        except (FileNotFoundError, ProcessLookupError, IndexError):
+            pass  # a thread that ended, or no schedstat in this kernel
+    return total / 1e9
+
+
 def rss_mb(pid: int) -> float:
     for line in Path(f'/proc/{pid}/status').read_text().splitlines():
         if line.startswith('VmRSS:'):
@@ -172,6 +184,7 @@ def run(
             text=True,
         )  # fmt: skip
         cpu0, wall0 = cpu_seconds(node.pid), time.monotonic()
+        waited0 = runqueue_seconds(node.pid)
         play_cpu0 = cpu_seconds(player.pid)
         play_cpu, read_at = 0.0, 0.0
         while player.poll() is None:
@@ -184,6 +197,7 @@ def run(
             except (FileNotFoundError, ProcessLookupError):
                 pass
         cpu, wall = cpu_seconds(node.pid) - cpu0, time.monotonic() - wall0
+        waited = runqueue_seconds(node.pid) - waited0
         play_err = player.stderr.read() if player.stderr else ''
         # the end of the stream: the node flushes it after 1 s of silence
         deadline = time.monotonic() + 10
@@ -225,6 +239,7 @@ def run(
         ),
         'rejected': int(last.get('rejected', -1)),
         'cpu': 100.0 * cpu / wall,
+        'runqueue': 100.0 * waited / wall,
         'play_cpu': 100.0 * play_cpu / wall,
         'wall': wall,
         'windows': len(windows),

@@ -132,7 +132,7 @@ def row_node(tmp: Path) -> list[Row]:
     return [
         (
             '3 node 7 kHz wrench + 1 kHz pose, 1x',
-            f'{r["cpu"]:.1f} % CPU, {n_lost} lost',
+            f'{r["cpu"]:.1f} % CPU, {n_lost} lost, {r["runqueue"]:.0f} % waiting',
             '-',
             '< 15 %, 0 lost',
             met(r['cpu'] < 15 and n_lost == 0 and bool(sent)),
@@ -152,7 +152,7 @@ def row_robot(tmp: Path) -> list[Row]:
     return [
         (
             '4 node robot stack (1 kHz + 500 Hz js), 1x',
-            f'{r["cpu"]:.1f} % CPU ({wrench_lost} wrenches lost, {r["windows"]} windows)',
+            f'{r["cpu"]:.1f} % CPU, {wrench_lost} wrenches lost, {r["runqueue"]:.0f} % waiting',
             '-',
             '<= 8 %',
             met(r['cpu'] <= 8),
@@ -279,7 +279,9 @@ def main() -> int:
     print(
         f'\n# load average after: {load()}; {time.monotonic() - t0:.0f} s in all; '
         "lag (row 6): a contact wrench's arrival less its input wrench's due time in "
-        "fayet_play's pacing, dated by the input poses' arrivals in this process"
+        "fayet_play's pacing, dated by the input poses' arrivals in this process; "
+        "% waiting (rows 3-4): the node's threads' time runnable but without a core, per "
+        "second of playback (schedstat; high = the CPU share is capped by the machine's load)"
     )
     return 0
 

@@ -176,29 +176,11 @@ class ResidualMonitor:
                     break
                 j = i + int(above[0])
                 self._held.append(s[i:j])
-                start = int(ns[j])
-                self._run_start, self._quiet_since, self._tested_until = start, None, start
-                # the held samples within MARGIN of the start join the run
-                held = _cat(self._held)
-                keep = held.stamps < start - margin
-                self._held = [held[keep]]
-                self._run = [held[~keep]]
+                self._open_run(int(ns[j]), margin)
                 i = j
                 continue
-            # in a run: find where it ends (QUIET s below Z_OFF)
             assert self._run_start is not None
-            k = i
-            ended_at = None
-            while k < n:
-                if z[k] < Z_OFF:
-                    if self._quiet_since is None:
-                        self._quiet_since = int(ns[k])
-                    elif ns[k] - self._quiet_since >= QUIET * 1e9:
-                        ended_at = k + 1
-                        break
-                else:
-                    self._quiet_since = None
-                k += 1
+            ended_at = self._run_end(z, ns, i)
             stop = ended_at if ended_at is not None else n
             self._run.append(s[i:stop])
             i = stop
@@ -237,6 +219,27 @@ class ResidualMonitor:
             self._held = [held[~ready]]
         out.accept = _cat([out.accept, *accept])
         return out
+
+    def _open_run(self, start: int, margin: int) -> None:
+        """A run starts at the stamp ``start``: the held samples within ``margin`` of it join."""
+        self._run_start, self._quiet_since, self._tested_until = start, None, start
+        held = _cat(self._held)
+        keep = held.stamps < start - margin
+        self._held = [held[keep]]
+        self._run = [held[~keep]]
+
+    def _run_end(self, z: NDArray, ns: NDArray, i: int) -> int | None:
+        """Where the run ends (one past the sample that makes ``QUIET`` s below ``Z_OFF``),
+        looking from sample i on; None: not in these samples."""
+        for k in range(i, len(z)):
+            if z[k] < Z_OFF:
+                if self._quiet_since is None:
+                    self._quiet_since = int(ns[k])
+                elif ns[k] - self._quiet_since >= QUIET * 1e9:
+                    return k + 1
+            else:
+                self._quiet_since = None
+        return None
 
     def _test_change(self, run: Samples) -> NDArray | None:
         """Whether a rigid body (the bias kept) explains the run's clean samples where the

@@ -331,32 +331,14 @@ def uncertainty(
     directions the data leave open; ``unexcited`` still lists them).
     """
     layout = scores.layout
-    names = layout.names
     x = layout.pack(Z)
-    x_scores = x if scores_at is None else layout.pack(scores_at)
     N = weighted_normal_equations(sums, force_weight, layout)[0]
-    # excitation: unit-diagonal normal matrix
-    diag = np.sqrt(np.maximum(np.diag(N), 1e-300))
-    Ns = N / np.outer(diag, diag)
-    w, V = np.linalg.eigh(Ns)
-    condition = float(w[-1] / max(w[0], 1e-300 * w[-1]))
-    weak = np.flatnonzero(w < EXCITATION_RTOL * w[-1])
-    unexcited = []
-    touched = {g: False for g in layout.groups}
-    for j in weak:
-        v = V[:, j] / diag  # back to parameter units
-        v = v / np.abs(v).max()
-        main = np.flatnonzero(np.abs(v) > _MAIN_COMPONENT)
-        unexcited.append(' '.join(f'{v[i]:+.2f} {names[i]}' for i in main))
-        for g, idx in layout.groups.items():
-            touched[g] |= bool(np.any(np.abs(v[list(idx)]) > _MAIN_COMPONENT))
-    # sandwich covariance
-    Ninv = np.linalg.pinv(N, rcond=1e-12)
+    condition, unexcited, touched = _excitation(N, layout)
     k = scores.blocks
     enough = k >= layout.min_blocks
     if enough:
-        M = scores.middle(x_scores, force_weight, lag)
-        cov = layout.small_sample_factor(k) * (Ninv @ M @ Ninv)
+        x_scores = x if scores_at is None else layout.pack(scores_at)
+        cov = _sandwich(N, scores, x_scores, force_weight, lag)
         if prior_precision is not None:
             cov = _posterior(cov, prior_precision)
     else:
@@ -371,17 +353,9 @@ def uncertainty(
     for g in ('bias_force', 'bias_torque'):
         if g in layout.groups:
             std_bias[g] = np.sqrt(np.maximum(np.diag(cov)[list(layout.groups[g])], 0.0))
-    p = InertialParameters.from_pseudo_inertia(0.5 * (Z + Z.T))
-    # radius of gyration: the body's size, the scale of a COM uncertainty
-    r_g = float(np.sqrt(max(np.trace(p.inertia), 1e-300) / (2 * p.mass)))
     if prior_precision is not None:
         touched = {g: False for g in touched}
-    identified = {
-        'mass': bool(not touched['mass'] and std[0] < IDENTIFIED_MASS * abs(p.mass)),
-        'com': not touched['com'] and float(np.linalg.norm(std[1:4])) < IDENTIFIED_COM * r_g,
-        'inertia': not touched['inertia']
-        and float(np.linalg.norm(std_I)) < IDENTIFIED_INERTIA * float(np.linalg.norm(p.inertia)),
-    }
+    identified = _identified(Z, std, std_I, touched)
     if not enough:  # too few blocks for a covariance: nothing is known yet
         identified = {g: False for g in identified}
     return Uncertainty(
@@ -397,3 +371,55 @@ def uncertainty(
         std_bias.get('bias_torque'),
         prior_precision is not None,
     )
+
+
+def _excitation(
+    N: NDArray[np.float64], layout: Layout
+) -> tuple[float, list[str], dict[str, bool]]:
+    """The condition number of the unit-diagonal normal matrix, its weak directions (each a
+    line of its main components) and the groups of unknowns they touch."""
+    names = layout.names
+    diag = np.sqrt(np.maximum(np.diag(N), 1e-300))
+    Ns = N / np.outer(diag, diag)
+    w, V = np.linalg.eigh(Ns)
+    condition = float(w[-1] / max(w[0], 1e-300 * w[-1]))
+    weak = np.flatnonzero(w < EXCITATION_RTOL * w[-1])
+    unexcited = []
+    touched = {g: False for g in layout.groups}
+    for j in weak:
+        v = V[:, j] / diag  # back to parameter units
+        v = v / np.abs(v).max()
+        main = np.flatnonzero(np.abs(v) > _MAIN_COMPONENT)
+        unexcited.append(' '.join(f'{v[i]:+.2f} {names[i]}' for i in main))
+        for g, idx in layout.groups.items():
+            touched[g] |= bool(np.any(np.abs(v[list(idx)]) > _MAIN_COMPONENT))
+    return condition, unexcited, touched
+
+
+def _sandwich(
+    N: NDArray[np.float64], scores: ScoreSums, x: NDArray[np.float64], s: float, lag: float
+) -> NDArray[np.float64]:
+    """The sandwich covariance ``N^-1 M N^-1`` of the block scores at x, with the layout's
+    small-sample factor."""
+    Ninv = np.linalg.pinv(N, rcond=1e-12)
+    M = scores.middle(x, s, lag)
+    return scores.layout.small_sample_factor(scores.blocks) * (Ninv @ M @ Ninv)
+
+
+def _identified(
+    Z: NDArray[np.float64],
+    std: NDArray[np.float64],
+    std_I: NDArray[np.float64],
+    touched: dict[str, bool],
+) -> dict[str, bool]:
+    """Whether mass, COM and inertia are identified: in no weak direction and their standard
+    deviations small against the body (the COM's against its radius of gyration)."""
+    p = InertialParameters.from_pseudo_inertia(0.5 * (Z + Z.T))
+    # radius of gyration: the body's size, the scale of a COM uncertainty
+    r_g = float(np.sqrt(max(np.trace(p.inertia), 1e-300) / (2 * p.mass)))
+    return {
+        'mass': bool(not touched['mass'] and std[0] < IDENTIFIED_MASS * abs(p.mass)),
+        'com': not touched['com'] and float(np.linalg.norm(std[1:4])) < IDENTIFIED_COM * r_g,
+        'inertia': not touched['inertia']
+        and float(np.linalg.norm(std_I)) < IDENTIFIED_INERTIA * float(np.linalg.norm(p.inertia)),
+    }

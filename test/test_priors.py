@@ -670,7 +670,9 @@ def test_out_of_memory_is_one_error_line(tool_bag, monkeypatch, capsys):
         line = _one_error_line(capsys.readouterr().err)
         assert 'out of memory' in line and '25.0 GiB' in line
     with monkeypatch.context() as m:  # anything else a console script reads
-        m.setattr(cli, 'simulate_main', no_memory)
+        from fayet_ros.cli import simulate
+
+        m.setattr(simulate, 'simulate_main', no_memory)
         assert console.simulate() == 1
         assert 'out of memory' in _one_error_line(capsys.readouterr().err)
 

@@ -141,8 +141,8 @@ def test_each_dependency_in_its_room(module):
         assert tops <= {'numpy'}, f'{module}: the core is numpy alone ({tops})'
 
 
-#: rosbags' internals until the MCAP reader is rebuilt on mcap's public index (issue 18)
-KNOWN_PRIVATE = {'bag.mcap_index'}
+#: bag modules allowed to import rosbags' internals (none: the MCAP index is read with mcap)
+KNOWN_PRIVATE: set[str] = set()
 
 
 @pytest.mark.parametrize(

@@ -13,7 +13,6 @@ from rosbags.typesys import Stores, get_typestore
 
 from fayet_ros import bag
 from fayet_ros.bag import cdr
-from fayet_ros.bag import mcap_index as bag_fast
 from fayet_ros.bag import messages as bag_messages
 from fayet_ros.bag import reader as bag_reader
 from fayet_ros.bag import source as bag_source
@@ -419,11 +418,12 @@ def test_fast_mcap_path_equals_rosbags_iteration(
     out = tmp_path / 'b'
     write_raw_mcap(out, events, compression)
     with Reader(out) as reader:
-        indexed = bag_fast.probe(reader)
+        indexed = bag_source.indexed_mcap(reader)
         if compression == CompressionMode.MESSAGE:
             assert indexed is None  # falls back to rosbags
         else:
             assert indexed is not None and len(indexed.storages[0].chunks) >= 3
+            indexed.close()
             starts = sorted(
                 (c.message_start_time, c.message_end_time) for c in indexed.storages[0].chunks
             )

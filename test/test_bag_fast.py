@@ -1,6 +1,6 @@
-"""The fence around rosbags' internals (fayet_ros.bag.mcap_index): the indexed MCAP path gives what
-rosbags' public Reader.messages gives, is taken on the bundled bags, and steps aside (the same
-arrays, only slower) when the internals are not what it expects."""
+"""The indexed MCAP path (fayet_ros.bag.mcap_index, on mcap's public summary and chunk index)
+gives what rosbags' public Reader.messages gives, is taken on the bundled bags, and steps aside
+(the same arrays, only slower) where its files are not the ones rosbags reads."""
 
 from __future__ import annotations
 
@@ -110,136 +110,64 @@ def test_fast_path_in_a_time_window_equals_public_reader(name: str) -> None:
 
 
 @pytest.mark.parametrize('name', MCAP_BAGS)
-def test_fast_path_is_taken_on_the_bundled_mcap_bags(name: str) -> None:
+def test_fast_path_is_taken_on_the_bundled_mcap_bags(
+    name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     with bag.Bag(BAGS / name) as opened:
-        indexed = bag_fast.probe(opened._src.reader)
+        indexed = bag_source.indexed_mcap(opened._src.reader)
         assert indexed is not None and indexed.storages[0].chunks
+        n_chunks = len(indexed.storages[0].chunks)
+        indexed.close()
         it = opened.iter_chunks(pose_topic='/pose', wrench_topic='/wrench')
         n = sum(len(c.pose) + len(c.wrench) for c in it)
         assert it.paths == ['indexed']  # and never rosbags' per-message iteration
         assert n == sum(t.count for t in opened.topics if t.name in ('/pose', '/wrench'))
         # the probe's decoded first chunk is used, not decoded a second time
         calls: list[int] = []
-        real = bag_fast._chunk_messages
+        real = bag_fast._Storage.locate
 
         def counted(st: Any, chunk: Any, channels: list[int]) -> Any:
             calls.append(chunk.chunk_start_offset)
             return real(st, chunk, channels)
 
-        bag_fast._chunk_messages = counted
-        try:
-            list(opened.iter_chunks(pose_topic='/pose', wrench_topic='/wrench'))
-        finally:
-            bag_fast._chunk_messages = real
+        monkeypatch.setattr(bag_fast._Storage, 'locate', counted)
+        list(opened.iter_chunks(pose_topic='/pose', wrench_topic='/wrench'))
         assert sorted(calls) == sorted(set(calls))
-        assert len(calls) == len(indexed.storages[0].chunks)
+        assert len(calls) == n_chunks
 
 
-class Disguised:
-    """Stands for a rosbags object; hides some attributes and replaces others (a rosbags
-    release whose internals differ). Anything else, and every method, is the real one's."""
-
-    def __init__(self, real: Any, hide: tuple[str, ...] = (), **replace: Any) -> None:
-        self._real, self._hide, self._replace = real, hide, replace
-
-    def __getattr__(self, name: str) -> Any:
-        if name in self._hide:
-            raise AttributeError(name)
-        if name in self._replace:
-            return self._replace[name]
-        return getattr(self._real, name)
-
-
-def disguise(opened: bag.Bag, monkeypatch: pytest.MonkeyPatch, **storage_change: Any) -> None:
-    """Put Disguised stand-ins for the directory reader and its MCAP storage of an open bag,
-    and make the fast module take them for rosbags' classes."""
-    directory = opened._src.reader.storage
-    storage = Disguised(directory.storages[0], **storage_change)
-    opened._src.reader.storage = Disguised(directory, storages=[storage])
-    monkeypatch.setattr(bag_fast, 'DirectoryReader', Disguised)
-    monkeypatch.setattr(bag_fast, 'McapReader', Disguised)
-
-
-def raises(exc: type[BaseException]) -> Any:
-    def call(*_: Any, **__: Any) -> Any:
-        raise exc('changed in a newer rosbags')
-
-    return call
-
-
-@pytest.mark.parametrize(
-    'change',
-    [
-        'import failed',
-        'decompress raises AttributeError',
-        'decompress returns str',
-        'storage has no chunks',
-        'storage has no bio',
-        'chunk field of another type',
-        'chunk offsets mean something else',
-        'channel_count counts something else',
-    ],
-)
-def test_unexpected_internals_give_the_same_arrays(
-    change: str, monkeypatch: pytest.MonkeyPatch, reference: dict
+@pytest.mark.parametrize('change', ['metadata counts another number', 'a file not in metadata'])
+def test_files_rosbags_does_not_read_give_the_same_arrays(
+    change: str, tmp_path: Path, reference: dict
 ) -> None:
-    path = BAGS / 'payload_noisy'
-    with bag.Bag(path) as opened:
-        chunks = opened._src.reader.storage.storages[0].chunks
-        if change == 'import failed':
-            monkeypatch.setattr(bag_fast, 'McapReader', None)
-        elif change == 'decompress raises AttributeError':
-            monkeypatch.setattr(bag_fast, 'mcap_decompress', raises(AttributeError))
-        elif change == 'decompress returns str':
-            monkeypatch.setattr(bag_fast, 'mcap_decompress', lambda *_: 'records')
-        elif change == 'storage has no chunks':
-            disguise(opened, monkeypatch, hide=('chunks',))
-        elif change == 'storage has no bio':
-            disguise(opened, monkeypatch, hide=('bio',))
-        elif change == 'chunk field of another type':
-            changed = [c._replace(channel_count=list(c.channel_count.items())) for c in chunks]
-            disguise(opened, monkeypatch, chunks=changed)
-        elif change == 'chunk offsets mean something else':
-            changed = [c._replace(chunk_start_offset=c.chunk_start_offset + 9) for c in chunks]
-            disguise(opened, monkeypatch, chunks=changed)
-        else:
-            changed = [
-                c._replace(channel_count={k: 2 * v for k, v in c.channel_count.items()})
-                for c in chunks
-            ]
-            disguise(opened, monkeypatch, chunks=changed)
-        assert bag_fast.probe(opened._src.reader) is None
+    # the indexed path reads the storage files it finds; where their indexes do not count
+    # what rosbags will read, it steps aside for rosbags' public reader
+    import shutil
+
+    out = tmp_path / 'b'
+    shutil.copytree(BAGS / 'payload_noisy', out)
+    meta = out / 'metadata.yaml'
+    if change == 'metadata counts another number':
+        text = meta.read_text()
+        assert '- message_count: 6001\n' in text  # /pose's
+        meta.write_text(text.replace('- message_count: 6001\n', '- message_count: 5\n'))
+    else:  # an unlisted file whose messages rosbags never reads
+        shutil.copy(out / 'payload_noisy.mcap', out / 'payload_noisy_7.mcap')
+    with bag.Bag(out) as opened:
+        assert bag_source.indexed_mcap(opened._src.reader) is None
         got, paths = read_open(opened)
-        truth = opened.read_inertia()
     assert paths == ['rosbags']
     assert_same(got, reference['payload_noisy'])
-    assert truth is not None and truth.mass == bag.read_inertia(path).mass
 
 
-@pytest.mark.parametrize('exc', [AttributeError, TypeError, KeyError])
-def test_internals_failing_mid_read_continue_through_the_public_reader(
-    exc: type[Exception], monkeypatch: pytest.MonkeyPatch, reference: dict
-) -> None:
-    real = bag_fast._chunk_messages
-    calls: list[int] = []
+def test_mcap_index_uses_no_rosbags() -> None:
+    import ast
+    import inspect
 
-    def second_fails(st: Any, chunk: Any, channels: list[int]) -> Any:
-        calls.append(1)
-        if len(calls) == 2:  # the first chunk is the probe's; the second one fails
-            raise exc('changed in a newer rosbags')
-        return real(st, chunk, channels)
-
-    monkeypatch.setattr(bag_fast, '_chunk_messages', second_fails)
-    for chunk_size in (7000, 13):
-        calls.clear()
-        got, paths = read(BAGS / 'payload_noisy', chunk_size=chunk_size)
-        assert paths == ['indexed', 'rosbags']
-        if chunk_size == 7000:
-            assert_same(got, reference['payload_noisy'])
-        else:  # chunks of 13 messages: the same messages in the same order
-            ref = reference['payload_noisy']
-            for key in ('pose.stamps', 'wrench.stamps', 'pose.positions', 'wrench.torques'):
-                np.testing.assert_array_equal(got[key], ref[key], err_msg=key)
+    tree = ast.parse(inspect.getsource(bag_fast))
+    names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    names += [n.module or '' for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    assert 'mcap.reader' in names and not [n for n in names if n.startswith('rosbags')]
 
 
 def test_cursor_goes_on_after_ties_without_repeating_or_losing() -> None:
@@ -278,14 +206,16 @@ def test_damage_is_not_hidden_by_the_fallback(tmp_path: Path, reference: dict) -
     shutil.copytree(BAGS / 'payload_noisy', out)
     data = out / 'payload_noisy.mcap'
     with bag.Bag(out) as opened:
-        chunks = opened._src.reader.storage.storages[0].chunks
-        first = min(chunks, key=lambda c: c.chunk_start_offset)
+        indexed = bag_source.indexed_mcap(opened._src.reader)
+        assert indexed is not None
+        first = min(indexed.storages[0].chunks, key=lambda c: c.chunk_start_offset)
+        indexed.close()
     raw = bytearray(data.read_bytes())
     raw[first.chunk_start_offset + 9 : first.chunk_start_offset + 33] = bytes(24)
     data.write_bytes(bytes(raw))
     with bag.Bag(out) as opened:
         with pytest.raises(bag_fast.IndexDamage, match='chunk header'):
-            bag_fast.probe(opened._src.reader)
+            bag_source.indexed_mcap(opened._src.reader)
         got, paths = read_open(opened)
         assert paths == ['salvage']
         assert opened.salvaged is not None
@@ -299,8 +229,8 @@ def test_damage_is_not_hidden_by_the_fallback(tmp_path: Path, reference: dict) -
 
 
 def test_an_intact_read_loads_no_salvage_code() -> None:
-    # the salvage readers (and the mcap library) are for damaged bags: an intact read of an
-    # indexed bag does not pay for importing them
+    # the salvage readers are for damaged bags: an intact read of an indexed bag does not pay
+    # for importing them
     import subprocess
     import sys
 
@@ -317,4 +247,4 @@ def test_an_intact_read_loads_no_salvage_code() -> None:
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
     mods = set(out.stdout.split())
     assert 'fayet_ros.bag.mcap_index' in mods and 'fayet_ros.bag.damage' in mods
-    assert not {m for m in mods if m == 'fayet_ros.bag.salvage' or m.split('.')[0] == 'mcap'}
+    assert not {m for m in mods if m.startswith('fayet_ros.bag.salvage')}

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from fayet_ros.bag.salvage_mcap import McapFile
     from fayet_ros.bag.salvage_sqlite import SqliteFile
 
-__all__ = ['Block', 'Cursor', 'Source', 'reader_blocks', 'storage_files']
+__all__ = ['Block', 'Cursor', 'Source', 'indexed_mcap', 'reader_blocks', 'storage_files']
 
 SUFFIXES = ('.mcap', '.db3')
 
@@ -350,6 +350,17 @@ class Cursor:
                 yield block
 
 
+def indexed_mcap(
+    reader: Reader, wanted: dict[tuple[str, str], int] | None = None
+) -> bag_fast.IndexedMcap | None:
+    """The indexed MCAP path for the files of an open reader, or None where it does not
+    apply (see :func:`fayet_ros.bag.mcap_index.probe`)."""
+    if reader.compression_mode:
+        return None  # each message (or each file) compressed on its own
+    counts = {key: n for key, n in _counts(reader).items() if n}
+    return bag_fast.probe(storage_files(Path(str(reader.path))), counts, wanted)
+
+
 def reader_blocks(
     reader: Reader,
     code: dict[str, int],
@@ -360,16 +371,15 @@ def reader_blocks(
     start: int | None = None,
     stop: int | None = None,
 ) -> Iterator[Block]:
-    """Blocks of the topics of code through rosbags: the indexed MCAP path of
-    :mod:`fayet_ros.bag.mcap_index` where it applies, else (and from the message on where that path
-    finds rosbags' internals changed) rosbags' public ``Reader.messages``. fast=False forces
+    """Blocks of the topics of code: the indexed MCAP path of :mod:`fayet_ros.bag.mcap_index`
+    where it applies, else rosbags' public ``Reader.messages``. fast=False forces
     ``Reader.messages`` (the reference the fast path is tested against). Damage raises
     _Damage; the cursor follows what was delivered."""
     conns = [c for c in reader.connections if c.topic in code]
     if fast:
         wanted = {(c.topic, c.msgtype): code[c.topic] for c in conns}
         try:
-            indexed = bag_fast.probe(reader, wanted)
+            indexed = indexed_mcap(reader, wanted)
         except bag_fast.IndexDamage as err:
             raise _Damage(one_line(err)) from err
         if indexed is not None:
@@ -381,8 +391,8 @@ def reader_blocks(
                 return
             except bag_fast.IndexDamage as err:
                 raise _Damage(one_line(err)) from err
-            except bag_fast.InternalsChanged:
-                pass  # rosbags changed under the fast path: go on through its public API
+            finally:
+                indexed.close()
     read.paths.append('rosbags')
     if not conns:
         return

@@ -26,7 +26,7 @@ from fayet_ros import sim  # noqa: E402
 from fayet_ros.core.estimator import EstimatorSettings  # noqa: E402
 from fayet_ros.pipeline.identifier import Identifier, PipelineSettings  # noqa: E402
 from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch  # noqa: E402
-from fayet_ros.report.report import errors  # noqa: E402
+from fayet_ros.report.as_json import errors  # noqa: E402
 
 NS = 1_000_000_000
 STEP = NS // 100  # 10 ms of data per push

@@ -30,7 +30,7 @@ from fayet_ros.core import solvers  # noqa: E402
 from fayet_ros.core.estimator import Estimator, EstimatorSettings  # noqa: E402
 from fayet_ros.core.inertia import InertialParameters, check_consistency  # noqa: E402
 from fayet_ros.preprocess.preprocessor import Preprocessor, Samples  # noqa: E402
-from fayet_ros.report import report  # noqa: E402
+from fayet_ros.report import as_json  # noqa: E402
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 IU = np.triu_indices(3)
@@ -85,11 +85,11 @@ def light_tools() -> None:
             est = solved(samples_of(rec))
             H_u = est.result.H if est.result is not None else est.H
             assert est.parameters is not None
-            errors.append(report.errors(est.parameters, body)['inertia_rel'])
+            errors.append(as_json.errors(est.parameters, body)['inertia_rel'])
             inconsistent += not check_consistency(H_u).consistent
             if H_u[3, 3] > 0:
                 p_u = InertialParameters.from_pseudo_inertia(H_u)
-                unconstrained.append(report.errors(p_u, body)['inertia_rel'])
+                unconstrained.append(as_json.errors(p_u, body)['inertia_rel'])
         print(
             f'{name}: inertia error worst {100 * max(errors):.2f} % (seeds 1-5: '
             + ', '.join(f'{100 * e:.2f}' for e in errors)

@@ -52,7 +52,7 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 from fayet_ros import sim  # noqa: E402
 from fayet_ros.core.inertia import InertialParameters, box, composite  # noqa: E402
 from fayet_ros.pipeline.offline import write_recording  # noqa: E402
-from fayet_ros.report import report  # noqa: E402
+from fayet_ros.report import as_json  # noqa: E402
 
 GRAVITY = (0.0, 0.0, -9.81)
 #: Payloads whose recording is damaged (one each), and how.
@@ -158,13 +158,13 @@ def accuracy(result: dict[str, Any], truth: dict[str, InertialParameters]) -> di
             t = truth[row['payload']]
             singles.setdefault(row['payload'], []).append(_params(p) - _params(t))
             per_payload.setdefault(row['payload'], {'single': []})['single'].append(
-                report.errors(p, t)
+                as_json.errors(p, t)
             )
     for row in result['payloads']:
         p = InertialParameters(row['mass'], row['com'], row['inertia'])
         t = truth[row['payload']]
         merged[row['payload']] = _params(p) - _params(t)
-        per_payload[row['payload']]['merged'] = report.errors(p, t)
+        per_payload[row['payload']]['merged'] = as_json.errors(p, t)
     # each of the 10 parameters normalised by its RMS error over all single recordings
     all_single = np.concatenate([np.array(v) for v in singles.values()])
     scale = np.sqrt(np.mean(all_single**2, axis=0))

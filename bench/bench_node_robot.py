@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 
 from fayet_ros import bag, sim  # noqa: E402
 from fayet_ros.pipeline.offline import write_arm_recording  # noqa: E402
-from fayet_ros.report import report  # noqa: E402
+from fayet_ros.report import as_json, messages  # noqa: E402
 
 SECONDS = 40.0
 
@@ -169,7 +169,7 @@ def main() -> int:
     print(f'pose 500 Hz + wrench 1 kHz:                    node CPU {b["cpu"]:.1f} %')
     print(f'the joint-state path beyond the pose path:     {a["cpu"] - b["cpu"]:+.1f} % of a core')
     if a['estimates']:
-        e = report.errors(report.parameters_of_inertia(a['estimates'][-1].inertia), rec.truth)
+        e = as_json.errors(messages.parameters_of_inertia(a['estimates'][-1].inertia), rec.truth)
         print(
             f'last live estimate from joint states: mass {100 * e["mass_rel"]:.4f} %, '
             f'COM {1e3 * e["com_m"]:.4f} mm, inertia {100 * e["inertia_rel"]:.3f} %'

@@ -24,7 +24,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'
 
 from fayet_ros import sim  # noqa: E402
 from fayet_ros.pipeline.offline import OFFLINE, RobotInput, identify_bag, write_arm_recording  # noqa: E402
-from fayet_ros.report import report  # noqa: E402
+from fayet_ros.report import as_json  # noqa: E402
 
 
 def main() -> int:
@@ -55,7 +55,7 @@ def main() -> int:
                     )
                     res = identify_bag(path, settings, robot=robot)
                     assert res.parameters is not None and res.estimate is not None
-                    e = report.errors(res.parameters, rec.truth)
+                    e = as_json.errors(res.parameters, rec.truth)
                     bf, bt = res.estimate.bias or (np.full(3, np.nan), np.full(3, np.nan))
                     row = np.array([
                         100 * e['mass_rel'], 1e3 * e['com_m'], 100 * e['inertia_rel'],

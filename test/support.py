@@ -21,7 +21,7 @@ from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.sums import FayetSums
 from fayet_ros.pipeline.offline import Identification, identify_bag
 from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings, Samples
-from fayet_ros.report import report
+from fayet_ros.report import as_json
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = REPO / 'bags'
@@ -99,8 +99,8 @@ def estimate(samples: Samples, **settings: object) -> Estimator:
 
 def errors(est: InertialParameters, truth: InertialParameters) -> dict[str, float]:
     """``mass`` [relative], ``com`` [m], ``inertia`` [Frobenius relative] errors
-    (:func:`fayet_ros.report.report.errors` under short names)."""
-    e = report.errors(est, truth)
+    (:func:`fayet_ros.report.as_json.errors` under short names)."""
+    e = as_json.errors(est, truth)
     return {'mass': e['mass_rel'], 'com': e['com_m'], 'inertia': e['inertia_rel']}
 
 

@@ -15,7 +15,7 @@ from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.sums import FayetSums
 from fayet_ros.pipeline.offline import write_recording
 from fayet_ros.preprocess.preprocessor import Preprocessor
-from fayet_ros.report import report
+from fayet_ros.report import as_json
 
 
 def test_damaged_bag_identifies_and_counts_by_cause():
@@ -349,7 +349,7 @@ def identify_damaged(case: int, storage: str, tmp_path) -> tuple[str, str]:
     # against the intact bag's truth: the damage may have taken the bag's own truth message
     truth = bag.read_inertia(BAGS / name)
     est = InertialParameters(res['mass'], res['com'], res['inertia'])
-    error = report.errors(est, InertialParameters(truth.mass, truth.com, truth.inertia))
+    error = as_json.errors(est, InertialParameters(truth.mass, truth.com, truth.inertia))
     if status != 0 or any(error[k] > bar for k, bar in FUZZ_BARS.items()):
         return 'wrong', f'{said}; error {error}'
     return 'identified', said

@@ -60,7 +60,7 @@ from fayet_ros.core.screening import MARGIN  # noqa: E402
 from fayet_ros.pipeline.identifier import state_meta  # noqa: E402
 from fayet_ros.pipeline.offline import identify_bag  # noqa: E402
 from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings  # noqa: E402
-from fayet_ros.report.report import parameters_of_inertia  # noqa: E402
+from fayet_ros.report.messages import parameters_of_inertia  # noqa: E402
 from fayet_ros.ros.node import STATUS_NAME, FayetNode  # noqa: E402
 
 pytestmark = pytest.mark.ros

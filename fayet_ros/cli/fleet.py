@@ -78,6 +78,7 @@ from fayet_ros.core.uncertainty import Uncertainty
 from fayet_ros.errors import one_line
 from fayet_ros.pipeline.identifier import PARTS, PipelineSettings
 from fayet_ros.pipeline.offline import RecordingError, RobotInput, bag_sums
+from fayet_ros.report.table import format_vector
 
 if TYPE_CHECKING:  # imported when a fleet runs, not when a worker unpickles a task
     from distributed import Client
@@ -858,7 +859,7 @@ def _cell(value: Any, fmt: str) -> str:
 
 
 def _vec(v: Sequence[float] | None, scale: float, digits: int) -> str:
-    return '-' if v is None else '[' + ', '.join(f'{scale * x:+.{digits}f}' for x in v) + ']'
+    return '-' if v is None else format_vector(v, f'+.{digits}f', scale=scale)
 
 
 def _moments(inertia: list[list[float]] | None) -> list[float] | None:

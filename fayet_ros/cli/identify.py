@@ -1,7 +1,7 @@
 """Command-line front ends: ``fayet_identify`` (offline identification of a rosbag2) and
 ``fayet_simulate`` (the analytic simulator). Argument parsing and output only: the work is
 done by :mod:`fayet_ros.pipeline.offline` (through :mod:`fayet_ros.pipeline.identifier`), the
-output formats by :mod:`fayet_ros.report.report`.
+output formats by :mod:`fayet_ros.report`.
 
 Exit statuses (:data:`EXIT_OK` ...): 0 an estimate that fits, with its mass and COM
 identified; 1 an error (one line ``error: ...``); 2 a usage error (what the command line alone
@@ -42,7 +42,10 @@ from fayet_ros.pipeline.offline import (
 )
 from fayet_ros.preprocess.preprocessor import PreprocessSettings
 from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO, SPAN_PER_HZ
-from fayet_ros.report import report
+from fayet_ros.report.as_json import identification_json
+from fayet_ros.report.export import gravity_compensation_yaml, urdf_link
+from fayet_ros.report.plot import plot
+from fayet_ros.report.table import identification_table
 from fayet_ros.robot.model import RobotError
 from fayet_ros.robot.tf import TfError
 
@@ -463,7 +466,7 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
         if res.samples == 0:
             raise no_samples_error(res)
         if args.plot:
-            report.plot(res, args.plot)
+            plot(res, args.plot)
         status = exit_status(res)
         if status != EXIT_OK and (fit is None or fit.ok):
             sys.stderr.write(f'warning: {_not_trusted(res)}: exit status {status}\n')
@@ -517,15 +520,15 @@ def out_of_memory(err: MemoryError) -> str:
 
 def _formatted(res: Identification, fmt: str, args: argparse.Namespace) -> str:
     if fmt == 'json':
-        return json.dumps(report.identification_json(res))
+        return json.dumps(identification_json(res))
     if fmt == 'table':
-        return report.identification_table(res)
+        return identification_table(res)
     p, est = res.parameters, res.estimate
     if p is None or est is None:
         raise CliError('no estimate with a positive mass to write')
     if fmt == 'urdf':
-        return report.urdf_link(p, args.link_name)
-    return report.gravity_compensation_yaml(
+        return urdf_link(p, args.link_name)
+    return gravity_compensation_yaml(
         est,
         sensor_frame=res.wrench_frame_id or 'ft_sensor',
         world_frame=args.world_frame,

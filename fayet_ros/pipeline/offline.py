@@ -3,7 +3,7 @@
 :func:`identify_bag` streams the pose and wrench topics of a rosbag2 (read by
 :mod:`fayet_ros.bag.reader`) through one :class:`~fayet_ros.pipeline.identifier.Identifier` and
 returns an :class:`Identification`: the final estimate, the counters, and with a window the
-estimate over time. ``fayet_identify`` prints it (:mod:`fayet_ros.report.report`).
+estimate over time. ``fayet_identify`` prints it (:mod:`fayet_ros.report.table`).
 
 :func:`bag_sums` is the per-bag work of ``fayet_fleet``: the same identification, returned
 as the estimator's state in plain arrays (running sums, block scores, estimate, counters;

@@ -25,24 +25,19 @@ import tempfile
 import time
 from typing import IO, Any
 
-from numpy.typing import NDArray
-
 from fayet_ros import bag
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.stamps import NS
-from fayet_ros.report import report
+from fayet_ros.report import as_json, messages
+from fayet_ros.report.table import format_vector
 
 _FLUSH_AFTER = 1.0  # s of silence after which the node processes the data to their end
 
 
 def _errors(estimate: InertialParameters, truth: InertialParameters) -> tuple[float, ...]:
     """Mass [%], COM [mm], inertia Frobenius [%] errors against the truth."""
-    e = report.errors(estimate, truth)
+    e = as_json.errors(estimate, truth)
     return 100.0 * e['mass_rel'], 1e3 * e['com_m'], 100.0 * e['inertia_rel']
-
-
-def _vec(v: NDArray, scale: float, digits: int) -> str:
-    return '[' + ' '.join(f'{scale * x:.{digits}f}' for x in v) + ']'
 
 
 _JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -115,10 +110,10 @@ def run(path: str, *, rate: float, window: float, out: IO[str] = sys.stdout) -> 
         file=out,
     )
     if truth is not None:
-        moments = truth.principal_moments
+        com = format_vector(truth.com, '.2f', scale=1e3, sep=' ')
+        moments = format_vector(truth.principal_moments, '.4f', scale=1e3, sep=' ')
         print(
-            f'truth: m {truth.mass:.5f} kg, com {_vec(truth.com, 1e3, 2)} mm, '
-            f'principal moments {_vec(moments, 1e3, 4)} g m^2',
+            f'truth: m {truth.mass:.5f} kg, com {com} mm, principal moments {moments} g m^2',
             file=out,
         )
     header = f'{"t [s]":>7}  {"mass [kg]":>10}  {"com [mm]":<24}  {"moments [g m^2]":<26}'
@@ -131,11 +126,11 @@ def run(path: str, *, rate: float, window: float, out: IO[str] = sys.stdout) -> 
 
     def on_estimate(msg: Any) -> None:
         estimates.append(msg)
-        p = report.parameters_of_inertia(msg.inertia)
+        p = messages.parameters_of_inertia(msg.inertia)
         t = msg.header.stamp.sec + msg.header.stamp.nanosec / NS - t_first
         line = (
-            f'{t:7.2f}  {p.mass:10.5f}  {_vec(p.com, 1e3, 2):<24}  '
-            f'{_vec(p.principal_moments, 1e3, 4):<26}'
+            f'{t:7.2f}  {p.mass:10.5f}  {format_vector(p.com, ".2f", scale=1e3, sep=" "):<24}  '
+            f'{format_vector(p.principal_moments, ".4f", scale=1e3, sep=" "):<26}'
         )
         if truth is not None:
             e = _errors(p, truth)
@@ -228,7 +223,7 @@ def run(path: str, *, rate: float, window: float, out: IO[str] = sys.stdout) -> 
 
 
 def _final_table(msg: Any, truth: InertialParameters | None, out: IO[str]) -> None:
-    p = report.parameters_of_inertia(msg.inertia)
+    p = messages.parameters_of_inertia(msg.inertia)
     rows: list[tuple[str, float, float | None]] = [
         ('mass [kg]', p.mass, truth.mass if truth else None)
     ]

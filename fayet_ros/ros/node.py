@@ -21,7 +21,7 @@ Words used at this edge (the pipeline's words are defined in :mod:`fayet_ros.pip
   estimate as RViz shapes (:mod:`fayet_ros.report.markers`: the COM, the equivalent uniform
   box, the COM's ±2σ ellipsoid, coloured by what is identified); DELETE when withdrawn
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): one status ``fayet_node:
-  identification`` (:func:`fayet_ros.report.report.node_status`): WARN while parts are withheld (it
+  identification`` (:func:`fayet_ros.report.status.node_status`): WARN while parts are withheld (it
   says which and why), with poor excitation, while more than 1 % of an input's messages are
   missing (gaps in its stamps), or when the state file cannot be relied on
 - ``~/reset`` (std_srvs/Trigger): forget all data, the estimate and the state file (a new
@@ -92,8 +92,10 @@ from fayet_ros.pipeline.identifier import Estimate, Identifier, SettingsError
 from fayet_ros.pipeline.parameters import PARAMETERS, Param, settings_from
 from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO
-from fayet_ros.report import report
+from fayet_ros.report.export import saved_texts
 from fayet_ros.report.markers import Shape, estimate_shapes, shapes
+from fayet_ros.report.messages import fill_inertia
+from fayet_ros.report.status import Frames, in_wrench_frame, node_status
 from fayet_ros.robot.live import LiveJointStates
 
 __all__ = ['FayetNode', 'decode_stamped', 'main']
@@ -648,7 +650,7 @@ class FayetNode(Node):
             msg = InertiaStamped()
             msg.header.stamp = _time_msg(estimate.stamp)
             msg.header.frame_id = self.body_frame
-            report.fill_inertia(msg.inertia, params)
+            fill_inertia(msg.inertia, params)
             self._inertia_pub.publish(msg)
             self._published += 1
         matrix = Float64MultiArray()
@@ -661,9 +663,9 @@ class FayetNode(Node):
         self._matrix_pub.publish(matrix)
         self._matrices += 1
         if estimate.bias is not None:
-            # in the recorded wrench's own frame and axes, as the diagnostics (report.Frames)
+            # in the recorded wrench's own frame and axes, as the diagnostics (Frames)
             moved = self.robot.wrench if self.robot is not None else None
-            force, torque = report.in_wrench_frame(estimate.bias, moved)
+            force, torque = in_wrench_frame(estimate.bias, moved)
             bias = WrenchStamped()
             bias.header.stamp = _time_msg(estimate.stamp)
             bias.header.frame_id = self._wrench_frame or self.body_frame
@@ -680,7 +682,7 @@ class FayetNode(Node):
     def status(self) -> DiagnosticStatus:
         """The diagnostic status of the identification (also published on /diagnostics)."""
         moved = self.robot.wrench if self.robot is not None else None
-        status = report.node_status(
+        status = node_status(
             self.identifier,
             counts={
                 'published': self._published,
@@ -696,7 +698,7 @@ class FayetNode(Node):
                 *(self.robot.values() if self.robot is not None else ()),
                 ('output dir', self.settings.output_dir),
             ],
-            frames=report.Frames(self.body_frame, self._wrench_frame or self.body_frame, moved),
+            frames=Frames(self.body_frame, self._wrench_frame or self.body_frame, moved),
         )
         return DiagnosticStatus(
             level=_LEVELS[status.level],
@@ -766,7 +768,7 @@ class FayetNode(Node):
         if estimate.withheld:
             return False, f'not identified yet ({", ".join(estimate.withheld)}): nothing saved'
         robot = self.robot
-        texts = report.saved_texts(
+        texts = saved_texts(
             estimate,
             self.identifier.settings,
             link_name=self.settings.link_name,

@@ -32,6 +32,8 @@ from fayet_ros import sim  # noqa: E402
 from fayet_ros.cli.identify import identify_parser, pipeline_settings, robot_input  # noqa: E402
 from fayet_ros.excite import design as de  # noqa: E402
 from fayet_ros.excite import trajectory  # noqa: E402
+from fayet_ros.excite.information import CRITERIA, WrenchNoise  # noqa: E402
+from fayet_ros.excite.limits import Limits, Sampled  # noqa: E402
 from fayet_ros.pipeline.offline import identify_bag, write_arm_recording  # noqa: E402
 from fayet_ros.robot.urdf import parse_urdf  # noqa: E402
 
@@ -48,13 +50,13 @@ def baseline() -> sim.FourierTrajectory:
     return sim.FourierTrajectory.random(np.random.default_rng(BASELINE_SEED))
 
 
-def baseline_limits(ch) -> de.Limits:  # noqa: ANN001
+def baseline_limits(ch) -> Limits:  # noqa: ANN001
     """The hand-tuned motion's range [min, max], peak |qd| and |qdd| per joint and the lowest
     height of the sensor's origin, sampled at 2 kHz over its 10 s period."""
     t = np.linspace(0.0, 10.0, 20001)
     q, qd, qdd = baseline().sample(t)
     z = ch.transforms(q)[:, 2, 3]
-    return de.Limits(q.min(0), q.max(0), np.abs(qd).max(0), np.abs(qdd).max(0), float(z.min()))
+    return Limits(q.min(0), q.max(0), np.abs(qd).max(0), np.abs(qdd).max(0), float(z.min()))
 
 
 @dataclass
@@ -109,7 +111,7 @@ def monte_carlo(
     return out
 
 
-def spline_of(motion: de.Sampled, rate: float, folder: str) -> sim.SplineTrajectory:
+def spline_of(motion: Sampled, rate: float, folder: str) -> sim.SplineTrajectory:
     """The motion as fayet_simulate --trajectory records it: its CSV at ``rate``, read back."""
     names = sim.JOINT_NAMES
     path = os.path.join(folder, 'designed.csv')
@@ -133,7 +135,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--duration', type=float, default=30.0)
     p.add_argument('--seeds', type=int, nargs='+', default=list(range(1, 21)))
-    p.add_argument('--criterion', choices=de.CRITERIA, default='inertia')
+    p.add_argument('--criterion', choices=CRITERIA, default='inertia')
     args = p.parse_args()
     ch = chain()
     limits = baseline_limits(ch)
@@ -152,8 +154,8 @@ def main() -> int:
             rows[name] = monte_carlo(motion, args.duration, args.seeds, folder, name)
     pred = {
         'hand-tuned': de.prediction_of(ch, de.example_motion(START, limits), truth,
-                                       de.WrenchNoise(), duration=args.duration),
-        'designed': de.prediction_of(ch, d.motion, truth, de.WrenchNoise()),
+                                       WrenchNoise(), duration=args.duration),
+        'designed': de.prediction_of(ch, d.motion, truth, WrenchNoise()),
     }  # fmt: skip
     print(
         f'\n{len(args.seeds)} seeds, {args.duration:g} s each; medians (mass relative, COM mm, '

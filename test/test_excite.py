@@ -16,10 +16,21 @@ import yaml
 
 from fayet_ros import sim
 from fayet_ros.core.inertia import InertialParameters, box
+from fayet_ros.core.layout import WITH_BIAS
 from fayet_ros.core.rotations import quaternion_to_matrix, rotation_vector_to_matrix
 from fayet_ros.excite import design as de
 from fayet_ros.excite import trajectory
 from fayet_ros.excite.fourier import FourierMotion, RestToRest
+from fayet_ros.excite.information import (
+    CRITERIA,
+    GRAVITY,
+    DesignError,
+    Regressor,
+    WrenchNoise,
+    information,
+    payload_guess,
+)
+from fayet_ros.excite.limits import Limits, check_limits
 from fayet_ros.excite.motion import body_motion, position_jacobian
 from fayet_ros.excite.static import static_motion, static_poses
 from fayet_ros.report import markers
@@ -35,14 +46,14 @@ def chain():
     return ARM.chain('world', sim.SENSOR)
 
 
-def _baseline_limits(chain) -> de.Limits:
+def _baseline_limits(chain) -> Limits:
     """The bundled recording's motion: its range, peak speeds and accelerations, lowest
     height (sampled at 2 kHz over its 10 s period)."""
     tr = sim.FourierTrajectory.random(np.random.default_rng(1))
     t = np.linspace(0.0, 10.0, 20001)
     q, qd, qdd = tr.sample(t)
     z = chain.transforms(q)[:, 2, 3]
-    return de.Limits(q.min(0), q.max(0), np.abs(qd).max(0), np.abs(qdd).max(0), float(z.min()))
+    return Limits(q.min(0), q.max(0), np.abs(qd).max(0), np.abs(qdd).max(0), float(z.min()))
 
 
 def _jerks(tr: sim.FourierTrajectory, t: np.ndarray) -> np.ndarray:
@@ -140,26 +151,26 @@ def test_information_from_the_estimators_sums_equals_the_regressors(chain):
     q, qd, qdd = tr.sample(t)
     y = (q, qd, qdd, _jerks(tr, t))
     w = np.full(t.size, 0.02)
-    body, noise = sim.arm_payload(), de.WrenchNoise(0.3, 0.02, 500.0)
-    info = de.information(chain, y, w, body, noise)
-    G = de.Regressor(chain, body)(*y)
+    body, noise = sim.arm_payload(), WrenchNoise(0.3, 0.02, 500.0)
+    info = information(chain, y, w, body, noise)
+    G = Regressor(chain, body)(*y)
     direct = np.einsum('m,mra,r,mrb->ab', w, G, noise.weights, G)
     np.testing.assert_allclose(info, direct, rtol=1e-12, atol=1e-12 * np.abs(info).max())
     # the model wrench of the regressor is the simulator's Newton-Euler wrench (M12)
     ref = sim.sensor_motion(t, q, qd, qdd)
     force, torque = inverse_dynamics(body, ref, (0.0, 0.0, -9.81))
-    x = np.concatenate([de.WITH_BIAS.pack(body.pseudo_inertia), [0.0]])  # no offset, no lag
+    x = np.concatenate([WITH_BIAS.pack(body.pseudo_inertia), [0.0]])  # no offset, no lag
     wrench = G @ x
     np.testing.assert_allclose(wrench[:, :3], torque, atol=1e-10)
     np.testing.assert_allclose(wrench[:, 3:], force, atol=1e-10)
 
 
-@pytest.mark.parametrize('criterion', de.CRITERIA)
+@pytest.mark.parametrize('criterion', CRITERIA)
 def test_the_criterions_gradient_is_its_derivative(chain, criterion):
     limits = _baseline_limits(chain)
     settings = de.DesignSettings(duration=10.0, criterion=criterion)
-    guess = de.payload_guess(1.2, (0, 0, 0.05))
-    p = de._Problem(chain, START, limits, settings, de.WrenchNoise(), guess, np.array(de.GRAVITY))
+    guess = payload_guess(1.2, (0, 0, 0.05))
+    p = de._Problem(chain, START, limits, settings, WrenchNoise(), guess, np.array(GRAVITY))
     z = de._first_guess(p, 1, 1)
     value, grad = p.objective(z)
     assert value == pytest.approx(p.objective(z, gradient=False)[0], rel=1e-12)
@@ -210,9 +221,9 @@ def test_a_designed_motion_holds_every_limit_at_every_instant(chain, short_desig
     np.testing.assert_allclose(qd0, 0.0, atol=1e-12)
     np.testing.assert_allclose(qdd0, 0.0, atol=1e-12)
     # and it predicts better inertia than the README's example under the same limits
-    guess = de.payload_guess(1.0, (0, 0, 0))
+    guess = payload_guess(1.0, (0, 0, 0))
     example_motion = de.example_motion(START, limits)
-    example = de.prediction_of(chain, example_motion, guess, de.WrenchNoise(), duration=12.0)
+    example = de.prediction_of(chain, example_motion, guess, WrenchNoise(), duration=12.0)
     assert d.prediction.inertia_rms < example.inertia_rms
 
 
@@ -229,27 +240,27 @@ def test_the_check_sees_what_happens_between_samples(chain):
     coarse = np.abs(m.sample(np.linspace(0.0, 10.0, 46), 1)[1][:, 5]).max()
     limit = 0.5 * (peak + coarse)  # broken between samples only
     assert coarse < limit < peak
-    lim = de.Limits(START - 3, START + 3, np.array([5, 5, 5, 5, 5, limit]), np.full(6, 50.0))
+    lim = Limits(START - 3, START + 3, np.array([5, 5, 5, 5, 5, limit]), np.full(6, 50.0))
     bounds = m.bounds()
-    check = de.check_limits(chain, m, lim, rate=4.5, derivative_bounds=(bounds.jerk, bounds.snap))
+    check = check_limits(chain, m, lim, rate=4.5, derivative_bounds=(bounds.jerk, bounds.snap))
     assert not check.ok and 'wrist_3_joint: speed' in check.violations[0]
-    wider = de.Limits(lim.lower, lim.upper, np.full(6, 1.01 * peak), lim.acceleration)
-    fine = de.check_limits(chain, m, wider, derivative_bounds=(bounds.jerk, bounds.snap))
+    wider = Limits(lim.lower, lim.upper, np.full(6, 1.01 * peak), lim.acceleration)
+    fine = check_limits(chain, m, wider, derivative_bounds=(bounds.jerk, bounds.snap))
     assert fine.ok, fine.violations
 
 
 def test_a_start_outside_the_limits_or_below_the_height_is_refused(chain):
     limits = _baseline_limits(chain)
-    with pytest.raises(de.DesignError, match='outside the position limits of shoulder_pan_joint'):
+    with pytest.raises(DesignError, match='outside the position limits of shoulder_pan_joint'):
         de.design_motion(chain, START + [1.0, 0, 0, 0, 0, 0], limits)
-    low = de.Limits(limits.lower, limits.upper, limits.velocity, limits.acceleration, 5.0)
-    with pytest.raises(de.DesignError, match='below --min-height 5.0 m'):
+    low = Limits(limits.lower, limits.upper, limits.velocity, limits.acceleration, 5.0)
+    with pytest.raises(DesignError, match='below --min-height 5.0 m'):
         de.design_motion(chain, START, low)
 
 
 # ---------------------------------------------------------------------------- static poses
 def test_static_poses_spread_gravity_and_move_inside_the_limits(chain):
-    limits = de.Limits(START - 1.0, START + 1.0, np.full(6, 1.0), np.full(6, 2.0), 0.9)
+    limits = Limits(START - 1.0, START + 1.0, np.full(6, 1.0), np.full(6, 2.0), 0.9)
     poses = static_poses(chain, START, limits, 8)
     assert poses.shape == (8, 6)
     R = chain.transforms(poses)[:, :3, :3]
@@ -260,7 +271,7 @@ def test_static_poses_spread_gravity_and_move_inside_the_limits(chain):
     assert cos.max() < np.cos(np.radians(20.0))
     assert np.linalg.norm(g.mean(axis=0)) < 0.6
     m = static_motion(chain, START, poses, limits, dwell=2.0)
-    check = de.check_limits(chain, m, limits, derivative_bounds=m.derivative_bounds())
+    check = check_limits(chain, m, limits, derivative_bounds=m.derivative_bounds())
     assert check.ok, check.violations
     # at rest during each dwell, at the start at both ends
     begins = np.concatenate([[0.0], np.cumsum(m.moves + m.dwells)[:-1]])
@@ -274,7 +285,7 @@ def test_static_poses_spread_gravity_and_move_inside_the_limits(chain):
     np.testing.assert_allclose(q, [START, START], atol=1e-12)
     # mass, COM and offset identified (the moves between the poses, at the limits, tell
     # something of the inertia too)
-    pred = de.prediction_of(chain, m, de.payload_guess(1.0, (0, 0, 0.05)), de.WrenchNoise())
+    pred = de.prediction_of(chain, m, payload_guess(1.0, (0, 0, 0.05)), WrenchNoise())
     assert pred.mass < 0.005 and pred.com_rms < 0.002
     assert np.all(pred.bias_force < 0.05) and np.all(pred.bias_torque < 0.005)
 

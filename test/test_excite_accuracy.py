@@ -16,6 +16,7 @@ import pytest
 from fayet_ros import sim
 from fayet_ros.excite import design as de
 from fayet_ros.excite.fourier import RestToRest
+from fayet_ros.excite.information import WrenchNoise
 
 _spec = util.spec_from_file_location(
     'excite_accuracy', Path(__file__).resolve().parents[1] / 'scripts' / 'excite_accuracy.py'
@@ -36,7 +37,7 @@ def test_the_predicted_std_is_what_monte_carlo_measures(tmp_path):
     motion = acc.spline_of(d.motion, 100.0, str(tmp_path))
     err = acc.monte_carlo(motion, 15.0, list(range(1, 17)), str(tmp_path), 'mc')
     s = err.summary(TRUTH)
-    pred = de.prediction_of(acc.chain(), d.motion, TRUTH, de.WrenchNoise())
+    pred = de.prediction_of(acc.chain(), d.motion, TRUTH, WrenchNoise())
     ratios = {
         'mass': s['mass_rms'] / pred.mass,
         'com': s['com_rms'] / pred.com_rms,

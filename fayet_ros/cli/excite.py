@@ -20,18 +20,9 @@ from fayet_ros.bag.reader import BagError
 from fayet_ros.cli.identify import CliError, _Parser
 from fayet_ros.core.uncertainty import IDENTIFIED_COM, IDENTIFIED_INERTIA, IDENTIFIED_MASS
 from fayet_ros.excite import trajectory
-from fayet_ros.excite.design import (
-    GRAVITY,
-    DesignError,
-    DesignSettings,
-    Limits,
-    WrenchNoise,
-    check_limits,
-    design_motion,
-    example_motion,
-    payload_guess,
-    prediction_of,
-)
+from fayet_ros.excite.design import DesignSettings, design_motion, example_motion, prediction_of
+from fayet_ros.excite.information import GRAVITY, DesignError, WrenchNoise, payload_guess
+from fayet_ros.excite.limits import Limits, check_limits
 from fayet_ros.excite.static import static_motion, static_poses
 from fayet_ros.excite.trajectory import TrajectoryError
 from fayet_ros.robot.model import Chain, RobotError, RobotModel

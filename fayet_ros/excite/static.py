@@ -8,7 +8,7 @@ Symbols (SI units; W the base frame, gravity in W; B the body frame):
   ``u = -R^T gravity`` (gravity seen from B); unknowns ``(m, m c, b_F, b_M)`` (10), the
   inertia is not seen
 - information of pose p (dwell ``S`` seconds): ``S f_w G_p^T diag(σ_M^-2, σ_F^-2) G_p``
-  (as :mod:`fayet_ros.excite.design`), G_p the 6 x 10 regressor of the line above; the poses
+  (as :mod:`fayet_ros.excite.information`), G_p the 6 x 10 regressor of the line above; the poses
   are chosen greedily, then improved by swaps, to maximise ``log det`` of their sum (the
   gravity directions spread as far over the sphere as the joints allow), from candidates
   drawn within the position limits whose straight move from the start stays above the
@@ -29,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fayet_ros.excite.design import GRAVITY, DesignError, Limits, WrenchNoise
+from fayet_ros.excite.information import GRAVITY, DesignError, WrenchNoise
+from fayet_ros.excite.limits import Limits
 from fayet_ros.robot.model import Chain
 
 __all__ = ['StaticMotion', 'static_poses', 'static_motion']
@@ -121,7 +122,7 @@ def _static_rows(
 
 def _above(chain: Chain, a: NDArray, b: NDArray, min_height: float | None, rate: int) -> bool:
     """The straight joint-space move from a to b keeps B's origin above ``min_height``
-    (sampled; :func:`fayet_ros.excite.design.check_limits` checks the final motion)."""
+    (sampled; :func:`fayet_ros.excite.limits.check_limits` checks the final motion)."""
     if min_height is None:
         return True
     s = np.linspace(0.0, 1.0, rate)[:, None]

@@ -24,7 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fayet_ros.core.stamps import NS
-from fayet_ros.excite.design import LimitCheck, Limits, Prediction, Sampled
+from fayet_ros.excite.information import Prediction
+from fayet_ros.excite.limits import LimitCheck, Limits, Sampled
 
 __all__ = [
     'TrajectoryError',

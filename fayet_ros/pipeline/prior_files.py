@@ -5,7 +5,8 @@ and the JSON of an earlier run, turned into the :mod:`fayet_ros.core.priors` set
   :class:`~fayet_ros.core.priors.Bounds` (their minimum-volume ellipsoid and axis-aligned box)
 - :func:`read_prior`: a prior body -> :class:`~fayet_ros.core.priors.PriorBody`: a closed mesh
   at uniform density (scaled to the identified mass), a URDF link's ``<inertial>`` (as
-  given), or an earlier ``fayet_identify --json`` (its ``pseudo_inertia``, as given)
+  given, read by :func:`fayet_ros.robot.urdf.link_inertials`), or an earlier
+  ``fayet_identify --json`` (its ``pseudo_inertia``, as given)
 
 Meshes are read with trimesh (imported here only, when a mesh is read: it costs 0.7 s of
 start-up); its loaders cover the three formats, binary and ASCII. Duplicate vertices are
@@ -24,7 +25,6 @@ import gc
 import json
 import os
 from typing import Any
-import xml.etree.ElementTree as ET
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,6 +38,9 @@ from fayet_ros.core.priors import (
     mesh_pseudo_inertia,
     open_edges,
 )
+from fayet_ros.errors import one_line
+from fayet_ros.robot.model import RobotError
+from fayet_ros.robot.urdf import link_inertials
 
 __all__ = [
     'MESH_SUFFIXES',
@@ -214,69 +217,23 @@ def read_prior(path: str) -> PriorBody:
     )
 
 
-def _floats(text: str | None, n: int, what: str, path: str) -> list[float]:
-    try:
-        values = [float(v) for v in (text or '').split()]
-    except ValueError:
-        values = []
-    if len(values) != n or not all(np.isfinite(values)):
-        raise PriorError(f'{path!r}: expected {n} numbers in {what}, got {text!r}')
-    return values
-
-
-def _rpy_matrix(r: float, p: float, y: float) -> NDArray[np.float64]:
-    # URDF: R = Rz(yaw) Ry(pitch) Rx(roll)
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])  # fmt: skip
-
-
 def _urdf_prior(path: str, link: str) -> PriorBody:
     try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as err:
-        raise PriorError(f'{path!r} is not readable XML: {err}') from None
-    links = [el for el in root.iter('link') if el.find('inertial') is not None]
-    if link:
-        links = [el for el in links if el.get('name') == link]
-        if not links:
-            raise PriorError(f'{path!r}: no link {link!r} with an <inertial>')
-    if len(links) != 1:
-        names = ', '.join(str(el.get('name')) for el in links) or 'none'
+        with open(path, encoding='utf-8') as f:
+            inertials = link_inertials(f.read(), source=repr(path))
+    except (OSError, UnicodeDecodeError) as err:
+        raise PriorError(f'cannot read {path!r}: {one_line(err)}') from None
+    except RobotError as err:
+        raise PriorError(str(err)) from None
+    names = [name for name in inertials if not link or name == link]
+    if link and not names:
+        raise PriorError(f'{path!r}: no link {link!r} with an <inertial>')
+    if len(names) != 1:
         raise PriorError(
-            f'{path!r}: expected one link with an <inertial>, got {len(links)} ({names}); '
-            'choose one as FILE.urdf#LINK'
+            f'{path!r}: expected one link with an <inertial>, got {len(names)} '
+            f'({", ".join(names) or "none"}); choose one as FILE.urdf#LINK'
         )
-    inertial = links[0].find('inertial')
-    assert inertial is not None
-    mass_el, inertia_el = inertial.find('mass'), inertial.find('inertia')
-    if mass_el is None or inertia_el is None:
-        raise PriorError(f'{path!r}: the <inertial> needs a <mass> and an <inertia>')
-    mass = _floats(mass_el.get('value'), 1, '<mass value>', path)[0]
-    keys = ('ixx', 'ixy', 'ixz', 'iyy', 'iyz', 'izz')
-    xx, xy, xz, yy, yz, zz = (
-        _floats(inertia_el.get(k), 1, f'<inertia {k}>', path)[0] for k in keys
-    )
-    origin = inertial.find('origin')
-    xyz = (
-        _floats(origin.get('xyz', '0 0 0'), 3, '<origin xyz>', path)
-        if origin is not None
-        else [0.0] * 3
-    )
-    rpy = (
-        _floats(origin.get('rpy', '0 0 0'), 3, '<origin rpy>', path)
-        if origin is not None
-        else [0.0] * 3
-    )
-    R = _rpy_matrix(*rpy)
-    I_frame = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])  # in the inertial frame
-    if not mass > 0:
-        raise PriorError(f'{path!r}: expected a mass > 0, got {mass}')
-    body = InertialParameters(mass, np.array(xyz), R @ I_frame @ R.T)
-    return PriorBody.of(body, kind='urdf', source=f'{path} link {links[0].get("name")}')
+    return PriorBody.of(inertials[names[0]], kind='urdf', source=f'{path} link {names[0]}')
 
 
 def _json_prior(path: str) -> PriorBody:

@@ -3,8 +3,9 @@
 Parsed by ``urdf_parser_py`` (the ROS project's URDF parser, ros/urdf_parser_py, on the
 standard library's ElementTree): only the kinematics are kept (links, and for each joint its
 type, parent and child link, ``<origin xyz rpy>``, ``<axis xyz>``, ``<mimic>``, and
-``<limit>`` for motion design); meshes and inertials are not needed. What the parser reports as it
-goes (unknown elements, ...) is collected in the model's ``notes`` instead of being printed.
+``<limit>`` for motion design); meshes are not needed. :func:`link_inertials` reads the links'
+``<inertial>`` elements (a prior body). What the parser reports as it goes (unknown elements,
+...) is collected in the model's ``notes`` instead of being printed.
 
 URDF defaults (the URDF specification): origin xyz 0 0 0 and rpy 0 0 0, axis 1 0 0, mimic
 multiplier 1 and offset 0. Any failure (not XML, not a URDF, a required attribute missing, a
@@ -20,11 +21,12 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.transforms import homogeneous, rpy_to_matrix
 from fayet_ros.errors import one_line
 from fayet_ros.robot.model import Joint, JointLimit, RobotError, RobotModel
 
-__all__ = ['parse_urdf', 'load_urdf']
+__all__ = ['parse_urdf', 'load_urdf', 'link_inertials']
 
 
 @contextmanager
@@ -127,3 +129,42 @@ def load_urdf(path: str | os.PathLike[str]) -> RobotModel:
         reason = err.strerror if isinstance(err, OSError) and err.strerror else one_line(err)
         raise RobotError(f'cannot read URDF file {name!r}: {reason}') from None
     return parse_urdf(text, source=f'URDF file {name!r}')
+
+
+def link_inertials(text: str, *, source: str = 'the URDF') -> dict[str, InertialParameters]:
+    """The ``<inertial>`` of each link that has one, by link name, of a URDF document or of a
+    lone ``<link>`` (as ``fayet_identify --format urdf`` writes it): the mass, the COM and the
+    inertia about it in the link's frame (the inertial's ``<origin rpy>`` turns the inertia
+    into the link's axes). A RobotError when the text is neither or a value is not a finite
+    number (a mass not > 0)."""
+    notes: list[str] = []
+    try:
+        with _collected(notes) as urdf:
+            data = text.encode('utf-8')
+            # a lone <link> parses as a robot without links
+            links = urdf.Robot.from_xml_string(data).links or [urdf.Link.from_xml_string(data)]
+    except Exception as err:  # noqa: BLE001 - ElementTree, urdf_parser_py and its asserts
+        raise RobotError(f'{source} is not a valid URDF: {one_line(err)}') from None
+    out = {}
+    for link in links:
+        inertial = link.inertial
+        if inertial is None:
+            continue
+        what = f'{source}: link {link.name!r} <inertial>'
+        if inertial.mass is None or inertial.inertia is None:
+            raise RobotError(f'{what} needs a <mass> and an <inertia>')
+        mass = float(inertial.mass)
+        if not mass > 0 or not np.isfinite(mass):
+            raise RobotError(f'{what}: expected a mass > 0, got {mass}')
+        I_frame = np.asarray(inertial.inertia.to_matrix(), dtype=np.float64)  # its own axes
+        if not np.all(np.isfinite(I_frame)):
+            raise RobotError(
+                f'{what}: expected finite numbers in <inertia>, got {I_frame.tolist()}'
+            )
+        origin = inertial.origin
+        xyz = _vector(getattr(origin, 'xyz', None), (0.0, 0.0, 0.0), f'{what} origin xyz')
+        R = rpy_to_matrix(
+            _vector(getattr(origin, 'rpy', None), (0.0, 0.0, 0.0), f'{what} origin rpy')
+        )
+        out[str(link.name)] = InertialParameters(mass, xyz, R @ I_frame @ R.T)
+    return out

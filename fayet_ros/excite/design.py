@@ -44,9 +44,8 @@ from fayet_ros.robot.model import Chain
 __all__ = ['DesignSettings', 'Design', 'design_motion', 'example_motion', 'prediction_of']
 
 
-# The smooth maximum's sharpness, per unit of the limit: it overestimates the maximum by
-# log(samples near the peak) / 60 of the limit, which the polish gives back; sharper ones
-# (300) stall SLSQP, softer ones (15, 30) design worse motions (measured on the bundled arm)
+# The smooth maximum's sharpness, per unit of the limit: sharper stalls SLSQP, softer designs
+# worse motions; its overestimate of the maximum the polish gives back
 _SHARPNESS = 60.0
 
 
@@ -173,7 +172,7 @@ class _Problem:
         if not np.isfinite(value):
             return 1e10, np.zeros_like(z)
         # d value / d y_(d, j, m) = 2 w_m <rows G_m D, dG_m>, and G is linear in (Psi, dPsi):
-        # <E, G> = vec(Psi) . (ROWS vec E[:, :10]) - vec(dPsi) . (ROWS vec(E[:, 16] h0^T))
+        # <E, G> = vec(Psi) . (PSI_ROWS vec E[:, :10]) - vec(dPsi) . (PSI_ROWS vec(E[:, 16] h0^T))
         E = (self.rows[None, :, None] * G) @ D  # (m, 6, 17)
         e_psi = E[:, :, :10].reshape(m, 60) @ PSI_ROWS.T  # (m, 16)
         e_dpsi = -(E[:, :, 16:17] * self.regressor.h0[None, None, :]).reshape(m, 60) @ PSI_ROWS.T
@@ -319,7 +318,7 @@ def design_motion(
     """The motion of ``settings.duration`` seconds from ``start`` (k,) back to it, at rest at
     both ends, that minimises the criterion (module docstring) for the payload guess ``body``
     (default: 1 kg at B's origin) under ``limits``, checked at ``check_rate``."""
-    from scipy.optimize import minimize  # 0.3 s of imports: only when a motion is designed
+    from scipy.optimize import minimize  # slow to import: only when a motion is designed
 
     t0 = time.perf_counter()
     start = np.asarray(start, dtype=np.float64)

@@ -10,9 +10,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fayet_ros.excite.information import (
-    DesignError,
-)
+from fayet_ros.excite.information import DesignError
 from fayet_ros.robot.model import Chain
 
 __all__ = ['Limits', 'LimitCheck', 'Sampled', 'check_limits', 'reach']

@@ -21,12 +21,7 @@ from fayet_ros.preprocess.stages.gaps import Gaps
 if TYPE_CHECKING:  # the offline module reads bags (rosbags): not needed by the node
     from fayet_ros.pipeline.offline import Identification
 
-__all__ = [
-    'errors',
-    'estimate_json',
-    'settings_json',
-    'identification_json',
-]
+__all__ = ['errors', 'estimate_json', 'prior_json', 'settings_json', 'identification_json']
 
 
 def errors(est: InertialParameters, truth: InertialParameters) -> dict[str, float]:

@@ -11,10 +11,7 @@ from numpy.typing import NDArray
 
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.pipeline.identifier import Estimate, PipelineSettings
-from fayet_ros.report.as_json import (
-    estimate_json,
-    settings_json,
-)
+from fayet_ros.report.as_json import estimate_json, settings_json
 from fayet_ros.report.messages import inertia_fields
 
 __all__ = ['urdf_link', 'gravity_compensation_yaml', 'saved_texts']

@@ -19,7 +19,7 @@ def plot(res: Identification, path: str) -> None:
     identified; a PNG at path. The plot reads the estimates made: it changes none of them
     (the final estimate is the same cold solve with or without windows). Raises ValueError
     when there is nothing to plot."""
-    import matplotlib  # only here: it costs 0.3 s of start-up
+    import matplotlib  # only here: slow to import, and optional
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

@@ -12,10 +12,7 @@ from fayet_ros.core.inertia import InertialParameters, check_consistency
 from fayet_ros.core.priors import Prior
 from fayet_ros.pipeline.identifier import Estimate
 from fayet_ros.preprocess.stages.gaps import Gaps
-from fayet_ros.report.as_json import (
-    errors,
-    prior_json,
-)
+from fayet_ros.report.as_json import errors, prior_json
 
 if TYPE_CHECKING:  # the offline module reads bags (rosbags): not needed by the node
     from fayet_ros.pipeline.offline import Identification

@@ -345,9 +345,9 @@ class ArmNoise:
     torque_step: float = 0.0
 
 
-#: The issue's noisy arm: joints 2e-5 rad, wrench 0.2 N / 0.01 N m, and the resolutions of
-#: an encoder (2^-18 rad) and of an F/T converter (2^-5 N, 2^-9 N m; far below the noise, and
-#: the recorded floats compress).
+#: The noise of the bundled arm recording: joints 2e-5 rad, wrench 0.2 N / 0.01 N m, and the
+#: resolutions of an encoder (2^-18 rad) and of an F/T converter (2^-5 N, 2^-9 N m; far below
+#: the noise, and the recorded floats compress).
 ARM_NOISY = ArmNoise(
     joint=2e-5,
     force=0.2,
@@ -356,7 +356,7 @@ ARM_NOISY = ArmNoise(
     force_step=2.0**-5,
     torque_step=2.0**-9,
 )
-#: An un-zeroed sensor (its bias in S axes), as in the issue's noisy arm recording.
+#: An un-zeroed sensor (its bias in S axes), as in the bundled noisy arm recording.
 ARM_SENSOR = Sensor(bias_force=(1.2, -0.7, 2.5), bias_torque=(0.05, -0.08, 0.03))
 
 

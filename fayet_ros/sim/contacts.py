@@ -32,8 +32,8 @@ class Contact:
     ``force`` [N] and ``torque`` [N m, about A] are in the axes and the sign convention of the
     :class:`Recording`'s wrench (B axes for ``wrench_frame='body'``, W axes for ``'world'``;
     the wrench on the body): they are added to its forces and torques, before a sensor model
-    (:func:`measured`: a reaction sensor reports the contact negated). The profile
-    (:meth:`profile`) ramps up and down as raised cosines and is full in between.
+    (:func:`~fayet_ros.sim.sensor.measured`: a reaction sensor reports the contact negated).
+    The profile (:meth:`profile`) ramps up and down as raised cosines and is full in between.
     """
 
     start: float
@@ -77,10 +77,12 @@ def contact_wrench_at(
 
 def with_contacts(rec: Recording, contacts: Sequence[Contact]) -> Recording:
     """The recording with the wrench of ``contacts`` added to its wrench samples, at their times
-    from the first wrench stamp (as :func:`measured` counts them); nothing else changes.
+    from the first wrench stamp (as :func:`~fayet_ros.sim.sensor.measured` counts them); nothing
+    else changes.
 
-    The contact is part of the true wrench: apply this before :func:`measured` (the sensor's
-    sign, offset and stamp offset then act on it as on the rest).
+    The contact is part of the true wrench: apply this before
+    :func:`~fayet_ros.sim.sensor.measured` (the sensor's sign, offset and stamp offset then act
+    on it as on the rest).
     """
     t = (rec.wrench_stamps - rec.wrench_stamps[0]) * 1e-9
     force, torque = contact_wrench_at(contacts, t)

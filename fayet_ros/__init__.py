@@ -31,7 +31,7 @@ if TYPE_CHECKING:
     )
     from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
     from fayet_ros.preprocess.preprocessor import PreprocessSettings
-    from fayet_ros.report.report import identification_json
+    from fayet_ros.report.as_json import identification_json
 
 __version__ = '0.1.0'
 
@@ -48,7 +48,7 @@ _WHERE = {
     'preprocess.batches': ['PoseBatch', 'WrenchBatch'],
     'core.estimator': ['Estimator', 'EstimatorSettings'],
     'core.inertia': ['InertialParameters', 'pseudo_inertia'],
-    'report.report': ['identification_json'],
+    'report.as_json': ['identification_json'],
 }
 __all__ = [
     'Estimate',

@@ -27,24 +27,19 @@ import tempfile
 import time
 from typing import IO, Any
 
-from numpy.typing import NDArray
-
 from fayet_ros import bag
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.stamps import NS
-from fayet_ros.report import report
+from fayet_ros.report import as_json, messages
+from fayet_ros.report.table import format_vector
 
 _FLUSH_AFTER = 1.0  # s of silence after which the node processes the data to their end
 
 
 def _errors(estimate: InertialParameters, truth: InertialParameters) -> tuple[float, ...]:
     """Mass [%], COM [mm], inertia Frobenius [%] errors against the truth."""
-    e = report.errors(estimate, truth)
+    e = as_json.errors(estimate, truth)
     return 100.0 * e['mass_rel'], 1e3 * e['com_m'], 100.0 * e['inertia_rel']
-
-
-def _vec(v: NDArray, scale: float, digits: int) -> str:
-    return '[' + ' '.join(f'{scale * x:.{digits}f}' for x in v) + ']'
 
 
 _JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -128,9 +123,10 @@ class _Printer:
         )
         header = f'{"t [s]":>7}  {"mass [kg]":>10}  {"com [mm]":<24}  {"moments [g m^2]":<26}'
         if b.truth is not None:
+            com = format_vector(b.truth.com, '.2f', scale=1e3, sep=' ')
+            moments = format_vector(b.truth.principal_moments, '.4f', scale=1e3, sep=' ')
             print(
-                f'truth: m {b.truth.mass:.5f} kg, com {_vec(b.truth.com, 1e3, 2)} mm, '
-                f'principal moments {_vec(b.truth.principal_moments, 1e3, 4)} g m^2',
+                f'truth: m {b.truth.mass:.5f} kg, com {com} mm, principal moments {moments} g m^2',
                 file=out,
             )
             header += f'  {"mass %":>7}  {"com mm":>7}  {"I %":>6}'
@@ -138,12 +134,11 @@ class _Printer:
 
     def on_estimate(self, msg: Any) -> None:
         self.estimates.append(msg)
-        p = report.parameters_of_inertia(msg.inertia)
+        p = messages.parameters_of_inertia(msg.inertia)
         t = msg.header.stamp.sec + msg.header.stamp.nanosec / NS - self.bag.t_first
-        line = (
-            f'{t:7.2f}  {p.mass:10.5f}  {_vec(p.com, 1e3, 2):<24}  '
-            f'{_vec(p.principal_moments, 1e3, 4):<26}'
-        )
+        com = format_vector(p.com, '.2f', scale=1e3, sep=' ')
+        moments = format_vector(p.principal_moments, '.4f', scale=1e3, sep=' ')
+        line = f'{t:7.2f}  {p.mass:10.5f}  {com:<24}  {moments:<26}'
         if self.bag.truth is not None:
             e = _errors(p, self.bag.truth)
             line += f'  {e[0]:7.4f}  {e[1]:7.3f}  {e[2]:6.3f}'
@@ -281,7 +276,7 @@ def run(path: str, *, rate: float, window: float, out: IO[str] = sys.stdout) -> 
 
 
 def _final_table(msg: Any, truth: InertialParameters | None, out: IO[str]) -> None:
-    p = report.parameters_of_inertia(msg.inertia)
+    p = messages.parameters_of_inertia(msg.inertia)
     rows: list[tuple[str, float, float | None]] = [
         ('mass [kg]', p.mass, truth.mass if truth else None)
     ]

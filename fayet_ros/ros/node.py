@@ -21,7 +21,7 @@ Words used at this edge (the pipeline's words are defined in :mod:`fayet_ros.pip
   estimate as RViz shapes (:mod:`fayet_ros.report.markers`: the COM, the equivalent uniform
   box, the COM's ±2σ ellipsoid, coloured by what is identified); DELETE when withdrawn
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): one status ``fayet_node:
-  identification`` (:func:`fayet_ros.report.report.node_status`): WARN while parts are withheld (it
+  identification`` (:func:`fayet_ros.report.status.node_status`): WARN while parts are withheld (it
   says which and why), with poor excitation, while more than 1 % of an input's messages are
   missing (gaps in its stamps), or when the state file cannot be relied on
 - ``~/reset`` (std_srvs/Trigger): forget all data, the estimate and the state file (a new
@@ -82,7 +82,7 @@ from fayet_ros.pipeline.identifier import Estimate, Identifier, SettingsError
 from fayet_ros.pipeline.parameters import PARAMETERS, Param, settings_from
 from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO
-from fayet_ros.report import report
+from fayet_ros.report.status import Frames, node_status
 from fayet_ros.robot.live import LiveJointStates
 from fayet_ros.ros.inbox import Inbox, decode_joint_states, take_queued
 from fayet_ros.ros.publishers import LATCHED, Publishers, status_msg
@@ -413,7 +413,7 @@ class FayetNode(Node):
     def status(self) -> DiagnosticStatus:
         """The diagnostic status of the identification (also published on /diagnostics)."""
         moved = self.robot.wrench if self.robot is not None else None
-        status = report.node_status(
+        status = node_status(
             self.identifier,
             counts={
                 'published': self.outputs.published,
@@ -429,7 +429,7 @@ class FayetNode(Node):
                 *(self.robot.values() if self.robot is not None else ()),
                 ('output dir', self.settings.output_dir),
             ],
-            frames=report.Frames(self.body_frame, self.wrench_frame, moved),
+            frames=Frames(self.body_frame, self.wrench_frame, moved),
         )
         return status_msg(status, name=STATUS_NAME, hardware_id=self.body_frame)
 

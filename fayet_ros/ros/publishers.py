@@ -20,8 +20,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from fayet_ros.core.stamps import NS
 from fayet_ros.pipeline.identifier import Estimate, Identifier
-from fayet_ros.report import report
 from fayet_ros.report.markers import Shape, estimate_shapes, shapes
+from fayet_ros.report.messages import fill_inertia
+from fayet_ros.report.status import Status, in_wrench_frame
 from fayet_ros.robot.live import LiveJointStates
 
 __all__ = ['Publishers', 'LATCHED', 'time_msg', 'markers_msg', 'status_msg']
@@ -64,8 +65,8 @@ def markers_msg(drawn: list[Shape], header: Header) -> MarkerArray:
     return out
 
 
-def status_msg(status: report.Status, *, name: str, hardware_id: str) -> DiagnosticStatus:
-    """The node's status (:func:`fayet_ros.report.report.node_status`) as a message."""
+def status_msg(status: Status, *, name: str, hardware_id: str) -> DiagnosticStatus:
+    """The node's status (:func:`fayet_ros.report.status.node_status`) as a message."""
     return DiagnosticStatus(
         level=_LEVELS[status.level],
         name=name,
@@ -115,7 +116,7 @@ class Publishers:
             msg = InertiaStamped()
             msg.header.stamp = time_msg(estimate.stamp)
             msg.header.frame_id = frame
-            report.fill_inertia(msg.inertia, params)
+            fill_inertia(msg.inertia, params)
             self.inertia.publish(msg)
             self.published += 1
         matrix = Float64MultiArray()
@@ -128,9 +129,9 @@ class Publishers:
         self.matrix.publish(matrix)
         self.matrices += 1
         if estimate.bias is not None:
-            # in the recorded wrench's own frame and axes, as the diagnostics (report.Frames)
+            # in the recorded wrench's own frame and axes, as the diagnostics (status.Frames)
             moved = robot.wrench if robot is not None else None
-            force, torque = report.in_wrench_frame(estimate.bias, moved)
+            force, torque = in_wrench_frame(estimate.bias, moved)
             bias = WrenchStamped()
             bias.header.stamp = time_msg(estimate.stamp)
             bias.header.frame_id = wrench_frame

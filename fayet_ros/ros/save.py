@@ -6,7 +6,7 @@ from __future__ import annotations
 from fayet_ros.pipeline import saving
 from fayet_ros.pipeline.identifier import Identifier
 from fayet_ros.pipeline.parameters import NodeSettings
-from fayet_ros.report import report
+from fayet_ros.report.export import saved_texts
 from fayet_ros.robot.live import LiveJointStates
 
 __all__ = ['save_estimate']
@@ -29,7 +29,7 @@ def save_estimate(
         return False, f'no estimate to save ({identifier.no_estimate})'
     if estimate.withheld:
         return False, f'not identified yet ({", ".join(estimate.withheld)}): nothing saved'
-    texts = report.saved_texts(
+    texts = saved_texts(
         estimate,
         identifier.settings,
         link_name=settings.link_name,

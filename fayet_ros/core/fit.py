@@ -219,16 +219,45 @@ def check_fit(
             'accelerations; use a cutoff (default 4 Hz)',
         )
     if not est.layout.bias:
-        _, J = _least_squares_J(sums, Layout(bias=True))
-        r = residual_ratio(sums, J, sigma)
-        if r < FIT_RATIO:
-            fit = fit.with_warning(
-                'offset',
-                f'{head}; with a sensor offset estimated it fits ({r:.1f}x): the sensor is '
-                'not zeroed (use --bias estimate / bias: estimate)',
-            )
-    Zu, Ju = _least_squares_J(sums, est.layout)
-    if Zu[3, 3] < 0 and not auto_sign and residual_ratio(sums, Ju, sigma) < FIT_RATIO:
+        fit = _offset_cause(fit, sums, sigma, head)
+    if not auto_sign:
+        fit = _sign_cause(fit, sums, est.layout, sigma, head, wrench_sign)
+    if not est.settings.lag and est.sums.a > 0:
+        fit = _clock_cause(fit, est, sigma, head)
+    suspect = _gravity_suspect(
+        head, np.asarray(gravity, dtype=np.float64), measured_gravity,
+        auto_sign=auto_sign, reversed_=sign_reversed,
+    )  # fmt: skip
+    if suspect is not None and not fit.causes:
+        fit = fit.with_warning('gravity', suspect)
+    return fit
+
+
+def _offset_cause(fit: Fit, sums: FayetSums, sigma: tuple[float, float], head: str) -> Fit:
+    """The fit with the cause 'offset' when a sensor bias estimated makes it fit."""
+    _, J = _least_squares_J(sums, Layout(bias=True))
+    r = residual_ratio(sums, J, sigma)
+    if r < FIT_RATIO:
+        fit = fit.with_warning(
+            'offset',
+            f'{head}; with a sensor offset estimated it fits ({r:.1f}x): the sensor is '
+            'not zeroed (use --bias estimate / bias: estimate)',
+        )
+    return fit
+
+
+def _sign_cause(
+    fit: Fit,
+    sums: FayetSums,
+    layout: Layout,
+    sigma: tuple[float, float],
+    head: str,
+    wrench_sign: float,
+) -> Fit:
+    """The fit with the cause 'sign' when the wrench's sign flipped makes it fit (the plain
+    least squares then has a negative mass)."""
+    Zu, Ju = _least_squares_J(sums, layout)
+    if Zu[3, 3] < 0 and residual_ratio(sums, Ju, sigma) < FIT_RATIO:
         use = '--wrench-sign body' if wrench_sign < 0 else '--wrench-sign reaction'
         fit = fit.with_warning(
             'sign',
@@ -236,27 +265,26 @@ def check_fit(
             f'{"load on the body" if wrench_sign < 0 else "reaction"} (use {use} or auto / '
             f'wrench_sign: {-int(wrench_sign)})',
         )
-    if not est.settings.lag and est.sums.a > 0:
-        lagged = solve_with_lag(
-            est.sums, None, None, layout=est.layout, settings=est.settings.solver,
-            max_lag=est.settings.max_lag,
-        )  # fmt: skip
-        shifted = est.sums.shifted(lagged.lag)
-        r = residual_ratio(shifted, shifted.J_parts(lagged.result.Z), sigma)
-        # first order in the lag (M50): a large offset is not removed, only much reduced
-        if r < FIT_RATIO or (r < ratio / 4 and abs(lagged.lag) > 1e-3):
-            fit = fit.with_warning(
-                'clock',
-                f'{head}; with the wrench stamps {1e3 * lagged.lag:.1f} ms late it fits '
-                f'{"" if r < FIT_RATIO else "far better "}({r:.1f}x): use --time-offset auto '
-                '(node: time_offset: auto)',
-            )
-    suspect = _gravity_suspect(
-        head, np.asarray(gravity, dtype=np.float64), measured_gravity,
-        auto_sign=auto_sign, reversed_=sign_reversed,
+    return fit
+
+
+def _clock_cause(fit: Fit, est: Estimator, sigma: tuple[float, float], head: str) -> Fit:
+    """The fit with the cause 'clock' when a clock offset of the wrench estimated makes it
+    fit, or fit far better."""
+    lagged = solve_with_lag(
+        est.sums, None, None, layout=est.layout, settings=est.settings.solver,
+        max_lag=est.settings.max_lag,
     )  # fmt: skip
-    if suspect is not None and not fit.causes:
-        fit = fit.with_warning('gravity', suspect)
+    shifted = est.sums.shifted(lagged.lag)
+    r = residual_ratio(shifted, shifted.J_parts(lagged.result.Z), sigma)
+    # first order in the lag (M50): a large offset is not removed, only much reduced
+    if r < FIT_RATIO or (r < fit.residual_ratio / 4 and abs(lagged.lag) > 1e-3):
+        fit = fit.with_warning(
+            'clock',
+            f'{head}; with the wrench stamps {1e3 * lagged.lag:.1f} ms late it fits '
+            f'{"" if r < FIT_RATIO else "far better "}({r:.1f}x): use --time-offset auto '
+            '(node: time_offset: auto)',
+        )
     return fit
 
 

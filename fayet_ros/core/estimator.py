@@ -331,7 +331,9 @@ class Estimator:
             H_d = 0.5 * (self.Z_data + self.Z_data.T)
             H0 = prior.body.H0(float(H_d[3, 3]))
             N = weighted_normal_equations(self.sums, s, self.layout)[0]
-            sigma2, noise_from = self._noise_scale(problem.sw, problem.Z_d, N, s)
+            sigma2, noise_from = problem.noise_scale(
+                self.sums, self.scores, self.Z_data, N, lag=self.lag
+            )
             around = None if prior.weight is not None else self._search_around(last)
             self.prior_result = problem.with_body(H0, N, sigma2, noise_from, around=around)
         self.Z = self.prior_result.Z
@@ -345,22 +347,6 @@ class Estimator:
             self._searched_at = self.sums.duration
             return None
         return last.lam
-
-    def _noise_scale(
-        self, sw: FayetSums, Z_d: NDArray[np.float64], N: NDArray[np.float64], s: float
-    ) -> tuple[float, str]:
-        """``sigma2`` (M43): the data's noise scale in J, such that ``N / sigma2``
-        matches the precision of the data-only estimate, ``tr(N cov) / n`` with its sandwich
-        covariance; with too few blocks for one, from the residual as if white:
-        ``J / (3 count)`` (J = 1/2 Σ w |r|^2 over 6 components, w = duration / count)."""
-        assert self.Z_data is not None
-        u = uncertainty(self.sums, self.scores, self.Z_data, force_weight=s, lag=self.lag)
-        if u.known:
-            sigma2 = float(np.trace(N @ u.cov)) / self.layout.n
-            if np.isfinite(sigma2) and sigma2 > 0:
-                return sigma2, 'scores'
-        J = max(sw.J(Z_d), 1e-300 * max(sw.c, 1e-300))
-        return J / (3.0 * max(self.sums.count, 1)), 'residual'
 
     def _update_force_weight(self) -> None:
         # σ_torque / σ_force from the residual split of J at the estimate (3 components each)

@@ -20,6 +20,7 @@ from fayet_ros.core.layout import Layout
 from fayet_ros.core.priors import Prior, bregman, bregman_hessian, log_wishart_normaliser
 from fayet_ros.core.solvers import SolverSettings
 from fayet_ros.core.sums import FayetSums, weight_matrix
+from fayet_ros.core.uncertainty import ScoreSums, uncertainty
 
 __all__ = ['PriorProblem', 'PriorResult']
 
@@ -80,7 +81,7 @@ class PriorProblem:
         Z_data: NDArray[np.float64],
         warm: NDArray[np.float64] | None,
     ) -> None:
-        self.prior, self.layout, self.solver = prior, layout, solver
+        self.prior, self.layout, self.solver, self.s = prior, layout, solver, s
         S = weight_matrix(s)
         self.S, self.Si = S, weight_matrix(1.0 / s)
         self.sw = data if s == 1.0 else data.weighted(s)
@@ -108,6 +109,27 @@ class PriorProblem:
 
     def _unweighted(self, Z: NDArray[np.float64]) -> NDArray[np.float64]:
         return self.layout.project(self.Si @ Z @ self.Si)
+
+    def noise_scale(
+        self,
+        sums: FayetSums,
+        scores: ScoreSums,
+        Z_data: NDArray[np.float64],
+        N: NDArray[np.float64],
+        *,
+        lag: float,
+    ) -> tuple[float, str]:
+        """``sigma2`` (M43): the data's noise scale in J, such that ``N / sigma2``
+        matches the precision of the data-only estimate, ``tr(N cov) / n`` with its sandwich
+        covariance; with too few blocks for one, from the residual as if white:
+        ``J / (3 count)`` (J = 1/2 Σ w |r|^2 over 6 components, w = duration / count)."""
+        u = uncertainty(sums, scores, Z_data, force_weight=self.s, lag=lag)
+        if u.known:
+            sigma2 = float(np.trace(N @ u.cov)) / self.layout.n
+            if np.isfinite(sigma2) and sigma2 > 0:
+                return sigma2, 'scores'
+        J = max(self.sw.J(self.Z_d), 1e-300 * max(self.sw.c, 1e-300))
+        return J / (3.0 * max(sums.count, 1)), 'residual'
 
     def bounds_only(self) -> PriorResult:
         """The bounds alone: constraints, no weight."""

@@ -22,7 +22,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from fayet_ros.core.inertia import check_consistency
 from fayet_ros.core.layout import INERTIAL, Layout
-from fayet_ros.core.solvers import Map, SolverSettings, conjugate_gradient, jacobi, solve
+from fayet_ros.core.solvers import (
+    Map,
+    SolverSettings,
+    SymmetricPart,
+    conjugate_gradient,
+    jacobi,
+    solve,
+)
 from fayet_ros.core.sums import FayetSums, inner
 
 __all__ = ['ConstrainedResult', 'Terms', 'NO_TERMS', 'consistent_solve']
@@ -45,7 +52,7 @@ def _dense_map(A: NDArray[np.float64], layout: Layout) -> Map:
 
 
 @dataclass(frozen=True)
-class ConstrainedResult:
+class ConstrainedResult(SymmetricPart):
     """``Z``: the consistent estimate (``H`` its symmetric part); ``Z_unconstrained``: the
     plain least-squares one; ``active``: whether the constraint changed anything;
     ``distance``: relative Frobenius distance between the two H; ``J_increase``: relative
@@ -58,10 +65,6 @@ class ConstrainedResult:
     J_increase: float
     newton_steps: int
     cg_iterations: int
-
-    @property
-    def H(self) -> NDArray[np.float64]:
-        return 0.5 * (self.Z + self.Z.T)
 
     @property
     def H_unconstrained(self) -> NDArray[np.float64]:

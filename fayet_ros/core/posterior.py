@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from fayet_ros.core.barrier import ConstrainedResult, Terms, consistent_solve
 from fayet_ros.core.layout import Layout
 from fayet_ros.core.priors import Prior, bregman, bregman_hessian, log_wishart_normaliser
-from fayet_ros.core.solvers import SolverSettings
+from fayet_ros.core.solvers import SolverSettings, SymmetricPart
 from fayet_ros.core.sums import FayetSums, weight_matrix
 from fayet_ros.core.uncertainty import ScoreSums, uncertainty
 
@@ -35,7 +35,7 @@ _Evidence = Callable[[float, NDArray[np.float64] | None], tuple[float, Constrain
 
 
 @dataclass(frozen=True)
-class PriorResult:
+class PriorResult(SymmetricPart):
     """The estimate with the prior (docs/method.md §3.14), beside the data-only one.
 
     ``Z``: the estimate (unweighted unknowns); ``H0``: the prior body's H as used (scaled to
@@ -58,10 +58,6 @@ class PriorResult:
     solves: int
     newton_steps: int
     cg_iterations: int
-
-    @property
-    def H(self) -> NDArray[np.float64]:
-        return 0.5 * (self.Z + self.Z.T)
 
 
 class PriorProblem:

@@ -24,6 +24,7 @@ from fayet_ros.core.sums import FayetSums, inner
 __all__ = [
     'SolverSettings',
     'CGResult',
+    'SymmetricPart',
     'conjugate_gradient',
     'solve',
     'jacobi',
@@ -65,18 +66,24 @@ class SolverSettings:
             )
 
 
+class SymmetricPart:
+    """A result whose unknowns ``Z`` (4, 4) hold the Fayet matrix as their symmetric part."""
+
+    Z: NDArray[np.float64]
+
+    @property
+    def H(self) -> NDArray[np.float64]:
+        return 0.5 * (self.Z + self.Z.T)
+
+
 @dataclass(frozen=True)
-class CGResult:
+class CGResult(SymmetricPart):
     """Outcome of :func:`conjugate_gradient`: the solution ``Z`` (its symmetric part ``H``)."""
 
     Z: NDArray[np.float64]
     iterations: int
     gradient_norm: float
     converged: bool
-
-    @property
-    def H(self) -> NDArray[np.float64]:
-        return 0.5 * (self.Z + self.Z.T)
 
 
 def conjugate_gradient(

@@ -29,22 +29,23 @@ class WrenchBatch(NamedTuple):
     torques: NDArray[np.float64]
 
 
-class Poses(Protocol):
-    """Anything with the fields of a :class:`PoseBatch` (a bag's ``PoseArrays``)."""
-
+class _Stamped(Protocol):
     @property
     def stamps(self) -> NDArray[np.int64]: ...
+
+
+class Poses(_Stamped, Protocol):
+    """Anything with the fields of a :class:`PoseBatch` (a bag's ``PoseArrays``)."""
+
     @property
     def positions(self) -> NDArray[np.float64]: ...
     @property
     def quaternions(self) -> NDArray[np.float64]: ...
 
 
-class Wrenches(Protocol):
+class Wrenches(_Stamped, Protocol):
     """Anything with the fields of a :class:`WrenchBatch`."""
 
-    @property
-    def stamps(self) -> NDArray[np.int64]: ...
     @property
     def forces(self) -> NDArray[np.float64]: ...
     @property

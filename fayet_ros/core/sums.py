@@ -128,7 +128,7 @@ class FayetSums:
         rows, Gr = Psi.reshape(4 * n, 4), Gamma.reshape(4 * n, 4)
         # P += ∫ Psi^T Psi dt
         self.P += wPsi.T @ rows
-        # Q += ∫ vec(Psi) vec(Psi)^T dt  (BLAS on one thread: fayet_ros/__init__.py)
+        # Q += ∫ vec(Psi) vec(Psi)^T dt  (BLAS on one thread: fayet_ros.console)
         self.Q += wPsi.reshape(n, 16).T @ Psi.reshape(n, 16)
         # X += ∫ Psi^T Gamma dt
         self.X += wPsi.T @ Gr

@@ -132,3 +132,34 @@ def test_robot_bag_errors(tmp_path):
     assert bag.read_string(path) is None
     with pytest.raises(bag.BagError, match='exists already'):
         bag.write_robot_bag(path, wrench=bag.WrenchArrays.empty())
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_robot_messages_that_do_not_decode_are_left_out_and_counted(tmp_path, storage):
+    # as on the pose path: a wrench or TF message that is no valid message of its type is
+    # damage, left out and reported in ``salvaged``; the good data around it is read
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    rng = np.random.default_rng(3)
+    n = 50
+    stamps = NS + 1_000_000 * np.arange(n, dtype=np.int64)
+    raw, length = cdr.encode_stamped(stamps, rng.normal(size=(n, 6)), 'ft', 'wrench')
+    wrenches = [raw[k * length : (k + 1) * length] for k in range(n)]
+    tf = T['tf2_msgs/msg/TFMessage'](transforms=[])
+    tf_raw = bytes(STORE.serialize_cdr(tf, bag.TF_TYPE))
+    path = tmp_path / 'b'
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        w = writer.add_connection('/wrench', bag.WRENCH_TYPE, typestore=STORE)
+        t = writer.add_connection('/tf', bag.TF_TYPE, typestore=STORE)
+        for k in range(n):
+            writer.write(
+                w, int(stamps[k]), b'\x00\x01\x00\x00\x01' if k in (7, 8) else wrenches[k]
+            )
+            writer.write(t, int(stamps[k]), b'\x00\x01' if k == 20 else tf_raw)
+    chunks = bag.iter_robot_chunks(path, wrench_topic='/wrench', tf=True, chunk_size=16)
+    got = np.concatenate([c.wrench.stamps for c in chunks])
+    np.testing.assert_array_equal(got, np.delete(stamps, [7, 8]))
+    assert chunks.salvaged is not None
+    assert '3 messages that do not decode were left out' in chunks.salvaged.reason
+    assert chunks.salvaged.messages == 2 * n - 3

@@ -660,3 +660,62 @@ def test_sqlite_rows_with_overflow_pages(tmp_path: Path) -> None:
     assert len(lost) == 1 and lost[0][0] == '/blob' and len(lost[0][2]) > 20_000
     assert got == [m for m in intact if m != lost[0]]
     assert 'lost with overflow pages' in str(salvage_report(path))
+
+
+# ---------------------------------------------------------------------------- robot stacks
+
+
+@pytest.fixture(scope='module')
+def arm_bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A simulated arm recorded as a robot stack does, with joint states and with /tf."""
+    from fayet_ros import sim
+    from fayet_ros.pipeline.offline import write_arm_recording
+
+    rec = sim.arm_experiment(duration=20.0, noise=sim.ARM_NOISY, rng=np.random.default_rng(5))
+    folder = tmp_path_factory.mktemp('arm')
+    write_arm_recording(rec, str(folder / 'joint_states'))
+    write_arm_recording(rec, str(folder / 'tf'), tf=True)
+    return {'joint_states': folder / 'joint_states', 'tf': folder / 'tf'}
+
+
+def zero_middle(data: bytes) -> bytes:
+    mid = len(data) // 2
+    return data[:mid] + bytes(4096) + data[mid + 4096 :]
+
+
+@pytest.mark.parametrize('damage', ['cut', 'zeroed'])
+@pytest.mark.parametrize('kind', ['joint_states', 'tf'])
+def test_a_damaged_robot_bag_is_salvaged_like_a_pose_bag(
+    tmp_path: Path, arm_bags: dict[str, Path], kind: str, damage: str
+) -> None:
+    # the same reader as pose bags: the recorder died (60 % of the file, no summary, no
+    # index) or 4 KiB of a chunk zeroed; what is intact is identified, the damage reported
+    intact = arm_bags[kind]
+    mutate = (lambda d: d[: int(0.6 * len(d))]) if damage == 'cut' else zero_middle
+    path = damaged_copy(intact, tmp_path / 'damaged', mutate)
+    args = ['--joint-states', '/joint_states'] if kind == 'joint_states' else ['--tf']
+    proc = run_cli('fayet_identify', str(path), '--json', *args)
+    assert proc.returncode == 0, proc.stderr
+    warnings = [line for line in proc.stderr.splitlines() if line.startswith('warning: ')]
+    assert any('bag damaged' in w for w in warnings), proc.stderr
+    out = json.loads(proc.stdout)
+    assert set(out['salvaged']) == {'reason', 'messages', 'bytes_skipped', 'chunks_lost'}
+    read = (
+        {'/wrench', '/joint_states'}
+        if kind == 'joint_states'
+        else {'/wrench', '/tf', '/tf_static'}
+    )
+    total = sum(t.count for t in list_topics(intact) if t.name in read)
+    low, high = (0.5, 0.7) if damage == 'cut' else (0.5, 1.0)  # a zstd chunk lost: ~1/5
+    assert low * total < out['salvaged']['messages'] < high * total
+    assert out['salvaged']['chunks_lost'] >= (damage == 'zeroed')  # a cut may end a chunk
+    e = out['error']  # the truth is in the bag: the estimate is one of the payload
+    assert e['mass_rel'] <= 0.05 and e['com_m'] <= 0.01, e
+    chunks = bag.iter_robot_chunks(
+        path,
+        wrench_topic='/wrench',
+        joint_states_topic='/joint_states' if kind == 'joint_states' else None,
+        tf=kind == 'tf',
+    )
+    assert sum(len(c.wrench) for c in chunks) > 0
+    assert chunks.salvaged is not None and chunks.paths[-1] == 'salvage'

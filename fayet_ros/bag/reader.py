@@ -13,11 +13,12 @@ rosbags, mcap or SQLite exception leaves this module.
 
 from __future__ import annotations
 
-from collections.abc import Generator, Iterator
+from collections.abc import Callable, Generator, Iterator
 from contextlib import contextmanager, suppress
 from itertools import compress
 import os
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -36,6 +37,9 @@ from fayet_ros.bag.source import SUFFIXES, Source, storage_files
 
 __all__ = [
     'Bag',
+    'ChunkIterator',
+    'bag_path',
+    'first_message',
     'iter_chunks',
     'iter_raw',
     'list_topics',
@@ -44,8 +48,10 @@ __all__ = [
     'time_range',
 ]
 
+T = TypeVar('T')
 
-def _bag_path(path: str | os.PathLike[str]) -> Path:
+
+def bag_path(path: str | os.PathLike[str]) -> Path:
     """Check that path is a rosbag2 directory (or a bare .mcap / .db3 file).
 
     A directory without metadata.yaml is taken when it holds storage files (a recorder that
@@ -74,7 +80,7 @@ def list_topics(path: str | os.PathLike[str]) -> list[TopicInfo]:
 
 @contextmanager
 def _opened(path: str | os.PathLike[str]) -> Iterator[Source]:
-    src = Source(_bag_path(path))
+    src = Source(bag_path(path))
     try:
         yield src
     finally:
@@ -100,8 +106,10 @@ def _chunk_of(
     return Chunk(pose, wrench)
 
 
-class _ChunkIterator(Iterator[Chunk]):
-    """Chunks of an open bag; closes it when exhausted, closed or collected (if it owns it).
+class ChunkIterator(Iterator[T]):
+    """Chunks of an open bag, chunk_size messages of the topics of code at a time, each made
+    by ``make(codes, datas, read)``; closes the bag when exhausted, closed or collected (if
+    it owns it).
 
     ``paths``: the read paths taken so far ('indexed', 'rosbags', 'salvage');
     ``salvaged``: None, or the :class:`Salvage` of the damage met so far.
@@ -110,16 +118,17 @@ class _ChunkIterator(Iterator[Chunk]):
     def __init__(
         self,
         src: Source,
-        pose_topic: str,
-        wrench_topic: str,
+        code: dict[str, int],
+        make: Callable[[list[int], list[bytes], Read], T],
         chunk_size: int,
-        fast: bool,
+        *,
+        fast: bool = True,
         owns_source: bool = True,
     ) -> None:
         self._src: Source | None = src
         self._owns_source = owns_source
         self._read = Read()
-        self._gen = self._run(src, pose_topic, wrench_topic, chunk_size, fast)
+        self._gen = self._run(src, code, make, chunk_size, fast)
 
     @property
     def paths(self) -> list[str]:
@@ -130,9 +139,13 @@ class _ChunkIterator(Iterator[Chunk]):
         return self._read.salvaged
 
     def _run(
-        self, src: Source, pose_topic: str, wrench_topic: str, chunk_size: int, fast: bool
-    ) -> Generator[Chunk, None, None]:
-        code = {pose_topic: 0, wrench_topic: 1}
+        self,
+        src: Source,
+        code: dict[str, int],
+        make: Callable[[list[int], list[bytes], Read], T],
+        chunk_size: int,
+        fast: bool,
+    ) -> Generator[T, None, None]:
         codes: list[int] = []
         datas: list[bytes] = []
         read = self._read
@@ -140,16 +153,14 @@ class _ChunkIterator(Iterator[Chunk]):
             codes += block_codes
             datas += block_datas
             while len(datas) >= chunk_size:
-                yield _chunk_of(
-                    codes[:chunk_size], datas[:chunk_size], pose_topic, wrench_topic, read
-                )
+                yield make(codes[:chunk_size], datas[:chunk_size], read)
                 del codes[:chunk_size], datas[:chunk_size]
         if datas:
-            yield _chunk_of(codes, datas, pose_topic, wrench_topic, read)
+            yield make(codes, datas, read)
         if read.undecodable and not read.delivered:  # nothing decodes: not damage, wrong data
             raise BagError(read.why_undecodable)
 
-    def __next__(self) -> Chunk:
+    def __next__(self) -> T:
         if self._src is None:
             raise StopIteration
         try:
@@ -168,6 +179,16 @@ class _ChunkIterator(Iterator[Chunk]):
 
     def __del__(self) -> None:
         self.close()
+
+
+def _pose_chunks(
+    src: Source, pose_topic: str, wrench_topic: str, chunk_size: int, fast: bool, owns: bool
+) -> ChunkIterator[Chunk]:
+    def make(codes: list[int], datas: list[bytes], read: Read) -> Chunk:
+        return _chunk_of(codes, datas, pose_topic, wrench_topic, read)
+
+    code = {pose_topic: 0, wrench_topic: 1}
+    return ChunkIterator(src, code, make, chunk_size, fast=fast, owns_source=owns)
 
 
 def iter_chunks(
@@ -198,17 +219,17 @@ def _check_chunk_args(pose_topic: str, wrench_topic: str, chunk_size: int) -> No
 
 def _iter_chunks(
     path: str | os.PathLike[str], pose_topic: str, wrench_topic: str, chunk_size: int, fast: bool
-) -> _ChunkIterator:
+) -> ChunkIterator[Chunk]:
     """iter_chunks; fast=False reads through rosbags' own message iteration (reference)."""
     _check_chunk_args(pose_topic, wrench_topic, chunk_size)
-    src = Source(_bag_path(path))
+    src = Source(bag_path(path))
     try:
         src.check(pose_topic, POSE_TYPE)
         src.check(wrench_topic, WRENCH_TYPE)
     except BaseException:
         src.close()
         raise
-    return _ChunkIterator(src, pose_topic, wrench_topic, int(chunk_size), fast)
+    return _pose_chunks(src, pose_topic, wrench_topic, int(chunk_size), fast, True)
 
 
 def read_inertia(
@@ -224,22 +245,29 @@ def read_inertia(
 
 
 def _read_inertia(src: Source, topic: str) -> InertiaRecord | None:
+    raw = first_message(src, topic, INERTIA_TYPE)  # ground truth is written once, at the start
+    if raw is None:
+        return None
+    # the vectorised decoder: no typestore built for one message
+    return decode_inertia(raw, topic, lenient=src.reader is None)
+
+
+def first_message(src: Source, topic: str, msgtype: str) -> bytes | None:
+    """The bytes of the first message on topic (None: no such topic, or no message on it
+    that can be read); a BagError if topic carries another type."""
     if not src.has(topic):
         return None
-    src.check(topic, INERTIA_TYPE)
+    src.check(topic, msgtype)
     raw = None
     # the block reader, not reader.messages(): rosbags' merge decodes every chunk first
     blocks = src.blocks({topic: 0}, Read(), require=False)
     for _, datas, _ in blocks:
         if datas:
             raw = datas[0]
-            break  # the first one: ground truth is written once, at the start
+            break
     with suppress(Exception):
         blocks.close()
-    if raw is None:
-        return None
-    # the vectorised decoder: no typestore built for one message
-    return decode_inertia(raw, topic, lenient=src.reader is None)
+    return raw
 
 
 class Bag:
@@ -251,7 +279,7 @@ class Bag:
     """
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
-        self.path = _bag_path(path)
+        self.path = bag_path(path)
         self._src: Source | None = Source(self.path)
         self._last: Read | None = None  # the read that salvaged tells of
 
@@ -285,9 +313,7 @@ class Bag:
         _check_chunk_args(pose_topic, wrench_topic, chunk_size)
         src.check(pose_topic, POSE_TYPE)
         src.check(wrench_topic, WRENCH_TYPE)
-        it = _ChunkIterator(
-            src, pose_topic, wrench_topic, int(chunk_size), True, owns_source=False
-        )
+        it = _pose_chunks(src, pose_topic, wrench_topic, int(chunk_size), True, False)
         self._last = it._read
         return it
 

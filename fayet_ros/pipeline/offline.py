@@ -11,7 +11,7 @@ never the samples), which :meth:`fayet_ros.core.estimator.Estimator.merge` adds 
 of one payload.
 
 Errors a user can mend (no such topic, two candidate topics) are :class:`RecordingError`;
-the bag layer's are :class:`fayet_ros.bag.reader.BagError`.
+the bag layer's are :class:`fayet_ros.bag.errors.BagError`.
 
 Pose sources (:class:`RobotInput`): the body pose comes from the bag's PoseStamped topic, or
 as a robot stack provides it, from forward kinematics of the joint states
@@ -818,6 +818,7 @@ def _identify_robot(
         warnings=warnings,
         source=info,
         wrench_frame_id=info.sensor_frame,
+        salvaged=chunks.salvaged,
         estimator=identifier.estimator,
         segments=_segments(identifier, final),
         gaps=gaps,

@@ -33,7 +33,7 @@ from fayet_ros.bag.messages import (
     decode_poses,
     decode_wrenches,
 )
-from fayet_ros.bag.source import SUFFIXES, Source, storage_files
+from fayet_ros.bag.source import SUFFIXES, Block, Source, storage_files
 
 __all__ = [
     'Bag',
@@ -128,7 +128,7 @@ class ChunkIterator(Iterator[T]):
         self._src: Source | None = src
         self._owns_source = owns_source
         self._read = Read()
-        self._gen = self._run(src, code, make, chunk_size, fast)
+        self._gen = self._run(src.blocks(code, self._read, fast=fast), make, chunk_size)
 
     @property
     def paths(self) -> list[str]:
@@ -139,22 +139,17 @@ class ChunkIterator(Iterator[T]):
         return self._read.salvaged
 
     def _run(
-        self,
-        src: Source,
-        code: dict[str, int],
-        make: Callable[[list[int], list[bytes], Read], T],
-        chunk_size: int,
-        fast: bool,
+        self, blocks: Iterator[Block], make: Callable[[list[int], list[bytes], Read], T], size: int
     ) -> Generator[T, None, None]:
         codes: list[int] = []
         datas: list[bytes] = []
         read = self._read
-        for block_codes, block_datas, _ in src.blocks(code, read, fast=fast):
+        for block_codes, block_datas, _ in blocks:
             codes += block_codes
             datas += block_datas
-            while len(datas) >= chunk_size:
-                yield make(codes[:chunk_size], datas[:chunk_size], read)
-                del codes[:chunk_size], datas[:chunk_size]
+            while len(datas) >= size:
+                yield make(codes[:size], datas[:size], read)
+                del codes[:size], datas[:size]
         if datas:
             yield make(codes, datas, read)
         if read.undecodable and not read.delivered:  # nothing decodes: not damage, wrong data

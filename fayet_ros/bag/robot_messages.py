@@ -9,22 +9,10 @@ from __future__ import annotations
 
 import os
 
+from fayet_ros.bag import messages
 from fayet_ros.bag.arrays import RobotChunk, TfTransforms
 from fayet_ros.bag.damage import Read
 from fayet_ros.bag.errors import BagError
-from fayet_ros.bag.messages import (
-    JOINT_STATE_TYPE,
-    ROBOT_DESCRIPTION,
-    STRING_TYPE,
-    TF_STATIC_TOPIC,
-    TF_TOPIC,
-    TF_TYPE,
-    WRENCH_TYPE,
-    decode_joint_states,
-    decode_string,
-    decode_tf,
-    decode_wrenches,
-)
 from fayet_ros.bag.reader import ChunkIterator, bag_path, first_message
 from fayet_ros.bag.source import Source
 
@@ -63,17 +51,17 @@ def _robot_topics(
     src: Source, wrench_topic: str, joint_states_topic: str | None, tf: bool
 ) -> dict[str, int]:
     """The topics to read (topic -> the code of its kind), checked against the bag."""
-    src.check(wrench_topic, WRENCH_TYPE)
+    src.check(wrench_topic, messages.WRENCH_TYPE)
     wanted = [(wrench_topic, 0)]
     if joint_states_topic is not None:
-        src.check(joint_states_topic, JOINT_STATE_TYPE)
+        src.check(joint_states_topic, messages.JOINT_STATE_TYPE)
         wanted.append((joint_states_topic, 1))
     if tf:
-        if not src.has(TF_TOPIC) and not src.has(TF_STATIC_TOPIC):
+        if not src.has(messages.TF_TOPIC) and not src.has(messages.TF_STATIC_TOPIC):
             raise BagError(f'no /tf or /tf_static topic in bag {str(src.bag)!r}')
-        for topic, kind in ((TF_TOPIC, 2), (TF_STATIC_TOPIC, 3)):
+        for topic, kind in ((messages.TF_TOPIC, 2), (messages.TF_STATIC_TOPIC, 3)):
             if src.has(topic):
-                src.check(topic, TF_TYPE)
+                src.check(topic, messages.TF_TYPE)
                 wanted.append((topic, kind))
     code = dict(wanted)
     if len(code) != len(wanted):
@@ -88,16 +76,18 @@ def _robot_chunk(
     for c, d in zip(codes, datas, strict=True):
         raws[c].append(d)
     # a message that does not decode is damage: left out and reported, not the end of the read
-    wrench, bad, why = decode_wrenches(raws[0], topic_of[0])
+    wrench, bad, why = messages.decode_wrenches(raws[0], topic_of[0])
     if bad:
         read.left_out(bad, why)
-    js, js_frame = decode_joint_states(raws.get(1, []))  # its own count: joint_state_undecodable
+    js, js_frame = messages.decode_joint_states(
+        raws.get(1, [])
+    )  # its own count: joint_state_undecodable
     tfs = []
     for kind in (2, 3):
         if kind not in raws:
             tfs.append(TfTransforms.empty())
             continue
-        transforms, bad, why = decode_tf(raws[kind], topic_of[kind])
+        transforms, bad, why = messages.decode_tf(raws[kind], topic_of[kind])
         if bad:
             read.left_out(bad, why)
         tfs.append(transforms)
@@ -107,14 +97,16 @@ def _robot_chunk(
     return RobotChunk(wrench=wrench, joint_states=js, tf=tfs[0], tf_static=tfs[1], frames=frames)
 
 
-def read_string(path: str | os.PathLike[str], topic: str = ROBOT_DESCRIPTION) -> str | None:
+def read_string(
+    path: str | os.PathLike[str], topic: str = messages.ROBOT_DESCRIPTION
+) -> str | None:
     """The text of the first std_msgs/String on ``topic`` (None when the bag has no such
     topic or no message on it)."""
     src = Source(bag_path(path))
     try:
-        raw = first_message(src, topic, STRING_TYPE)
+        raw = first_message(src, topic, messages.STRING_TYPE)
         if raw is None:
             return None
-        return decode_string(raw, topic, lenient=src.reader is None)
+        return messages.decode_string(raw, topic, lenient=src.reader is None)
     finally:
         src.close()

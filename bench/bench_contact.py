@@ -24,7 +24,8 @@ sys.path.insert(0, str(REPO))
 
 from fayet_ros import sim  # noqa: E402
 from fayet_ros.core.estimator import EstimatorSettings  # noqa: E402
-from fayet_ros.pipeline.identifier import Identifier, PipelineSettings  # noqa: E402
+from fayet_ros.pipeline.config import PipelineSettings  # noqa: E402
+from fayet_ros.pipeline.identifier import Identifier  # noqa: E402
 from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch  # noqa: E402
 from fayet_ros.report.report import errors  # noqa: E402
 

@@ -51,7 +51,7 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 
 from fayet_ros import sim  # noqa: E402
 from fayet_ros.core.inertia import InertialParameters, box, composite  # noqa: E402
-from fayet_ros.pipeline.offline import write_recording  # noqa: E402
+from fayet_ros.pipeline.recordings import write_recording  # noqa: E402
 from fayet_ros.report import report  # noqa: E402
 
 GRAVITY = (0.0, 0.0, -9.81)

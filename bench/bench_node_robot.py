@@ -39,7 +39,7 @@ from bench_node import cpu_seconds, env  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fayet_ros import bag, sim  # noqa: E402
-from fayet_ros.pipeline.offline import write_arm_recording  # noqa: E402
+from fayet_ros.pipeline.recordings import write_arm_recording  # noqa: E402
 from fayet_ros.report import report  # noqa: E402
 
 SECONDS = 40.0

@@ -23,7 +23,9 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
 from fayet_ros import sim  # noqa: E402
-from fayet_ros.pipeline.offline import OFFLINE, RobotInput, identify_bag, write_arm_recording  # noqa: E402
+from fayet_ros.pipeline.offline import OFFLINE, identify_bag  # noqa: E402
+from fayet_ros.pipeline.recordings import write_arm_recording  # noqa: E402
+from fayet_ros.pipeline.robot_input import RobotInput  # noqa: E402
 from fayet_ros.report import report  # noqa: E402
 
 

@@ -32,7 +32,8 @@ from fayet_ros import sim  # noqa: E402
 from fayet_ros.cli.identify import identify_parser, pipeline_settings, robot_input  # noqa: E402
 from fayet_ros.excite import design as de  # noqa: E402
 from fayet_ros.excite import trajectory  # noqa: E402
-from fayet_ros.pipeline.offline import identify_bag, write_arm_recording  # noqa: E402
+from fayet_ros.pipeline.offline import identify_bag  # noqa: E402
+from fayet_ros.pipeline.recordings import write_arm_recording  # noqa: E402
 from fayet_ros.robot.urdf import parse_urdf  # noqa: E402
 
 #: The bundled recording's motion (scripts/make_bags.py: seed 1)

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 
 from fayet_ros import bag, sim
-from fayet_ros.pipeline.offline import write_arm_recording, write_recording
+from fayet_ros.pipeline.recordings import write_arm_recording, write_recording
 
 GRAVITY = (0.0, 0.0, -9.81)
 NOISY = sim.NOISY  # pose 0.1 mm / 1 mrad at 200 Hz, wrench 0.2 N / 0.01 N m at 1 kHz

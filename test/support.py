@@ -19,7 +19,8 @@ from fayet_ros.cli.identify import identify_parser, pipeline_settings, robot_inp
 from fayet_ros.core.estimator import Estimator, EstimatorSettings
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.sums import FayetSums
-from fayet_ros.pipeline.offline import Identification, identify_bag
+from fayet_ros.pipeline.identification import Identification
+from fayet_ros.pipeline.offline import identify_bag
 from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings, Samples
 from fayet_ros.report import report
 

@@ -22,7 +22,9 @@ from support import errors, run_cli
 from fayet_ros import bag, sim
 from fayet_ros.bag.arrays import JointStates, TfTransforms
 from fayet_ros.core.estimator import EstimatorSettings
-from fayet_ros.pipeline.offline import OFFLINE, RobotInput, identify_bag, write_arm_recording
+from fayet_ros.pipeline.offline import OFFLINE, identify_bag
+from fayet_ros.pipeline.recordings import write_arm_recording
+from fayet_ros.pipeline.robot_input import RobotInput
 
 BAR = {'mass': 0.002, 'com': 1e-3, 'inertia': 0.02}
 BIAS_BAR = (0.1, 0.01)  # N, N m

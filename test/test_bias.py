@@ -12,7 +12,7 @@ from support import NOISY, errors, estimate, payload_body, payload_recording, pr
 
 from fayet_ros import sim
 from fayet_ros.core.estimator import Estimator, EstimatorSettings
-from fayet_ros.pipeline.identifier import PipelineSettings
+from fayet_ros.pipeline.config import PipelineSettings
 
 BIAS_FORCE = (2.0, -1.5, 3.0)  # N: an un-zeroed sensor
 BIAS_TORQUE = (0.1, -0.05, 0.08)  # N m

@@ -10,7 +10,7 @@ import pytest
 from support import BAGS, run_cli, static_poses
 
 from fayet_ros import bag, sim
-from fayet_ros.pipeline.offline import write_recording
+from fayet_ros.pipeline.recordings import write_recording
 
 JSON_FIELDS = {
     'mass': float,

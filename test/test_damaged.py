@@ -13,7 +13,7 @@ from fayet_ros import bag, sim
 from fayet_ros.core.estimator import Estimator
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.sums import FayetSums
-from fayet_ros.pipeline.offline import write_recording
+from fayet_ros.pipeline.recordings import write_recording
 from fayet_ros.preprocess.preprocessor import Preprocessor
 from fayet_ros.report import report
 

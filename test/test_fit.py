@@ -11,7 +11,8 @@ import pytest
 from support import BAGS, GRAVITY, NOISY, errors, payload_recording, run_cli
 
 from fayet_ros import sim
-from fayet_ros.pipeline.offline import OFFLINE, write_recording
+from fayet_ros.pipeline.offline import OFFLINE
+from fayet_ros.pipeline.recordings import write_recording
 
 UNZEROED = sim.Sensor(bias_force=(3.0, 0.0, 0.0), bias_torque=(0.1, 0.0, 0.0))
 
@@ -172,7 +173,8 @@ def test_a_tilted_base_frame_is_named_by_the_measured_force(tmp_path):
 def test_the_measured_gravity_of_good_recordings_is_the_one_set():
     # what orders the candidates and makes the node's suspect: near the gravity set on the
     # zeroed payloads, a little off with the arm's sensor offset (docs/method.md §3.16)
-    from fayet_ros.pipeline.offline import RobotInput, identify_bag
+    from fayet_ros.pipeline.offline import identify_bag
+    from fayet_ros.pipeline.robot_input import RobotInput
 
     for name, robot, wrench_frame, limit in (
         ('payload_noisy', None, 'body', 0.05),

@@ -36,14 +36,10 @@ from fayet_ros.cli.identify import identify_parser, pipeline_settings, robot_inp
 from fayet_ros.core.estimator import Estimator, EstimatorSettings
 from fayet_ros.core.sums import FayetSums
 from fayet_ros.core.uncertainty import uncertainty
+from fayet_ros.pipeline.identification import RecordingError
 from fayet_ros.pipeline.identifier import Identifier
-from fayet_ros.pipeline.offline import (
-    OFFLINE,
-    RecordingError,
-    bag_sums,
-    identify_bag,
-    write_recording,
-)
+from fayet_ros.pipeline.offline import OFFLINE, bag_sums, identify_bag
+from fayet_ros.pipeline.recordings import write_recording
 
 _spec = importlib.util.spec_from_file_location('bench_fleet', REPO / 'bench' / 'bench_fleet.py')
 assert _spec is not None and _spec.loader is not None

@@ -15,7 +15,8 @@ from support import BAGS, NOISY, NS, payload_recording, run_cli
 
 from fayet_ros import bag, sim
 from fayet_ros.core.estimator import EstimatorSettings
-from fayet_ros.pipeline.identifier import Identifier, PipelineSettings
+from fayet_ros.pipeline.config import PipelineSettings
+from fayet_ros.pipeline.identifier import Identifier
 from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 from fayet_ros.preprocess.preprocessor import Preprocessor
 

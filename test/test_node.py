@@ -57,8 +57,8 @@ from fayet_ros import sim  # noqa: E402
 from fayet_ros.core.estimator import Estimator, EstimatorSettings  # noqa: E402
 from fayet_ros.core.inertia import InertialParameters  # noqa: E402
 from fayet_ros.core.screening import MARGIN  # noqa: E402
-from fayet_ros.pipeline.identifier import state_meta  # noqa: E402
 from fayet_ros.pipeline.offline import identify_bag  # noqa: E402
+from fayet_ros.pipeline.state_file import state_meta  # noqa: E402
 from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings  # noqa: E402
 from fayet_ros.report.report import parameters_of_inertia  # noqa: E402
 from fayet_ros.ros.node import STATUS_NAME, FayetNode  # noqa: E402
@@ -1160,7 +1160,7 @@ def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
     payload meets the live bar within 10 s of data after it; ~/contact_wrench is published
     per input wrench while someone subscribes, near the sensor's noise without a contact."""
     from fayet_ros import sim
-    from fayet_ros.pipeline.offline import write_recording
+    from fayet_ros.pipeline.recordings import write_recording
 
     second = sim.payload_body_plus()
     rec = sim.payload_experiment(

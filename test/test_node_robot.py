@@ -61,7 +61,7 @@ from test_node import (  # noqa: E402
 from test_play import Listener, finish, reliable_inputs, wait_flushed_end  # noqa: E402
 
 from fayet_ros import sim  # noqa: E402
-from fayet_ros.pipeline.offline import write_arm_recording  # noqa: E402
+from fayet_ros.pipeline.recordings import write_arm_recording  # noqa: E402
 from fayet_ros.ros.node import STATUS_NAME, FayetNode  # noqa: E402
 
 pytestmark = pytest.mark.ros

@@ -29,8 +29,9 @@ from test_node import REPO, new_namespace, parameters_of, relative, ros_env  # n
 from test_node_services import Client  # noqa: E402
 from test_play import LATCHED, Listener, NodeProcess, finish, reliable_inputs  # noqa: E402
 
-from fayet_ros.pipeline.offline import RobotInput, identify_bag  # noqa: E402
+from fayet_ros.pipeline.offline import identify_bag  # noqa: E402
 from fayet_ros.pipeline.parameters import PARAMETERS, settings_from  # noqa: E402
+from fayet_ros.pipeline.robot_input import RobotInput  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

@@ -51,7 +51,7 @@ from test_play import (  # noqa: E402
 
 from fayet_ros import sim  # noqa: E402
 from fayet_ros.core.inertia import InertialParameters  # noqa: E402
-from fayet_ros.pipeline.offline import write_recording  # noqa: E402
+from fayet_ros.pipeline.recordings import write_recording  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

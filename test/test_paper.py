@@ -12,7 +12,8 @@ import pytest
 from fayet_ros import sim
 from fayet_ros.core.estimator import EstimatorSettings
 from fayet_ros.core.solvers import SolverSettings
-from fayet_ros.pipeline.offline import OFFLINE, identify_bag, write_recording
+from fayet_ros.pipeline.offline import OFFLINE, identify_bag
+from fayet_ros.pipeline.recordings import write_recording
 from fayet_ros.preprocess.preprocessor import PreprocessSettings
 
 # The paper's table: H_5, identified from five simulations (four decimals printed)

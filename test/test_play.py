@@ -51,7 +51,7 @@ from fayet_ros import bag  # noqa: E402
 from fayet_ros.core.estimator import Estimator  # noqa: E402
 from fayet_ros.core.inertia import InertialParameters  # noqa: E402
 from fayet_ros.core.sums import FayetSums  # noqa: E402
-from fayet_ros.pipeline.identifier import state_meta  # noqa: E402
+from fayet_ros.pipeline.state_file import state_meta  # noqa: E402
 from fayet_ros.preprocess.preprocessor import Preprocessor, PreprocessSettings  # noqa: E402
 from fayet_ros.ros.play import BagSource, Player, PlaySettings  # noqa: E402
 

@@ -32,8 +32,9 @@ from fayet_ros.core.solvers import Terms, consistent_solve, solve
 from fayet_ros.core.uncertainty import uncertainty, weighted_normal_equations
 from fayet_ros.pipeline import prior_files
 from fayet_ros.pipeline.identifier import Identifier
-from fayet_ros.pipeline.offline import OFFLINE, write_recording
+from fayet_ros.pipeline.offline import OFFLINE
 from fayet_ros.pipeline.parameters import PARAMETERS, settings_from
+from fayet_ros.pipeline.recordings import write_recording
 from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 
 TOOLS = {t.name: t for t in sim.TOOLS}

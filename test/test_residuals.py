@@ -11,8 +11,10 @@ import pytest
 from support import GRAVITY, NOISY, errors, payload_recording, run_cli
 
 from fayet_ros import sim
-from fayet_ros.pipeline.identifier import Identifier, PipelineSettings
-from fayet_ros.pipeline.offline import OFFLINE, identify_bag, write_recording
+from fayet_ros.pipeline.config import PipelineSettings
+from fayet_ros.pipeline.identifier import Identifier
+from fayet_ros.pipeline.offline import OFFLINE, identify_bag
+from fayet_ros.pipeline.recordings import write_recording
 from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 from fayet_ros.preprocess.noise import NoiseMeter
 

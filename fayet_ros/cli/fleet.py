@@ -76,8 +76,11 @@ from fayet_ros.core.estimator import Estimator
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.uncertainty import Uncertainty
 from fayet_ros.errors import one_line
-from fayet_ros.pipeline.identifier import PARTS, PipelineSettings
-from fayet_ros.pipeline.offline import RecordingError, RobotInput, bag_sums
+from fayet_ros.pipeline.config import PipelineSettings
+from fayet_ros.pipeline.estimate import PARTS
+from fayet_ros.pipeline.identification import RecordingError
+from fayet_ros.pipeline.offline import bag_sums
+from fayet_ros.pipeline.robot_input import RobotInput
 
 if TYPE_CHECKING:  # imported when a fleet runs, not when a worker unpickles a task
     from distributed import Client

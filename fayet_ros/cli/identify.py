@@ -29,17 +29,11 @@ from fayet_ros import bag
 from fayet_ros.core.inertia import InertialParameters, box, check_consistency, composite
 from fayet_ros.core.priors import Prior
 from fayet_ros.pipeline import prior_files
-from fayet_ros.pipeline.identifier import BIAS_MODES, PipelineSettings, estimate_bias
-from fayet_ros.pipeline.offline import (
-    OFFLINE,
-    Identification,
-    RecordingError,
-    RobotInput,
-    identify_bag,
-    no_samples_error,
-    write_arm_recording,
-    write_recording,
-)
+from fayet_ros.pipeline.config import BIAS_MODES, PipelineSettings, estimate_bias
+from fayet_ros.pipeline.identification import Identification, RecordingError
+from fayet_ros.pipeline.offline import OFFLINE, identify_bag, no_samples_error
+from fayet_ros.pipeline.recordings import write_arm_recording, write_recording
+from fayet_ros.pipeline.robot_input import RobotInput
 from fayet_ros.preprocess.preprocessor import PreprocessSettings
 from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO, SPAN_PER_HZ
 from fayet_ros.report import report

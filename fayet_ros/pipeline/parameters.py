@@ -10,7 +10,7 @@ import math
 from typing import Any
 
 from fayet_ros.core.estimator import EstimatorSettings
-from fayet_ros.pipeline.identifier import PipelineSettings, estimate_bias
+from fayet_ros.pipeline.config import PipelineSettings, estimate_bias
 from fayet_ros.pipeline.prior_files import build_prior
 from fayet_ros.pipeline.saving import confine, resolve_output_dir
 from fayet_ros.preprocess.preprocessor import PreprocessSettings

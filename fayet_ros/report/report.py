@@ -3,8 +3,8 @@
 and the conversion between :class:`~fayet_ros.core.inertia.InertialParameters` and the fields of
 ``geometry_msgs/Inertia``.
 
-Words: ``identification`` is a :class:`fayet_ros.pipeline.offline.Identification`; errors are mass
-relative, centre of mass distance [m], inertia about the COM (Frobenius norm of the
+Words: ``identification`` is a :class:`fayet_ros.pipeline.identification.Identification`;
+errors are mass relative, centre of mass distance [m], inertia about the COM (Frobenius norm of the
 difference, relative). No ROS here: messages are read and filled through their field names,
 which rclpy's and rosbags' message classes share.
 """
@@ -25,11 +25,13 @@ from fayet_ros.core.inertia import InertialParameters, check_consistency
 from fayet_ros.core.priors import Prior
 from fayet_ros.core.transforms import WrenchTransform
 from fayet_ros.core.uncertainty import Uncertainty, bias_std_in
-from fayet_ros.pipeline.identifier import PARTS, Estimate, Identifier, PipelineSettings
+from fayet_ros.pipeline.config import PipelineSettings
+from fayet_ros.pipeline.estimate import PARTS, Estimate
+from fayet_ros.pipeline.identifier import Identifier
 from fayet_ros.preprocess.stages.gaps import Gaps
 
 if TYPE_CHECKING:  # the offline module reads bags (rosbags): not needed by the node
-    from fayet_ros.pipeline.offline import Identification
+    from fayet_ros.pipeline.identification import Identification
 
 __all__ = [
     'errors',

@@ -88,7 +88,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 from fayet_ros.bag import cdr
 from fayet_ros.core.stamps import NS
 from fayet_ros.pipeline import saving
-from fayet_ros.pipeline.identifier import Estimate, Identifier, SettingsError
+from fayet_ros.pipeline.config import SettingsError
+from fayet_ros.pipeline.estimate import Estimate
+from fayet_ros.pipeline.identifier import Identifier
 from fayet_ros.pipeline.parameters import PARAMETERS, Param, settings_from
 from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO

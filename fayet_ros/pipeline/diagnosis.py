@@ -74,9 +74,28 @@ def diagnose(
     ``read_again(settings, turn)`` reads the bag with the wrench's axes turned by ``turn``."""
     est = res.estimate
     assert est is not None and est.fit is not None
+    for trial in _trials(res, settings, est.fit.residual_ratio, pose_topic=pose_topic):
+        try:
+            again = read_again(trial.settings, trial.turn)
+        except (RecordingError, bag.BagError, ValueError):
+            continue
+        f = again.estimate.fit if again.estimate is not None else None
+        if f is not None and f.ok:
+            named = est.fit.without('gravity').with_warning(
+                trial.cause, trial.says(f.residual_ratio)
+            )
+            res.estimate = replace(est, fit=named)
+            return
+
+
+def _trials(
+    res: Identification, settings: PipelineSettings, ratio: float, *, pose_topic: bool
+) -> list[_Trial]:
+    """The readings to try, in order: the gravity candidates first when the measured
+    gravity is far from the one set, else the frames first; ``ratio``: the failed fit's."""
     base = replace(settings, window=None)
     pre = base.preprocess
-    head = f'the fit is {est.fit.residual_ratio:.0f}x the noise'
+    head = f'the fit is {ratio:.0f}x the noise'
     frames: list[_Trial] = []
     if pose_topic:
         other = 'world' if pre.wrench_frame == 'body' else 'body'
@@ -100,18 +119,7 @@ def diagnose(
     g_set = np.asarray(pre.gravity)
     cos = -1.0 if measured is None else float(measured @ g_set) / float(g_set @ g_set)
     first = cos < np.cos(np.radians(_GRAVITY_FIRST))
-    for trial in [*gravities, *frames] if first else [*frames, *gravities]:
-        try:
-            again = read_again(trial.settings, trial.turn)
-        except (RecordingError, bag.BagError, ValueError):
-            continue
-        f = again.estimate.fit if again.estimate is not None else None
-        if f is not None and f.ok:
-            named = est.fit.without('gravity').with_warning(
-                trial.cause, trial.says(f.residual_ratio)
-            )
-            res.estimate = replace(est, fit=named)
-            return
+    return [*gravities, *frames] if first else [*frames, *gravities]
 
 
 def _frame_trial(what: str, settings: PipelineSettings, turn: NDArray | None, head: str) -> _Trial:

@@ -137,34 +137,13 @@ def _identify_pass(
         return identify_robot(path, settings, robot, wrench_topic=wrench_topic, progress=progress)
     with bag.Bag(path) as opened:
         topics = opened.topics
-        try:
-            pose_topic = pick_topic(topics, bag.POSE_TYPE, pose_topic, 'pose')
-        except RecordingError as err:
-            raise RecordingError(f'{err}{_robot_hint(topics)}') from None
-        wrench_topic = pick_topic(topics, bag.WRENCH_TYPE, wrench_topic, 'wrench')
+        pose_topic, wrench_topic = _topics(topics, pose_topic, wrench_topic)
         total = sum(t.count for t in topics if t.name in (pose_topic, wrench_topic))
         # offline there is no state file: the recording is the state
         identifier = Identifier(replace(settings, state_file=''))
-        history: list[Estimate] = []
-        warnings: list[str] = []
-        frames_checked = False
-        wrench_frame_id = ''
-        done = 0
-        for chunk in opened.iter_chunks(pose_topic=pose_topic, wrench_topic=wrench_topic):
-            p, w = chunk.pose, chunk.wrench
-            if not frames_checked and len(p) and len(w):
-                frames_checked = True
-                wrench_frame_id = w.frame_id
-                warning = _frame_warning(p.frame_id, w.frame_id, settings.preprocess.wrench_frame)
-                if warning:
-                    warnings.append(warning)
-            wrench: bag.WrenchArrays | WrenchBatch = w
-            if turn is not None:
-                wrench = WrenchBatch(w.stamps, w.forces @ turn.T, w.torques @ turn.T)
-            history += identifier.push(p, wrench)
-            done += len(p) + len(w)
-            if progress is not None:
-                progress(done, total)
+        history, warnings, wrench_frame_id = _stream(
+            opened, identifier, pose_topic, wrench_topic, turn, total, progress
+        )
         final = identifier.flush(cold=True)
         salvaged = opened.salvaged
         truth = _truth(opened)
@@ -182,6 +161,53 @@ def _identify_pass(
         wrench_frame_id=wrench_frame_id,
         salvaged=salvaged,
     )
+
+
+def _topics(
+    topics: list[bag.TopicInfo], pose_topic: str | None, wrench_topic: str | None
+) -> tuple[str, str]:
+    """The pose and wrench topics to read (a bag without poses: what to try instead)."""
+    try:
+        pose_topic = pick_topic(topics, bag.POSE_TYPE, pose_topic, 'pose')
+    except RecordingError as err:
+        raise RecordingError(f'{err}{_robot_hint(topics)}') from None
+    return pose_topic, pick_topic(topics, bag.WRENCH_TYPE, wrench_topic, 'wrench')
+
+
+def _stream(
+    opened: bag.Bag,
+    identifier: Identifier,
+    pose_topic: str,
+    wrench_topic: str,
+    turn: NDArray | None,
+    total: int,
+    progress: Callable[[int, int], None] | None,
+) -> tuple[list[Estimate], list[str], str]:
+    """The bag's chunks into ``identifier`` (the wrench's axes turned by ``turn``), with
+    ``progress(done, total)`` after each; the estimates of the windows, the frame check's
+    warning and the wrench's frame_id."""
+    wrench_frame = identifier.settings.preprocess.wrench_frame
+    history: list[Estimate] = []
+    warnings: list[str] = []
+    frames_checked = False
+    wrench_frame_id = ''
+    done = 0
+    for chunk in opened.iter_chunks(pose_topic=pose_topic, wrench_topic=wrench_topic):
+        p, w = chunk.pose, chunk.wrench
+        if not frames_checked and len(p) and len(w):
+            frames_checked = True
+            wrench_frame_id = w.frame_id
+            warning = _frame_warning(p.frame_id, w.frame_id, wrench_frame)
+            if warning:
+                warnings.append(warning)
+        wrench: bag.WrenchArrays | WrenchBatch = w
+        if turn is not None:
+            wrench = WrenchBatch(w.stamps, w.forces @ turn.T, w.torques @ turn.T)
+        history += identifier.push(p, wrench)
+        done += len(p) + len(w)
+        if progress is not None:
+            progress(done, total)
+    return history, warnings, wrench_frame_id
 
 
 def no_samples_error(res: Identification) -> RecordingError:
@@ -231,14 +257,12 @@ def bag_sums(
     ``salvaged`` (str: reason, messages read, bytes skipped, chunks lost; empty when intact),
     and what ``fayet_identify`` would judge of the bag alone: ``fit_ok`` (bool, empty when
     the fit could not be judged), ``fit_ratio``, ``fit_warnings`` (str) and ``identified``
-    (bool, one per part of :data:`~fayet_ros.pipeline.estimate.PARTS`). The
-    scores' lag-1 products are folded in
-    (:meth:`~fayet_ros.core.estimator.Estimator.fold_scores`: the same covariance; their Y0
-    symmetric, Y1 zero). Never the samples: the size does not grow with the recording's
-    length (the 544 x 544 score products of the 16 unknowns at up to three block lengths:
-    14 MB as arrays, a quarter of it without the zeros and the lower triangles; a long
-    recording keeps fewer lengths). A bag without one usable sample is a
-    :class:`RecordingError`; the bag layer's errors are ``BagError``.
+    (bool, one per part of :data:`~fayet_ros.pipeline.estimate.PARTS`). The scores' lag-1
+    products are folded in (:meth:`~fayet_ros.core.estimator.Estimator.fold_scores`: the
+    same covariance; their Y0 symmetric, Y1 zero). Never the samples: the size does not grow
+    with the recording's length. A bag without one usable sample is a
+    :class:`~fayet_ros.pipeline.identification.RecordingError`; the bag layer's errors are
+    ``BagError``.
     """
     res = identify_bag(
         path,

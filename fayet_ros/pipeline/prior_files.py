@@ -7,10 +7,10 @@ and the JSON of an earlier run, turned into the :mod:`fayet_ros.core.priors` set
   at uniform density (scaled to the identified mass), a URDF link's ``<inertial>`` (as
   given), or an earlier ``fayet_identify --json`` (its ``pseudo_inertia``, as given)
 
-Meshes are read with trimesh (imported here only, when a mesh is read: it costs 0.7 s of
-start-up); its loaders cover the three formats, binary and ASCII. Duplicate vertices are
-merged here (:func:`merge_vertices`, to trimesh's tolerance, in a fraction of the memory of
-trimesh's own processing) so that a closed STL is recognised as closed; a file too large
+Meshes are read with trimesh (imported here only, when a mesh is read: its import is slow);
+its loaders cover the three formats, binary and ASCII. Duplicate vertices are merged here
+(:func:`merge_vertices`, to trimesh's tolerance, in less memory than trimesh's own
+processing) so that a closed STL is recognised as closed; a file too large
 for the memory is a PriorError too. The pseudo-inertia itself is computed
 by :func:`fayet_ros.core.priors.mesh_pseudo_inertia` (exact for the polyhedron). Every failure
 is a :class:`~fayet_ros.core.priors.PriorError` that says which file and why.

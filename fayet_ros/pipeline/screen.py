@@ -37,9 +37,6 @@ from fayet_ros.pipeline.estimate import MIN_SAMPLES, PARTS, Estimate, Segment
 from fayet_ros.preprocess.noise import NoiseMeter, predicted_noise
 from fayet_ros.preprocess.preprocessor import Samples
 
-if TYPE_CHECKING:
-    from fayet_ros.pipeline.config import PipelineSettings
-
 __all__ = ['Screening']
 
 # Without a window's solve (offline), the estimate the residuals are screened at is renewed

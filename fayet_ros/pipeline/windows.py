@@ -20,9 +20,6 @@ from fayet_ros.pipeline.estimate import Estimate
 from fayet_ros.pipeline.streams import CLOCK_SAMPLES, Stream, as_arrays, to_ns, upper_median
 from fayet_ros.preprocess.batches import Poses, Wrenches
 
-if TYPE_CHECKING:
-    from fayet_ros.pipeline.config import PipelineSettings
-
 __all__ = ['WindowGrid']
 
 # Messages buffered beyond this many force a window (memory stays bounded even when the

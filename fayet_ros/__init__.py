@@ -16,19 +16,12 @@ from fayet_ros._exports import lazy
 if TYPE_CHECKING:
     from fayet_ros.core.estimator import Estimator, EstimatorSettings
     from fayet_ros.core.inertia import InertialParameters, pseudo_inertia
-    from fayet_ros.pipeline.identifier import (
-        Estimate,
-        Identifier,
-        PipelineSettings,
-        SettingsError,
-    )
-    from fayet_ros.pipeline.offline import (
-        OFFLINE,
-        Identification,
-        RecordingError,
-        RobotInput,
-        identify_bag,
-    )
+    from fayet_ros.pipeline.config import PipelineSettings, SettingsError
+    from fayet_ros.pipeline.estimate import Estimate
+    from fayet_ros.pipeline.identification import Identification, RecordingError
+    from fayet_ros.pipeline.identifier import Identifier
+    from fayet_ros.pipeline.offline import OFFLINE, identify_bag
+    from fayet_ros.pipeline.robot_input import RobotInput
     from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
     from fayet_ros.preprocess.preprocessor import PreprocessSettings
     from fayet_ros.report.as_json import identification_json
@@ -36,14 +29,12 @@ if TYPE_CHECKING:
 __version__ = '0.1.0'
 
 _WHERE = {
-    'pipeline.offline': [
-        'identify_bag',
-        'Identification',
-        'RobotInput',
-        'RecordingError',
-        'OFFLINE',
-    ],
-    'pipeline.identifier': ['Identifier', 'PipelineSettings', 'Estimate', 'SettingsError'],
+    'pipeline.offline': ['identify_bag', 'OFFLINE'],
+    'pipeline.identification': ['Identification', 'RecordingError'],
+    'pipeline.robot_input': ['RobotInput'],
+    'pipeline.identifier': ['Identifier'],
+    'pipeline.config': ['PipelineSettings', 'SettingsError'],
+    'pipeline.estimate': ['Estimate'],
     'preprocess.preprocessor': ['PreprocessSettings'],
     'preprocess.batches': ['PoseBatch', 'WrenchBatch'],
     'core.estimator': ['Estimator', 'EstimatorSettings'],

@@ -35,7 +35,8 @@ from fayet_ros.excite import design as de  # noqa: E402
 from fayet_ros.excite import trajectory  # noqa: E402
 from fayet_ros.excite.information import CRITERIA, WrenchNoise  # noqa: E402
 from fayet_ros.excite.limits import Limits, Sampled  # noqa: E402
-from fayet_ros.pipeline.offline import identify_bag, write_arm_recording  # noqa: E402
+from fayet_ros.pipeline.offline import identify_bag  # noqa: E402
+from fayet_ros.pipeline.recordings import write_arm_recording  # noqa: E402
 from fayet_ros.robot.urdf import parse_urdf  # noqa: E402
 
 #: The bundled recording's motion (scripts/make_bags.py: seed 1)

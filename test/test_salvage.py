@@ -669,7 +669,7 @@ def test_sqlite_rows_with_overflow_pages(tmp_path: Path) -> None:
 def arm_bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A simulated arm recorded as a robot stack does, with joint states and with /tf."""
     from fayet_ros import sim
-    from fayet_ros.pipeline.offline import write_arm_recording
+    from fayet_ros.pipeline.recordings import write_arm_recording
 
     rec = sim.arm_experiment(duration=20.0, noise=sim.ARM_NOISY, rng=np.random.default_rng(5))
     folder = tmp_path_factory.mktemp('arm')

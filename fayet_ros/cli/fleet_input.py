@@ -13,7 +13,7 @@ from pathlib import Path
 from fayet_ros.cli.fleet_task import BagJob
 from fayet_ros.cli.options import CliError, UsageError, pipeline_settings, robot_input
 from fayet_ros.errors import one_line
-from fayet_ros.pipeline.identifier import PipelineSettings
+from fayet_ros.pipeline.config import PipelineSettings
 
 __all__ = ['find_bags', 'read_manifest', 'jobs_of']
 

@@ -23,7 +23,7 @@ from fayet_ros.cli.fleet_task import (
 )
 from fayet_ros.core.estimator import Estimator
 from fayet_ros.errors import one_line
-from fayet_ros.pipeline.identifier import PARTS
+from fayet_ros.pipeline.estimate import PARTS
 
 if TYPE_CHECKING:  # imported when a fleet runs, not when a worker unpickles a task
     from distributed import Client

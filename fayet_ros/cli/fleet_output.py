@@ -16,7 +16,7 @@ import numpy as np
 from fayet_ros.cli.fleet_merge import PAYLOAD_FIELDS, FleetResult
 from fayet_ros.cli.fleet_task import BAG_FIELDS, SALVAGED_FIELDS
 from fayet_ros.cli.options import CliError
-from fayet_ros.pipeline.identifier import PARTS
+from fayet_ros.pipeline.estimate import PARTS
 
 __all__ = ['flat_columns', 'flat_row', 'write_output', 'fleet_table']
 

@@ -28,12 +28,8 @@ from fayet_ros.cli.options import (
     robot_input,
     usage_error,
 )
-from fayet_ros.pipeline.offline import (
-    Identification,
-    RecordingError,
-    identify_bag,
-    no_samples_error,
-)
+from fayet_ros.pipeline.identification import Identification, RecordingError
+from fayet_ros.pipeline.offline import identify_bag, no_samples_error
 from fayet_ros.report.as_json import identification_json
 from fayet_ros.report.export import gravity_compensation_yaml, urdf_link
 from fayet_ros.report.plot import plot

@@ -20,8 +20,9 @@ from typing import NoReturn
 
 from fayet_ros.core.priors import Prior
 from fayet_ros.pipeline import prior_files
-from fayet_ros.pipeline.identifier import BIAS_MODES, PipelineSettings, estimate_bias
-from fayet_ros.pipeline.offline import OFFLINE, RobotInput
+from fayet_ros.pipeline.config import BIAS_MODES, PipelineSettings, estimate_bias
+from fayet_ros.pipeline.offline import OFFLINE
+from fayet_ros.pipeline.robot_input import RobotInput
 from fayet_ros.preprocess.preprocessor import PreprocessSettings
 from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO, SPAN_PER_HZ
 

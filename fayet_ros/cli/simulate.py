@@ -24,7 +24,7 @@ from fayet_ros.cli.options import (
     usage_error,
 )
 from fayet_ros.core.inertia import InertialParameters, box, check_consistency, composite
-from fayet_ros.pipeline.offline import write_arm_recording, write_recording
+from fayet_ros.pipeline.recordings import write_arm_recording, write_recording
 from fayet_ros.robot.model import RobotError
 
 __all__ = ['simulate_main', 'simulate_parser']

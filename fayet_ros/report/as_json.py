@@ -15,11 +15,12 @@ from fayet_ros.core.fit import Fit
 from fayet_ros.core.inertia import InertialParameters, check_consistency
 from fayet_ros.core.priors import Prior
 from fayet_ros.core.uncertainty import Uncertainty
-from fayet_ros.pipeline.identifier import Estimate, PipelineSettings
+from fayet_ros.pipeline.config import PipelineSettings
+from fayet_ros.pipeline.estimate import Estimate
 from fayet_ros.preprocess.stages.gaps import Gaps
 
 if TYPE_CHECKING:  # the offline module reads bags (rosbags): not needed by the node
-    from fayet_ros.pipeline.offline import Identification
+    from fayet_ros.pipeline.identification import Identification
 
 __all__ = ['errors', 'estimate_json', 'prior_json', 'settings_json', 'identification_json']
 

@@ -10,7 +10,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fayet_ros.core.inertia import InertialParameters
-from fayet_ros.pipeline.identifier import Estimate, PipelineSettings
+from fayet_ros.pipeline.config import PipelineSettings
+from fayet_ros.pipeline.estimate import Estimate
 from fayet_ros.report.as_json import estimate_json, settings_json
 from fayet_ros.report.messages import inertia_fields
 

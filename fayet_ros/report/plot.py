@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:  # the offline module reads bags (rosbags): not needed by the node
-    from fayet_ros.pipeline.offline import Identification
+    from fayet_ros.pipeline.identification import Identification
 
 __all__ = ['plot']
 

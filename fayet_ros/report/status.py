@@ -12,7 +12,8 @@ from numpy.typing import NDArray
 from fayet_ros.core.inertia import Consistency, InertialParameters, check_consistency
 from fayet_ros.core.transforms import WrenchTransform
 from fayet_ros.core.uncertainty import bias_std_in
-from fayet_ros.pipeline.identifier import PARTS, Estimate, Identifier
+from fayet_ros.pipeline.estimate import PARTS, Estimate
+from fayet_ros.pipeline.identifier import Identifier
 from fayet_ros.report.table import format_vector
 
 __all__ = ['KNOWN_EVENTS', 'Status', 'Frames', 'in_wrench_frame', 'not_identified', 'node_status']

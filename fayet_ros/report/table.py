@@ -10,12 +10,12 @@ from numpy.typing import NDArray
 
 from fayet_ros.core.inertia import InertialParameters, check_consistency
 from fayet_ros.core.priors import Prior
-from fayet_ros.pipeline.identifier import Estimate
+from fayet_ros.pipeline.estimate import Estimate
 from fayet_ros.preprocess.stages.gaps import Gaps
 from fayet_ros.report.as_json import errors, prior_json
 
 if TYPE_CHECKING:  # the offline module reads bags (rosbags): not needed by the node
-    from fayet_ros.pipeline.offline import Identification
+    from fayet_ros.pipeline.identification import Identification
 
 __all__ = ['format_vector', 'identification_table']
 

@@ -19,7 +19,8 @@ from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fayet_ros.core.stamps import NS
-from fayet_ros.pipeline.identifier import Estimate, Identifier
+from fayet_ros.pipeline.estimate import Estimate
+from fayet_ros.pipeline.identifier import Identifier
 from fayet_ros.report.markers import Shape, estimate_shapes, shapes
 from fayet_ros.report.messages import fill_inertia
 from fayet_ros.report.status import Status, in_wrench_frame

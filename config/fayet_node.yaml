@@ -1,6 +1,6 @@
 # fayet_node parameters: every one, at its default (ros2 run fayet_ros fayet_node
 # --ros-args --params-file config/fayet_node.yaml). Numbers may be written as integers
-# where a float is expected (window: 2). Written by scripts/make_param_file.py.
+# where a float is expected (window: 2). Written by scripts/settings_table.py.
 /**/fayet_node:
   ros__parameters:
     # Axes of the wrench: 'body' (a body-mounted F/T sensor) or 'world' (e.g. a force plate,
@@ -55,6 +55,10 @@
     # The box the mass lies in, body frame [m]: xmin, ymin, zmin, xmax, ymax, zmax; six zeros =
     # none. Changes restart nothing but the solve. [6 numbers, min < max on each axis, or all 0]
     bounding_box: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # The axis-aligned ellipsoid the mass lies in, body frame [m]: centre cx, cy, cz and semi-
+    # axes ax, ay, az; six zeros = none. Changes restart nothing but the solve. [6 numbers,
+    # semi-axes > 0, or all 0]
+    bounding_ellipsoid: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     # A mesh or point cloud (PLY/STL/OBJ, body frame, m) the mass lies in; '' = none. Read at
     # start-up (read-only: no file is read at the word of the network).
     shape_file: ''

@@ -1071,7 +1071,7 @@ def test_the_example_parameter_file_lists_every_parameter_at_its_default() -> No
 
     config = yaml.safe_load((REPO / 'config' / 'fayet_node.yaml').read_text())
     values = config['/**/fayet_node']['ros__parameters']
-    # (python scripts/make_param_file.py writes it)
+    # (python scripts/settings_table.py writes it)
     assert set(values) == set(PARAMETERS)
     for name, (default, _) in PARAMETERS.items():
         assert values[name] == default, name

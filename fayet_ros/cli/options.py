@@ -12,18 +12,20 @@ not identified.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+import contextlib
 from dataclasses import replace
 import math
+from math import inf
 import sys
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from fayet_ros.core.priors import Prior
 from fayet_ros.pipeline import prior_files
-from fayet_ros.pipeline.identifier import BIAS_MODES, PipelineSettings, estimate_bias
+from fayet_ros.pipeline.identifier import PipelineSettings, estimate_bias
 from fayet_ros.pipeline.offline import OFFLINE, RobotInput
+from fayet_ros.pipeline.settings_table import SETTINGS, Option, Setting, time_offset_of
 from fayet_ros.preprocess.preprocessor import PreprocessSettings
-from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO, SPAN_PER_HZ
 
 __all__ = [
     'EXIT_OK',
@@ -87,128 +89,74 @@ def gravity_of(values: Sequence[float] | None) -> tuple[float, float, float]:
     return (gx, gy, gz)
 
 
-def add_pipeline_options(p: argparse.ArgumentParser) -> None:
-    """The options that configure the pipeline (the model of the data), shared by
-    ``fayet_identify`` and ``fayet_fleet``; :func:`pipeline_settings` reads them back."""
-    p.add_argument('--pose-topic', help='PoseStamped topic (default: the only one in the bag)')
-    p.add_argument('--wrench-topic', help='WrenchStamped topic (default: the only one)')
-    p.add_argument(
-        '--wrench-frame',
-        choices=('body', 'world'),
-        default='body',
-        help='axes of the wrench: body (F/T sensor, default) or world (force plate)',
-    )
-    p.add_argument(
-        '--wrench-sign',
-        choices=('auto', 'body', 'reaction'),
-        default='auto',
-        help='body: the wrench is what acts on the body; reaction: the sensor reports the load '
-        'on itself (most F/T sensors); auto (default): decided from the data (a negative mass '
-        'is impossible)',
-    )
-    p.add_argument(
-        '--reaction',
-        action='store_true',
-        help='the same as --wrench-sign reaction',
-    )
-    p.add_argument(
-        '--bias',
-        choices=BIAS_MODES,
-        default='auto',
-        help="the sensor's constant offset: estimate it jointly with the inertia, or zero "
-        '(default auto: estimate for body-frame wrenches, zero for world-frame ones)',
-    )
-    p.add_argument(
-        '--gravity',
-        nargs=3,
-        type=float,
-        metavar=('GX', 'GY', 'GZ'),
-        help='gravitational acceleration in the world frame (default 0 0 -9.81)',
-    )
-    p.add_argument(
-        '--time-offset',
-        default='auto',
-        metavar='S|auto',
-        help='seconds added to the wrench stamps to put them on the pose clock (a sensor whose '
-        'stamps are 4 ms late: -0.004); auto (default): estimated from the data',
-    )
-    p.add_argument(
-        '--cutoff',
-        type=_cutoff,
-        default=PreprocessSettings.cutoff,
-        metavar='HZ',
-        help='low-pass cutoff in Hz applied to both sides of the equation '
-        f'(default {PreprocessSettings.cutoff:g}; 0 = off, for noise-free data); finite, at '
-        f'most {MAX_CUTOFF_RATIO:g} x the pose rate ({MAX_CUTOFF_RATIO * 200:g} Hz for 200 Hz '
-        f'poses); the filter spans about {SPAN_PER_HZ:.1f} / HZ s of poses, which an unbroken '
-        'run of the recording must exceed',
-    )
-    g = p.add_argument_group(
-        'what is known of the body (body frame, metres; docs/method.md §3.14)'
-    )
-    g.add_argument(
-        '--bounding-box',
-        nargs=6,
-        type=float,
-        metavar=('XMIN', 'YMIN', 'ZMIN', 'XMAX', 'YMAX', 'ZMAX'),
-        help='the mass lies in this box',
-    )
-    g.add_argument(
-        '--bounding-ellipsoid',
-        nargs=6,
-        type=float,
-        metavar=('CX', 'CY', 'CZ', 'AX', 'AY', 'AZ'),
-        help='the mass lies in this axis-aligned ellipsoid (centre, semi-axes)',
-    )
-    g.add_argument(
-        '--shape',
-        metavar='FILE',
-        help='the mass lies in this mesh or point cloud (PLY/STL/OBJ): in its minimum bounding '
-        'ellipsoid and its bounding box',
-    )
-    g.add_argument(
-        '--prior',
-        metavar='FILE',
-        help='a prior body: a closed mesh (PLY/STL/OBJ) at uniform density, scaled to the '
-        'identified mass; a URDF <inertial> (FILE.urdf or FILE.urdf#LINK); or the JSON of an '
-        'earlier run',
-    )
-    g.add_argument(
-        '--prior-weight',
-        default='auto',
-        metavar='W|auto',
-        help="the prior body's weight relative to the data's noise (W > 0; auto, default: "
-        'chosen from the data by the evidence)',
-    )
-    robot = p.add_argument_group(
+_GROUPS = {
+    'body': ('what is known of the body (body frame, metres; docs/method.md §3.14)', None),
+    'robot': (
         'poses from a robot stack (instead of a PoseStamped topic)',
         'The body pose from forward kinematics of sensor_msgs/JointState, or from the '
         "recorded /tf and /tf_static; the wrench is moved from its frame (the sensor's) "
         'into the body frame when they differ.',
-    )
-    robot.add_argument(
-        '--joint-states',
-        metavar='TOPIC',
-        help='JointState topic: the pose by forward kinematics of the URDF',
-    )
-    robot.add_argument(
-        '--urdf',
-        metavar='FILE',
-        help="with --joint-states: the robot's URDF (default: the bag's /robot_description)",
-    )
-    robot.add_argument(
-        '--tf', action='store_true', help="the pose from the bag's /tf and /tf_static"
-    )
-    robot.add_argument(
-        '--base-frame',
-        metavar='F',
-        help='world frame W (default: the URDF root link / the root of the TF tree)',
-    )
-    robot.add_argument(
-        '--body-frame',
-        metavar='F',
-        help="body frame B (default: the wrench messages' header.frame_id)",
-    )
+    ),
+}
+
+
+def _in_range(setting: Setting) -> Callable[[str], float]:
+    """The argparse type of a number setting: its type, within its range."""
+    kind = int if setting.type == 'int' else float
+    lo, hi = setting.int_range[:2] if setting.int_range else setting.float_range or (-inf, inf)
+
+    def parse(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            value = math.nan
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(
+                f'expected {"a whole number" if kind is int else "a number"} from {lo:g} to '
+                f'{hi:g}, got {text!r}'
+            )
+        return value
+
+    return parse
+
+
+def _help(setting: Setting, option: Option) -> str:
+    if option.help:
+        return option.help
+    if setting.type in ('int', 'float'):
+        text = setting.help.rstrip('.')
+        return f'{text[0].lower()}{text[1:]} (default {setting.default:g})'
+    return setting.help
+
+
+def add_pipeline_options(p: argparse.ArgumentParser) -> None:
+    """The options that configure the pipeline (the model of the data), shared by
+    ``fayet_identify`` and ``fayet_fleet``: the offline settings of
+    :data:`fayet_ros.pipeline.settings_table.SETTINGS`; :func:`pipeline_settings` reads them
+    back."""
+    groups: dict[str, Any] = {'': p}
+    for name, (title, description) in _GROUPS.items():
+        groups[name] = p.add_argument_group(title, description)
+    for setting in SETTINGS:
+        option = setting.option
+        if option is None:
+            continue
+        to = groups[option.group]
+        if option.flag_only:
+            to.add_argument(option.flag, action='store_true', help=_help(setting, option))
+            continue
+        kwargs: dict[str, Any] = {'default': option.default_of(setting)}
+        if setting.type.startswith('float['):
+            kwargs.update(nargs=int(setting.type[6:-1]), type=float)
+        elif setting.name == 'cutoff':
+            kwargs['type'] = _cutoff
+        elif setting.type in ('int', 'float'):
+            kwargs['type'] = _in_range(setting)
+        if option.choices is not None:
+            kwargs['choices'] = option.choices
+        if option.metavar is not None:
+            kwargs['metavar'] = option.metavar
+        to.add_argument(option.flag, help=_help(setting, option), **kwargs)
 
 
 def pipeline_settings(
@@ -226,6 +174,9 @@ def pipeline_settings(
             wrench_sign=-1.0 if sign == 'reaction' else 1.0,
             gravity=gravity_of(args.gravity),
             cutoff=args.cutoff,
+            stencil=args.stencil,
+            max_gap=args.max_gap,
+            spike_gate=args.spike_gate,
         )
         bias = estimate_bias(args.bias, pre.wrench_frame)
     except ValueError as err:
@@ -247,15 +198,13 @@ def pipeline_settings(
 
 def _time_offset(text: str) -> tuple[bool, float]:
     """(estimated, the offset to apply [s]) of --time-offset S|auto."""
-    if text == 'auto':
-        return True, 0.0
-    try:
+    value: str | float = text
+    with contextlib.suppress(ValueError):
         value = float(text)
-    except ValueError:
-        raise UsageError(f"--time-offset takes seconds or 'auto', got {text!r}") from None
-    if not abs(value) < 1.0:
-        raise UsageError(f'--time-offset must be below 1 s in size, got {value:g} s')
-    return False, value
+    try:
+        return time_offset_of(value)
+    except ValueError as err:
+        raise UsageError(f'--time-offset: {err}') from None
 
 
 def prior_of(args: argparse.Namespace) -> Prior | None:

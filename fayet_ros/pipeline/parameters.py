@@ -1,6 +1,7 @@
-"""The parameters of ``fayet_node``: names, defaults, descriptions, ranges, and the settings
-of the pipeline and the node they make (ROS-free data; :mod:`fayet_ros.ros.node` turns each
-entry into a ``rcl_interfaces/ParameterDescriptor``).
+"""The parameters of ``fayet_node`` (the live settings of the table,
+:mod:`fayet_ros.pipeline.settings_table`) and the settings of the pipeline and the node their
+values make (ROS-free; :mod:`fayet_ros.ros.node` turns each entry into a
+``rcl_interfaces/ParameterDescriptor``).
 """
 
 from __future__ import annotations
@@ -13,27 +14,10 @@ from fayet_ros.core.estimator import EstimatorSettings
 from fayet_ros.pipeline.identifier import PipelineSettings, estimate_bias
 from fayet_ros.pipeline.prior_files import build_prior
 from fayet_ros.pipeline.saving import confine, resolve_output_dir
+from fayet_ros.pipeline.settings_table import DEFAULT, SETTINGS, Param, time_offset_of
 from fayet_ros.preprocess.preprocessor import PreprocessSettings
 
-__all__ = ['Param', 'POSE_SOURCES', 'PARAMETERS', 'NodeSettings', 'settings_from']
-
-
-@dataclass(frozen=True)
-class Param:
-    """How a parameter is described: text, the range of a number (float: (from, to); int:
-    (from, to, step)), other constraints in words, and whether it is read-only."""
-
-    description: str
-    float_range: tuple[float, float] | None = None
-    int_range: tuple[int, int, int] | None = None
-    constraints: str = ''
-    read_only: bool = False
-
-    @property
-    def dynamic(self) -> bool:
-        """Whether the parameter takes more than one type: a number where a float is
-        expected (``window: 2`` in a YAML file is an integer), or 'auto' beside +1/-1."""
-        return self.float_range is not None or 'auto' in self.constraints
+__all__ = ['POSE_SOURCES', 'PARAMETERS', 'NodeSettings', 'settings_from']
 
 
 @dataclass(frozen=True)
@@ -58,17 +42,17 @@ class NodeSettings:
       refused unread; ``max_message_size``: likewise for a pose, wrench or joint state message
     """
 
-    body_frame: str = ''
-    flush_after: float = 1.0
-    max_condition: float = 1e3
-    pose_source: str = 'pose'
-    urdf_file: str = ''
-    base_frame: str = ''
-    save_path: str = ''
-    output_dir: str = ''
-    link_name: str = 'payload'
-    max_description_size: int = 2_000_000
-    max_message_size: int = 65_536
+    body_frame: str = DEFAULT['body_frame']
+    flush_after: float = DEFAULT['flush_after']
+    max_condition: float = DEFAULT['max_condition']
+    pose_source: str = DEFAULT['pose_source']
+    urdf_file: str = DEFAULT['urdf_file']
+    base_frame: str = DEFAULT['base_frame']
+    save_path: str = DEFAULT['save_path']
+    output_dir: str = DEFAULT['output_dir']
+    link_name: str = DEFAULT['link_name']
+    max_description_size: int = DEFAULT['max_description_size']
+    max_message_size: int = DEFAULT['max_message_size']
 
     def __post_init__(self) -> None:
         if self.pose_source not in POSE_SOURCES:
@@ -92,282 +76,9 @@ class NodeSettings:
 #: Where the node takes the body pose from.
 POSE_SOURCES = ('pose', 'joint_states')
 
-_CORE = PreprocessSettings()
-_PIPELINE = PipelineSettings()
-#: name: (default, description)
+#: name: (default, description) of every parameter of the node, in the table's order
 PARAMETERS: dict[str, tuple[Any, Param]] = {
-    'wrench_frame': (
-        _CORE.wrench_frame,
-        Param(
-            "Axes of the wrench: 'body' (a body-mounted F/T sensor) or 'world' (e.g. a force "
-            'plate, moment transferred to the body origin). A change restarts the sums.',
-            constraints="'body' or 'world'",
-        ),
-    ),
-    'wrench_sign': (
-        'auto',
-        Param(
-            "'auto': decided from the data (a negative mass is impossible); 1: the wrench is "
-            'what acts on the body; -1: the sensor reports the reaction, the load on itself '
-            '(the sign of most F/T sensors). A change restarts the sums.',
-            constraints="'auto', 1 or -1",
-        ),
-    ),
-    'bias': (
-        'auto',
-        Param(
-            "The sensor's constant offset: 'estimate' it jointly with the inertia, 'zero' "
-            "(the sensor is zeroed), or 'auto': estimate for body-frame wrenches, zero for "
-            'world-frame ones. A change restarts the sums.',
-            constraints="'auto', 'estimate' or 'zero'",
-        ),
-    ),
-    'time_offset': (
-        'auto',
-        Param(
-            'Seconds added to the wrench stamps to put them on the pose clock (a sensor whose '
-            "stamps are 4 ms late: -0.004); 'auto': estimated from the data, and once "
-            'identified and above 1 ms put on the stamps (the sums start again). A change '
-            'restarts the sums.',
-            constraints="'auto' or seconds",
-        ),
-    ),
-    'on_change': (
-        'reset',
-        Param(
-            'At a payload change (a grasp, a release, a tool change: the residual jumps and a '
-            "new rigid body explains it): 'reset' starts a new estimate (m = 0 on inertia until "
-            "it is identified), 'warn' logs it and goes on, 'off' does not test for one.",
-            constraints="'reset', 'warn' or 'off'",
-        ),
-    ),
-    'gravity': (
-        list(_CORE.gravity),
-        Param(
-            'Gravitational acceleration in the world frame [m/s^2]. A change restarts the sums.',
-            constraints='3 finite numbers',
-        ),
-    ),
-    'window': (
-        _PIPELINE.window,
-        Param(
-            'Seconds of data (header stamps) between two estimates; applies live.',
-            float_range=(0.01, 3600.0),
-        ),
-    ),
-    'half_life': (
-        EstimatorSettings.half_life,
-        Param(
-            'Forgetting half-life [s of data] for slowly changing payloads; 0 = off (all data '
-            'count the same). Applies live.',
-            float_range=(0.0, 1e6),
-            constraints='0, or > min_duration * ln 2',
-        ),
-    ),
-    'min_duration': (
-        _PIPELINE.min_duration,
-        Param(
-            'Seconds of data in the sums before the first estimate is published.',
-            float_range=(0.0, 1e6),
-        ),
-    ),
-    'cutoff': (
-        _CORE.cutoff,
-        Param(
-            'Low-pass cut-off applied to both sides of the equation [Hz]; 0 = no filter. '
-            'A change restarts the sums.',
-            float_range=(0.0, 1000.0),
-        ),
-    ),
-    'latency': (
-        _CORE.latency,
-        Param(
-            'How long [s of data] messages are held so that late ones fall into order. '
-            'A change restarts the sums.',
-            float_range=(0.0, 10.0),
-        ),
-    ),
-    'jump': (
-        _CORE.jump,
-        Param(
-            'Stamps that step back by more than this [s] and stay back (a looped bag, a '
-            'restarted clock) start a new stream; the sums are kept. A change restarts them.',
-            float_range=(0.0, 1e6),
-            constraints='> latency',
-        ),
-    ),
-    'spike_gate': (
-        _CORE.spike_gate,
-        Param(
-            'A wrench sample further than this many robust standard deviations from its '
-            'neighbours is dropped as a spike; 0 = off. A change restarts the sums.',
-            float_range=(0.0, 1e6),
-            constraints='0, or >= 3',
-        ),
-    ),
-    'stencil': (
-        _CORE.stencil,
-        Param(
-            'Half-width of the finite-difference stencil of the accelerations. '
-            'A change restarts the sums.',
-            int_range=(2, 5, 1),
-        ),
-    ),
-    'max_gap': (
-        _CORE.max_gap,
-        Param(
-            'A pose or wrench interval longer than this [s] is a dropout (no derivative or '
-            'wrench average across it). A change restarts the sums.',
-            float_range=(1e-4, 10.0),
-        ),
-    ),
-    'bounding_box': (
-        [0.0] * 6,
-        Param(
-            'The box the mass lies in, body frame [m]: xmin, ymin, zmin, xmax, ymax, zmax; six '
-            'zeros = none. Changes restart nothing but the solve.',
-            constraints='6 numbers, min < max on each axis, or all 0',
-        ),
-    ),
-    'shape_file': (
-        '',
-        Param(
-            "A mesh or point cloud (PLY/STL/OBJ, body frame, m) the mass lies in; '' = none. "
-            'Read at start-up (read-only: no file is read at the word of the network).',
-            read_only=True,
-        ),
-    ),
-    'prior_file': (
-        '',
-        Param(
-            'A prior body: a closed mesh at uniform density (scaled to the identified mass), '
-            "a URDF <inertial> (FILE.urdf or FILE.urdf#LINK) or an earlier run's JSON; '' = "
-            'none. Read at start-up (read-only).',
-            read_only=True,
-        ),
-    ),
-    'prior_weight': (
-        'auto',
-        Param(
-            "The prior body's weight relative to the data's noise: a number > 0, or 'auto' "
-            '(chosen from the data by the evidence). Applies live.',
-            constraints="'auto' or a number > 0",
-        ),
-    ),
-    'body_frame': (
-        NodeSettings.body_frame,
-        Param(
-            'The body frame B: header.frame_id of the published estimate and, with '
-            "pose_source 'joint_states', the link whose pose forward kinematics computes "
-            "(the wrench is moved into it from its own frame when they differ); '' = the "
-            "wrench messages' header.frame_id. A change restarts the sums with joint states."
-        ),
-    ),
-    'pose_source': (
-        NodeSettings.pose_source,
-        Param(
-            "Where the body pose comes from: 'pose' (PoseStamped on pose) or 'joint_states' "
-            '(sensor_msgs/JointState on joint_states, by forward kinematics of the URDF).',
-            constraints="'pose' or 'joint_states'",
-            read_only=True,
-        ),
-    ),
-    'urdf_file': (
-        NodeSettings.urdf_file,
-        Param(
-            "With pose_source 'joint_states': the robot's URDF file; '' = the URDF on "
-            'robot_description (std_msgs/String, transient local, as robot_state_publisher '
-            'offers it). Read-only.',
-            read_only=True,
-        ),
-    ),
-    'max_description_size': (
-        NodeSettings.max_description_size,
-        Param(
-            'A robot_description larger than this (bytes, serialized: the URDF and 9) is '
-            'refused unread. Read-only.',
-            int_range=(1_000, 1_000_000_000, 1),
-            read_only=True,
-        ),
-    ),
-    'base_frame': (
-        NodeSettings.base_frame,
-        Param(
-            "With pose_source 'joint_states': the world frame W (a link of the URDF, fixed "
-            "in the world); '' = the URDF's root link. A change restarts the sums.",
-        ),
-    ),
-    'flush_after': (
-        NodeSettings.flush_after,
-        Param(
-            'When no message has arrived for this long [s, wall clock], process the data to '
-            'their end (the end of a bag); 0 = never.',
-            float_range=(0.0, 3600.0),
-        ),
-    ),
-    'max_condition': (
-        NodeSettings.max_condition,
-        Param(
-            'Diagnostics warn when the condition number of the normal matrix exceeds this '
-            '(poor excitation).',
-            float_range=(1.0, 1e300),
-        ),
-    ),
-    'state_file': (
-        _PIPELINE.state_file,
-        Param(
-            "Path of the file the running sums are saved to and resumed from; '' = none. "
-            'The folder must exist. Read-only.',
-            read_only=True,
-        ),
-    ),
-    'state_period': (
-        _PIPELINE.state_period,
-        Param(
-            'Seconds of data between two saves of the state file, to the nearest window (a '
-            'kill -9 loses at most this plus the latency); 0 = every window. Applies live.',
-            float_range=(0.0, 1e6),
-        ),
-    ),
-    'output_dir': (
-        '',
-        Param(
-            "The folder ~/save writes into; '' = the folder of save_path when that is "
-            'absolute, else of state_file, else $ROS_HOME/fayet_ros ($ROS_HOME default '
-            '~/.ros). Read-only.',
-            read_only=True,
-        ),
-    ),
-    'save_path': (
-        '',
-        Param(
-            'Where ~/save writes the estimate: <save_path>.urdf, .yaml (ros2_control) and '
-            ".json, in output_dir (relative: to it); '' = <output_dir>/<state_file's name "
-            'without .npz>, or without a state file <output_dir>/<node name>. A path outside '
-            'output_dir (symlinks resolved) is refused.',
-        ),
-    ),
-    'link_name': (
-        'payload',
-        Param('The <link> name of the URDF that ~/save writes.'),
-    ),
-    'queue_depth': (
-        5000,
-        Param(
-            'Subscription queue depth (messages) of pose and wrench. Read-only.',
-            int_range=(10, 1_000_000, 1),
-            read_only=True,
-        ),
-    ),
-    'max_message_size': (
-        NodeSettings.max_message_size,
-        Param(
-            'A pose, wrench or joint state message larger than this (bytes, serialized) is '
-            'dropped undecoded and counted (rejected: *_too_large). Read-only.',
-            int_range=(256, 1_000_000_000, 1),
-            read_only=True,
-        ),
-    ),
+    s.name: (s.default, s.param) for s in SETTINGS if s.scope != 'offline'
 }
 
 
@@ -392,13 +103,14 @@ def _sign(value: Any) -> tuple[float, bool]:
     return sign, False
 
 
-def _offset(value: Any) -> tuple[bool, float]:
-    """(estimated, the offset to apply [s]) of the parameter time_offset: 'auto' or seconds."""
-    if isinstance(value, str) and value.strip() == 'auto':
-        return True, 0.0
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not abs(value) < 1.0:
-        raise ValueError(f"Expected time_offset 'auto' or seconds below 1 in size, got {value!r}.")
-    return False, float(value)
+def _six(values: dict[str, Any], name: str) -> list[float] | None:
+    """A bound of six numbers (None: all zeros, no bound); TypeError for anything else."""
+    six = values[name]
+    if isinstance(six, (str, bytes)) or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in six
+    ):
+        raise TypeError(f'Expected {name} as 6 numbers, got {six!r}.')
+    return [float(v) for v in six] if any(six) else None
 
 
 def settings_from(
@@ -413,7 +125,7 @@ def settings_from(
     ):
         raise TypeError(f'Expected gravity as 3 numbers, got {gravity!r}.')
     sign, auto_sign = _sign(values['wrench_sign'])
-    auto_offset, offset = _offset(values['time_offset'])
+    auto_offset, offset = time_offset_of(values['time_offset'])
     pre = PreprocessSettings(
         wrench_frame=str(values['wrench_frame']),
         wrench_sign=sign,
@@ -425,13 +137,10 @@ def settings_from(
         jump=_number(values, 'jump'),
         spike_gate=_number(values, 'spike_gate'),
     )
-    box = values['bounding_box']
-    if isinstance(box, (str, bytes)) or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in box
-    ):
-        raise TypeError(f'Expected bounding_box as 6 numbers, got {box!r}.')
+    box, ellipsoid = _six(values, 'bounding_box'), _six(values, 'bounding_ellipsoid')
     prior = build_prior(
-        bounding_box=None if not any(box) else [float(v) for v in box],
+        bounding_box=box,
+        bounding_ellipsoid=ellipsoid,
         shape_file=str(values['shape_file']),
         prior_file=str(values['prior_file']),
         prior_weight=values['prior_weight'],

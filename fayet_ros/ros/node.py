@@ -79,7 +79,8 @@ from std_srvs.srv import Trigger
 
 from fayet_ros.bag import cdr
 from fayet_ros.pipeline.identifier import Estimate, Identifier, SettingsError
-from fayet_ros.pipeline.parameters import PARAMETERS, Param, settings_from
+from fayet_ros.pipeline.parameters import PARAMETERS, settings_from
+from fayet_ros.pipeline.settings_table import Param
 from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO
 from fayet_ros.report import report

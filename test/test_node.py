@@ -1192,6 +1192,10 @@ def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
         )
         assert np.sqrt(np.mean(force**2)) < 2 * sim.NOISY.force
         assert contacts[-1].header.frame_id == 'body'
+        # stamped like the input wrench it belongs to, to the nanosecond
+        sent = set(bag.wrench.stamps.tolist())
+        got = [c.header.stamp.sec * 10**9 + c.header.stamp.nanosec for c in contacts]
+        assert set(got) <= sent, sorted(set(got) - sent)[:3]
         n = len(h.estimates)
         h.feed(bag, start=19.5, stop=30.0)
         after = h.estimates[n:]

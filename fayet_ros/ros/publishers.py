@@ -102,7 +102,9 @@ class Publishers:
         self.matrices = 0
         self.contacts = 0
         self._contact_queue = np.zeros(0, np.int64)  # wrench stamps waiting for it [ns]
-        self._contact_out = np.zeros((0, 7))  # ready to publish: stamp, force, torque
+        # ready to publish: the stamps apart (int64 ns: a float64 would round them by 256 ns)
+        self._contact_stamps = np.zeros(0, np.int64)
+        self._contact_out = np.zeros((0, 6))  # force, torque
 
     def estimate(
         self, estimate: Estimate, *, frame: str, wrench_frame: str, robot: LiveJointStates | None
@@ -179,18 +181,19 @@ class Publishers:
             if moved is not None and len(force):
                 force, torque = moved.back(force, torque)  # in the sensor's own axes
             self._contact_queue = _recent_stamps(queue[~ready])
-            rows = np.column_stack([queue[ready], force, torque])
+            self._contact_stamps = np.concatenate([self._contact_stamps, queue[ready]])
+            rows = np.column_stack([force, torque])
             self._contact_out = np.concatenate([self._contact_out, rows])
-        out = self._contact_out
         n = max(_CONTACT_BURST, 4 * len(stamps))
-        now, self._contact_out = out[:n], out[n:]
-        for row in now.tolist():
+        now, self._contact_out = self._contact_out[:n], self._contact_out[n:]
+        now_stamps, self._contact_stamps = self._contact_stamps[:n], self._contact_stamps[n:]
+        for stamp, row in zip(now_stamps.tolist(), now.tolist(), strict=True):
             msg = WrenchStamped()
-            msg.header.stamp = time_msg(int(row[0]))
+            msg.header.stamp = time_msg(stamp)
             msg.header.frame_id = frame
             w = msg.wrench
-            w.force.x, w.force.y, w.force.z = row[1:4]
-            w.torque.x, w.torque.y, w.torque.z = row[4:7]
+            w.force.x, w.force.y, w.force.z = row[0:3]
+            w.torque.x, w.torque.y, w.torque.z = row[3:6]
             self.contact.publish(msg)
         self.contacts += len(now)
 

@@ -59,7 +59,8 @@ def in_wrench_frame(
 
 
 def not_identified(estimate: Estimate | None, block: float, min_blocks: int) -> str:
-    """Why parts of the estimate are withheld, for the status message."""
+    """Why parts of the estimate are withheld, for the status message; ``block`` [s]: the
+    shortest block length, the one whose ``min_blocks`` make the first uncertainty."""
     withheld = ', '.join(estimate.withheld if estimate else PARTS)
     u = estimate.uncertainty if estimate else None
     params = estimate.parameters if estimate else None
@@ -68,7 +69,7 @@ def not_identified(estimate: Estimate | None, block: float, min_blocks: int) -> 
     if not u.known:
         return (
             f'not identified yet: {withheld} (an uncertainty needs {min_blocks} blocks of '
-            f'{block:g} s of data, {u.blocks} so far); inertia withheld'
+            f'{block:g} s of data, {min_blocks * block:g} s, {u.blocks} so far); inertia withheld'
         )
     why = []
     if not u.identified['mass']:
@@ -133,7 +134,7 @@ def node_status(
             )
         if withheld and (est.fit is None or est.fit.ok):
             layout = ident.estimator.layout
-            problems.append(not_identified(est, settings.estimator.block, layout.min_blocks))
+            problems.append(not_identified(est, settings.estimator.min_block, layout.min_blocks))
         if not consistent.consistent:
             problems.append('estimate not physically consistent')
         if not condition <= max_condition:

@@ -17,6 +17,7 @@ from fayet_ros.cli.fleet_merge import PAYLOAD_FIELDS, FleetResult
 from fayet_ros.cli.fleet_task import BAG_FIELDS, SALVAGED_FIELDS
 from fayet_ros.cli.options import CliError
 from fayet_ros.pipeline.estimate import PARTS
+from fayet_ros.report.table import format_vector
 
 __all__ = ['flat_columns', 'flat_row', 'write_output', 'fleet_table']
 
@@ -168,7 +169,7 @@ def _cell(value: Any, fmt: str) -> str:
 
 
 def _vec(v: Sequence[float] | None, scale: float, digits: int) -> str:
-    return '-' if v is None else '[' + ', '.join(f'{scale * x:+.{digits}f}' for x in v) + ']'
+    return '-' if v is None else format_vector(v, f'+.{digits}f', scale=scale)
 
 
 def _moments(inertia: list[list[float]] | None) -> list[float] | None:

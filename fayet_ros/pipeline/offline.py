@@ -4,7 +4,7 @@
 :mod:`fayet_ros.bag.reader`) through one :class:`~fayet_ros.pipeline.identifier.Identifier`
 and returns an :class:`~fayet_ros.pipeline.identification.Identification`: the final
 estimate, the counters, and with a window the estimate over time. ``fayet_identify`` prints
-it (:mod:`fayet_ros.report.report`).
+it (:mod:`fayet_ros.report.table`).
 
 :func:`bag_sums` is the per-bag work of ``fayet_fleet``: the same identification, returned
 as the estimator's state in plain arrays (running sums, block scores, estimate, counters;

@@ -25,7 +25,7 @@ PAPER_H5 = np.array(
         [0.1600, 0.1200, 0.2000, 0.8000],
     ]
 )
-# Noise-free, derivatives by the stencil: README, max |H - H_true| 1.7e-6 .. 1.1e-5
+# Noise-free, derivatives by the stencil (the errors reached: make accuracy)
 ACCURACY = 1e-4
 NO_FILTER = replace(OFFLINE, preprocess=PreprocessSettings(cutoff=0.0))
 

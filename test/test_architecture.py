@@ -187,6 +187,33 @@ def test_an_offline_run_stays_lean():
     assert not {m for m in mods if m.split('.')[0] in FLEET_ONLY}
 
 
+def test_fayet_identify_help_imports_neither_numpy_nor_the_pipeline():
+    # the console script's own path: fayet_ros.console.identify with the script's argv
+    code = (
+        'import contextlib, io, sys\n'
+        'from fayet_ros.console import identify\n'
+        'sys.argv = ["fayet_identify", "--help"]\n'
+        'out = io.StringIO()\n'
+        'with contextlib.redirect_stdout(out), contextlib.suppress(SystemExit):\n'
+        '    identify()\n'
+        'assert "--cutoff HZ" in out.getvalue() and "exit status" in out.getvalue()'
+    )
+    mods = _modules_after(code)
+    assert 'fayet_ros.cli.identify' in mods
+    heavy = ('numpy', 'rosbags', 'yaml', 'mcap', 'apsw', 'scipy', 'matplotlib', 'trimesh')
+    assert not {m for m in mods if m.split('.')[0] in heavy}
+    assert not {m for m in mods if m.split('.')[0] == 'fayet_ros' and m.count('.') >= 1} - {
+        'fayet_ros._exports',
+        'fayet_ros.console',
+        'fayet_ros.errors',
+        'fayet_ros.cli',
+        'fayet_ros.cli.identify',
+        'fayet_ros.cli.options',
+        'fayet_ros.pipeline',
+        'fayet_ros.pipeline.settings_table',
+    }
+
+
 def test_the_node_starts_without_the_fleet_or_rosbags():
     mods = _modules_after('import fayet_ros.ros.node, fayet_ros.ros.play')
     assert 'rclpy' in mods

@@ -109,3 +109,30 @@ def test_the_node_parameter_bounding_ellipsoid_bounds_the_mass() -> None:
     values['bounding_ellipsoid'] = [0.0, 0.0, 0.05, 0.1, -0.1, 0.2]
     with pytest.raises(ValueError, match='semi-axes'):
         settings_from(values, output_dir='/tmp')
+
+
+def test_the_defaults_written_in_the_table_are_the_settings_classes() -> None:
+    # the table imports no numpy (fayet_identify --help); its defaults are copies
+    from fayet_ros.core.estimator import EstimatorSettings
+    from fayet_ros.pipeline.config import BIAS_MODES, PipelineSettings
+    from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO, SPAN_PER_HZ
+
+    core, pipeline = PreprocessSettings(), PipelineSettings()
+    owners = {
+        **{n: core for n in ('wrench_frame', 'cutoff', 'latency', 'jump', 'spike_gate')},
+        **{n: core for n in ('stencil', 'max_gap')},
+        **{n: pipeline for n in ('window', 'min_duration', 'state_file', 'state_period')},
+        'half_life': EstimatorSettings(),
+    }
+    by_name = {s.name: s for s in SETTINGS}
+    for name, owner in owners.items():
+        default = by_name[name].default
+        assert default == getattr(owner, name) and type(default) is type(getattr(owner, name))
+    assert tuple(by_name['gravity'].default) == core.gravity
+    bias, cutoff = by_name['bias'].option, by_name['cutoff'].option
+    assert bias is not None and bias.choices == BIAS_MODES
+    assert cutoff is not None
+    assert f'(default {core.cutoff:g};' in cutoff.help
+    assert f'at most {MAX_CUTOFF_RATIO:g} x the pose rate' in cutoff.help
+    assert f'({MAX_CUTOFF_RATIO * 200:g} Hz for 200 Hz poses)' in cutoff.help
+    assert f'spans about {SPAN_PER_HZ:.1f} / HZ s' in cutoff.help

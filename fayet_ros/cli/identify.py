@@ -14,8 +14,8 @@ import math
 import os
 import sys
 import time
+from typing import TYPE_CHECKING
 
-from fayet_ros import bag
 from fayet_ros.cli.options import (
     EXIT_ERROR,
     EXIT_NOT_TRUSTED,
@@ -28,14 +28,9 @@ from fayet_ros.cli.options import (
     robot_input,
     usage_error,
 )
-from fayet_ros.pipeline.identification import Identification, RecordingError
-from fayet_ros.pipeline.offline import identify_bag, no_samples_error
-from fayet_ros.report.as_json import identification_json
-from fayet_ros.report.export import gravity_compensation_yaml, urdf_link
-from fayet_ros.report.plot import plot
-from fayet_ros.report.table import identification_table
-from fayet_ros.robot.model import RobotError
-from fayet_ros.robot.tf import TfError
+
+if TYPE_CHECKING:
+    from fayet_ros.pipeline.identification import Identification
 
 __all__ = ['exit_status', 'identify_main', 'identify_parser']
 
@@ -142,6 +137,13 @@ class _Progress:
 
 def identify_main(argv: Sequence[str] | None = None) -> int:
     args = identify_parser().parse_args(argv)
+    # the work (numpy, the pipeline) once the command line is parsed: --help needs none of it
+    from fayet_ros import bag
+    from fayet_ros.pipeline.identification import RecordingError
+    from fayet_ros.pipeline.offline import identify_bag, no_samples_error
+    from fayet_ros.robot.model import RobotError
+    from fayet_ros.robot.tf import TfError
+
     try:
         if args.plot and importlib.util.find_spec('matplotlib') is None:
             # said before the bag is read, not after
@@ -175,6 +177,8 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
         if res.samples == 0:
             raise no_samples_error(res)
         if args.plot:
+            from fayet_ros.report.plot import plot
+
             plot(res, args.plot)
         status = exit_status(res)
         if status != EXIT_OK and (fit is None or fit.ok):
@@ -229,9 +233,15 @@ def out_of_memory(err: MemoryError) -> str:
 
 def _formatted(res: Identification, fmt: str, args: argparse.Namespace) -> str:
     if fmt == 'json':
+        from fayet_ros.report.as_json import identification_json
+
         return json.dumps(identification_json(res))
     if fmt == 'table':
+        from fayet_ros.report.table import identification_table
+
         return identification_table(res)
+    from fayet_ros.report.export import gravity_compensation_yaml, urdf_link
+
     p, est = res.parameters, res.estimate
     if p is None or est is None:
         raise CliError('no estimate with a positive mass to write')

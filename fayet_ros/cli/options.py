@@ -18,15 +18,14 @@ from dataclasses import replace
 import math
 from math import inf
 import sys
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
-from fayet_ros.core.priors import Prior
-from fayet_ros.pipeline import prior_files
-from fayet_ros.pipeline.config import PipelineSettings, estimate_bias
-from fayet_ros.pipeline.offline import OFFLINE
-from fayet_ros.pipeline.robot_input import RobotInput
 from fayet_ros.pipeline.settings_table import SETTINGS, Option, Setting, time_offset_of
-from fayet_ros.preprocess.preprocessor import PreprocessSettings
+
+if TYPE_CHECKING:
+    from fayet_ros.core.priors import Prior
+    from fayet_ros.pipeline.config import PipelineSettings
+    from fayet_ros.pipeline.robot_input import RobotInput
 
 __all__ = [
     'EXIT_OK',
@@ -165,6 +164,11 @@ def pipeline_settings(
 ) -> PipelineSettings:
     """The pipeline's settings from the options of :func:`add_pipeline_options` (offline:
     one estimate at the end, or one per ``window`` seconds of data)."""
+    # the pipeline (numpy) once the command line is parsed: --help needs none of it
+    from fayet_ros.pipeline.config import PipelineSettings, estimate_bias
+    from fayet_ros.pipeline.offline import OFFLINE
+    from fayet_ros.preprocess.preprocessor import PreprocessSettings
+
     sign = 'reaction' if args.reaction else args.wrench_sign
     if args.reaction and args.wrench_sign == 'body':
         raise UsageError('--reaction and --wrench-sign body contradict each other')
@@ -212,6 +216,8 @@ def prior_of(args: argparse.Namespace) -> Prior | None:
     """The :class:`~fayet_ros.core.priors.Prior` of the options (None when none is given):
     UsageError for what the command line alone shows wrong (the bounds' numbers, the weight
     and what it goes with), PriorError (a ValueError) for the files."""
+    from fayet_ros.pipeline import prior_files
+
     try:
         prior_files.build_prior(
             bounding_box=args.bounding_box, bounding_ellipsoid=args.bounding_ellipsoid
@@ -247,6 +253,8 @@ def robot_input(args: argparse.Namespace) -> RobotInput | None:
         raise UsageError(f'--pose-topic and {option} exclude each other: choose one pose source')
     if args.urdf is not None and tf:
         raise UsageError('--urdf goes with --joint-states (--tf reads the transforms recorded)')
+    from fayet_ros.pipeline.robot_input import RobotInput
+
     return RobotInput(
         joint_states=joint_states,
         urdf=args.urdf,

@@ -4,18 +4,15 @@ parameter of ``fayet_node``; ``both``). The node's parameters
 (:data:`fayet_ros.pipeline.parameters.PARAMETERS`), the command-line options
 (:func:`fayet_ros.cli.options.add_pipeline_options`), ``config/fayet_node.yaml`` and the
 README's table of settings are made from it (``scripts/settings_table.py`` writes the last
-two; a test fails when they drift).
+two; a test fails when they drift). It imports neither numpy nor the pipeline, so that
+``fayet_identify --help`` builds its parser from it at once: the defaults are written out here,
+and ``test_settings_table`` checks them against the settings classes that use them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
-
-from fayet_ros.core.estimator import EstimatorSettings
-from fayet_ros.pipeline.config import BIAS_MODES, PipelineSettings
-from fayet_ros.preprocess.preprocessor import PreprocessSettings
-from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO, SPAN_PER_HZ
 
 __all__ = ['Param', 'Option', 'Setting', 'SETTINGS', 'SCOPES', 'DEFAULT', 'time_offset_of']
 
@@ -95,8 +92,6 @@ class Setting:
         )
 
 
-_CORE = PreprocessSettings()
-_PIPELINE = PipelineSettings()
 _RESTARTS = 'A change restarts the sums.'
 
 SETTINGS: tuple[Setting, ...] = (
@@ -113,7 +108,7 @@ SETTINGS: tuple[Setting, ...] = (
         scope='offline', option=Option('--wrench-topic'),
     ),
     Setting(
-        'wrench_frame', 'str', _CORE.wrench_frame,
+        'wrench_frame', 'str', 'body',
         "Axes of the wrench: 'body' (a body-mounted F/T sensor) or 'world' (e.g. a force "
         'plate, moment transferred to the body origin).',
         '`body` or `world`',
@@ -152,7 +147,7 @@ SETTINGS: tuple[Setting, ...] = (
         '`auto` (estimate for body-frame wrenches, zero for world-frame), `estimate`, `zero`',
         live=_RESTARTS, constraints="'auto', 'estimate' or 'zero'",
         option=Option(
-            '--bias', choices=BIAS_MODES,
+            '--bias', choices=('auto', 'estimate', 'zero'),
             help="the sensor's constant offset: estimate it jointly with the inertia, or zero "
             '(default auto: estimate for body-frame wrenches, zero for world-frame ones)',
         ),
@@ -181,7 +176,7 @@ SETTINGS: tuple[Setting, ...] = (
         scope='live', constraints="'reset', 'warn' or 'off'",
     ),
     Setting(
-        'gravity', 'float[3]', list(_CORE.gravity),
+        'gravity', 'float[3]', [0.0, 0.0, -9.81],
         'Gravitational acceleration in the world frame [m/s^2].',
         'in W [m/s^2]',
         live=_RESTARTS, constraints='3 finite numbers',
@@ -191,13 +186,13 @@ SETTINGS: tuple[Setting, ...] = (
         ),
     ),
     Setting(
-        'window', 'float', _PIPELINE.window,
+        'window', 'float', 1.0,
         'Seconds of data (header stamps) between two estimates; applies live.',
         'data time between two estimates [s]',
         scope='live', float_range=(0.01, 3600.0),
     ),
     Setting(
-        'half_life', 'float', EstimatorSettings.half_life,
+        'half_life', 'float', 0.0,
         'Forgetting half-life [s of data] for slowly changing payloads; 0 = off (all data '
         'count the same).',
         'forgetting for slowly changing payloads [s of data]; 0 = off',
@@ -205,33 +200,32 @@ SETTINGS: tuple[Setting, ...] = (
         constraints='0, or > min_duration * ln 2',
     ),
     Setting(
-        'min_duration', 'float', _PIPELINE.min_duration,
+        'min_duration', 'float', 3.0,
         'Seconds of data in the sums before the first estimate is published.',
         'data before the first estimate [s]',
         scope='live', float_range=(0.0, 1e6),
     ),
     Setting(
-        'cutoff', 'float', _CORE.cutoff,
+        'cutoff', 'float', 4.0,
         'Low-pass cut-off applied to both sides of the equation [Hz]; 0 = no filter.',
         'the low-pass [Hz]; 0 = off',
         live=_RESTARTS, float_range=(0.0, 1000.0),
         option=Option(
             '--cutoff', metavar='HZ',
             help='low-pass cutoff in Hz applied to both sides of the equation '
-            f'(default {_CORE.cutoff:g}; 0 = off, for noise-free data); finite, at '
-            f'most {MAX_CUTOFF_RATIO:g} x the pose rate ({MAX_CUTOFF_RATIO * 200:g} Hz for 200 '
-            f'Hz poses); the filter spans about {SPAN_PER_HZ:.1f} / HZ s of poses, which an '
+            '(default 4; 0 = off, for noise-free data); finite, at most 0.4 x the pose rate '
+            '(80 Hz for 200 Hz poses); the filter spans about 3.6 / HZ s of poses, which an '
             'unbroken run of the recording must exceed',
         ),
     ),
     Setting(
-        'latency', 'float', _CORE.latency,
+        'latency', 'float', 0.5,
         'How long [s of data] messages are held so that late ones fall into order.',
         'how long messages are held to fall into order [s]',
         scope='live', live=_RESTARTS, float_range=(0.0, 10.0),
     ),
     Setting(
-        'jump', 'float', _CORE.jump,
+        'jump', 'float', 1.0,
         'Stamps that step back by more than this [s] and stay back (a looped bag, a '
         'restarted clock) start a new stream; the sums are kept.',
         'a step back in time longer than this starts a new stream [s]',
@@ -239,7 +233,7 @@ SETTINGS: tuple[Setting, ...] = (
         constraints='> latency',
     ),
     Setting(
-        'spike_gate', 'float', _CORE.spike_gate,
+        'spike_gate', 'float', 8.0,
         'A wrench sample further than this many robust standard deviations from its '
         'neighbours is dropped as a spike; 0 = off.',
         'robust σ of the wrench spike gate; 0 = off',
@@ -247,14 +241,14 @@ SETTINGS: tuple[Setting, ...] = (
         option=Option('--spike-gate', metavar='SIGMA'),
     ),
     Setting(
-        'stencil', 'int', _CORE.stencil,
+        'stencil', 'int', 3,
         'Half-width of the finite-difference stencil of the accelerations.',
         'half-width of the derivative stencil',
         live=_RESTARTS, int_range=(2, 5, 1),
         option=Option('--stencil', metavar='S'),
     ),
     Setting(
-        'max_gap', 'float', _CORE.max_gap,
+        'max_gap', 'float', 0.05,
         'A pose or wrench interval longer than this [s] is a dropout (no derivative or '
         'wrench average across it).',
         'a longer interval is a dropout [s]',
@@ -406,14 +400,14 @@ SETTINGS: tuple[Setting, ...] = (
         scope='live', float_range=(1.0, 1e300),
     ),
     Setting(
-        'state_file', 'str', _PIPELINE.state_file,
+        'state_file', 'str', '',
         "Path of the file the running sums are saved to and resumed from; '' = none. "
         'The folder must exist.',
         "the running sums' file; '' = off (read-only)",
         scope='live', live='Read-only.', read_only=True,
     ),
     Setting(
-        'state_period', 'float', _PIPELINE.state_period,
+        'state_period', 'float', 0.0,
         'Seconds of data between two saves of the state file, to the nearest window (a '
         'kill -9 loses at most this plus the latency); 0 = every window.',
         's of data between saves; 0 = every window',

@@ -185,6 +185,9 @@ def test_an_offline_run_stays_lean():
     assert not {m for m in mods if m.split('.')[0] in ('scipy', 'rclpy', 'matplotlib', 'trimesh')}
     assert 'numpy.ma' not in mods
     assert not {m for m in mods if m.split('.')[0] in FLEET_ONLY}
+    # without a robot input or a prior: no URDF, TF, meshes or XML
+    assert not {m for m in mods if m.startswith(('fayet_ros.robot', 'xml.'))}
+    assert 'fayet_ros.pipeline.prior_files' not in mods
 
 
 def test_fayet_identify_help_imports_neither_numpy_nor_the_pipeline():

@@ -360,3 +360,28 @@ def test_the_table_lists_segments_only_with_segments():
     assert split.returncode == OK, split.stderr
     (line,) = [line for line in split.stdout.splitlines() if line.startswith('segment')]
     assert 'mass 2.0000' in line, line
+
+
+def test_the_layers_errors_are_caught_once_their_modules_are_loaded() -> None:
+    # identify_main catches them by module name, so that robot/ need not load for a pose bag
+    import importlib
+
+    from fayet_ros.cli import identify
+
+    for module, name in identify._LAYER_ERRORS:
+        error = getattr(importlib.import_module(module), name)
+        assert error in identify._loaded_errors(), (module, name)
+
+
+@pytest.mark.parametrize(
+    ('args', 'words'),
+    [
+        (('--urdf', 'missing.urdf'), "error: cannot read URDF file 'missing.urdf'"),
+        (('--base-frame', 'nowhere'), "error: base frame 'nowhere' is not a link of robot"),
+    ],
+)
+def test_a_robot_error_is_one_line(args, words) -> None:
+    proc = run_cli('fayet_identify', str(BAGS / 'arm_noisy'), '--joint-states', '/joint_states',
+                   *args)  # fmt: skip
+    assert proc.returncode == 1
+    assert proc.stderr.startswith(words) and proc.stderr.count('\n') == 1, proc.stderr

@@ -137,14 +137,10 @@ class _Progress:
 
 def identify_main(argv: Sequence[str] | None = None) -> int:
     args = identify_parser().parse_args(argv)
-    # the work (numpy, the pipeline) once the command line is parsed: --help needs none of it
-    from fayet_ros import bag
-    from fayet_ros.pipeline.identification import RecordingError
-    from fayet_ros.pipeline.offline import identify_bag, no_samples_error
-    from fayet_ros.robot.model import RobotError
-    from fayet_ros.robot.tf import TfError
-
     try:
+        # the work (numpy, the pipeline) once the command line is parsed: --help needs none
+        from fayet_ros.pipeline.offline import identify_bag, no_samples_error
+
         if args.plot and importlib.util.find_spec('matplotlib') is None:
             # said before the bag is read, not after
             raise CliError("--plot needs matplotlib: pip install 'fayet_ros[plot]'")
@@ -188,15 +184,7 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
         return _closed_pipe()
     except UsageError as err:
         return usage_error('fayet_identify', err)
-    except (
-        CliError,
-        RecordingError,
-        RobotError,
-        TfError,
-        bag.BagError,
-        OSError,
-        ValueError,
-    ) as err:
+    except _one_line_errors() as err:
         sys.stderr.write(f'error: {err}\n')
         return EXIT_ERROR
     except MemoryError as err:
@@ -206,6 +194,27 @@ def identify_main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write('error: interrupted\n')
         return 130
     return status
+
+
+# the layers' own errors, said in one line like CliError's
+_LAYER_ERRORS = (
+    ('fayet_ros.bag.errors', 'BagError'),
+    ('fayet_ros.pipeline.identification', 'RecordingError'),
+    ('fayet_ros.robot.model', 'RobotError'),
+    ('fayet_ros.robot.tf', 'TfError'),
+)
+
+
+def _loaded_errors() -> tuple[type[Exception], ...]:
+    """The errors of :data:`_LAYER_ERRORS` whose modules are loaded: a module that was never
+    imported has raised none of its own (robot/ stays unloaded without a robot input)."""
+    found = [getattr(sys.modules.get(module), name, None) for module, name in _LAYER_ERRORS]
+    return tuple(e for e in found if isinstance(e, type) and issubclass(e, Exception))
+
+
+def _one_line_errors() -> tuple[type[Exception], ...]:
+    """What ``fayet_identify`` says as one line ``error: ...`` with exit status 1."""
+    return (CliError, OSError, ValueError, *_loaded_errors())
 
 
 def _not_trusted(res: Identification) -> str:

@@ -216,6 +216,9 @@ def prior_of(args: argparse.Namespace) -> Prior | None:
     """The :class:`~fayet_ros.core.priors.Prior` of the options (None when none is given):
     UsageError for what the command line alone shows wrong (the bounds' numbers, the weight
     and what it goes with), PriorError (a ValueError) for the files."""
+    given = (args.bounding_box, args.bounding_ellipsoid, args.shape, args.prior)
+    if all(v is None for v in given) and args.prior_weight == 'auto':
+        return None  # the priors' modules (meshes, URDF) stay unloaded
     from fayet_ros.pipeline import prior_files
 
     try:

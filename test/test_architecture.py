@@ -190,6 +190,21 @@ def test_an_offline_run_stays_lean():
     assert 'fayet_ros.pipeline.prior_files' not in mods
 
 
+def test_a_sqlite_bag_is_read_without_the_mcap_library():
+    code = (
+        'import contextlib, io\n'
+        'from fayet_ros.cli.identify import identify_main\n'
+        'out = io.StringIO()\n'
+        'with contextlib.redirect_stdout(out):\n'
+        f'    identify_main([{str(BAGS / "payload_world_noisy")!r}, "--wrench-frame", "world",'
+        ' "--json"])\n'
+        'assert \'"mass"\' in out.getvalue()'
+    )
+    mods = _modules_after(code)
+    assert 'fayet_ros.bag.source' in mods
+    assert not {m for m in mods if m.split('.')[0] == 'mcap' or m == 'fayet_ros.bag.mcap_index'}
+
+
 def test_fayet_identify_help_imports_neither_numpy_nor_the_pipeline():
     # the console script's own path: fayet_ros.console.identify with the script's argv
     code = (

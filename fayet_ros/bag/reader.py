@@ -18,7 +18,7 @@ from contextlib import contextmanager, suppress
 from itertools import compress
 import os
 from pathlib import Path
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -33,7 +33,10 @@ from fayet_ros.bag.messages import (
     decode_poses,
     decode_wrenches,
 )
-from fayet_ros.bag.source import SUFFIXES, Block, Source, storage_files
+from fayet_ros.bag.source import SUFFIXES, Source, storage_files
+
+if TYPE_CHECKING:
+    from fayet_ros.bag.mcap_index import Block
 
 __all__ = [
     'Bag',

@@ -23,7 +23,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from rosbags.rosbag2 import Reader
 
-from fayet_ros.bag import mcap_index as bag_fast
 from fayet_ros.bag.damage import Read
 from fayet_ros.bag.errors import BagError, TopicInfo, read_failed
 from fayet_ros.bag.messages import MAX_LOG_NS
@@ -31,16 +30,14 @@ from fayet_ros.errors import one_line
 
 if TYPE_CHECKING:
     from fayet_ros.bag.damage import Tally
+    from fayet_ros.bag.mcap_index import Block, IndexedMcap
     from fayet_ros.bag.salvage import RawBlock
     from fayet_ros.bag.salvage_mcap import McapFile
     from fayet_ros.bag.salvage_sqlite import SqliteFile
 
-__all__ = ['Block', 'Cursor', 'Source', 'indexed_mcap', 'reader_blocks', 'storage_files']
+__all__ = ['Cursor', 'Source', 'indexed_mcap', 'reader_blocks', 'storage_files']
 
 SUFFIXES = ('.mcap', '.db3')
-
-# topic codes (0 pose, 1 wrench), CDR bytes and log times [ns] of consecutive messages
-Block = bag_fast.Block
 
 
 def storage_files(bag: Path) -> list[Path]:
@@ -352,13 +349,23 @@ class Cursor:
 
 def indexed_mcap(
     reader: Reader, wanted: dict[tuple[str, str], int] | None = None
-) -> bag_fast.IndexedMcap | None:
+) -> IndexedMcap | None:
     """The indexed MCAP path for the files of an open reader, or None where it does not
     apply (see :func:`fayet_ros.bag.mcap_index.probe`)."""
     if reader.compression_mode:
         return None  # each message (or each file) compressed on its own
+    files = storage_files(Path(str(reader.path)))
+    if not _mcap_only(files):
+        return None
+    from fayet_ros.bag import mcap_index
+
     counts = {key: n for key, n in _counts(reader).items() if n}
-    return bag_fast.probe(storage_files(Path(str(reader.path))), counts, wanted)
+    return mcap_index.probe(files, counts, wanted)
+
+
+def _mcap_only(files: list[Path]) -> bool:
+    """Whether the indexed MCAP path can apply (the mcap library stays unloaded for SQLite)."""
+    return bool(files) and all(p.suffix == '.mcap' for p in files)
 
 
 def reader_blocks(
@@ -376,11 +383,13 @@ def reader_blocks(
     ``Reader.messages`` (the reference the fast path is tested against). Damage raises
     _Damage; the cursor follows what was delivered."""
     conns = [c for c in reader.connections if c.topic in code]
-    if fast:
+    if fast and _mcap_only(storage_files(Path(str(reader.path)))):
+        from fayet_ros.bag.mcap_index import IndexDamage
+
         wanted = {(c.topic, c.msgtype): code[c.topic] for c in conns}
         try:
             indexed = indexed_mcap(reader, wanted)
-        except bag_fast.IndexDamage as err:
+        except IndexDamage as err:
             raise _Damage(one_line(err)) from err
         if indexed is not None:
             read.paths.append('indexed')
@@ -389,7 +398,7 @@ def reader_blocks(
                     cursor.advance(block)
                     yield block
                 return
-            except bag_fast.IndexDamage as err:
+            except IndexDamage as err:
                 raise _Damage(one_line(err)) from err
             finally:
                 indexed.close()

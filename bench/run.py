@@ -62,9 +62,14 @@ def main() -> int:
     )
     print(f'(plain)                 {timed([*plain, str(BAG30)])[2].strip()}')
     t_import = statistics.median(
-        timed([sys.executable, '-c', 'import fayet_ros.cli.identify'])[0] for _ in range(5)
+        timed([sys.executable, '-c', 'import numpy, rosbags.rosbag2'])[0] for _ in range(5)
     )
     print(f'of which start-up       {t_import:.3f} s (python + numpy + rosbags imports)')
+    t_help = [timed([*identify, '--help'])[0] for _ in range(9)]
+    print(
+        f'fayet_identify --help   {statistics.median(t_help):.3f} s median of 9, min '
+        f'{min(t_help):.3f} s (no numpy: test_architecture)'
+    )
 
     print('\n# peak memory against recording length')
     with tempfile.TemporaryDirectory() as tmp:

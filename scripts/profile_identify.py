@@ -25,17 +25,25 @@ def main(argv: list[str] | None = None) -> int:
     ns = p.parse_args(argv)
     argv_identify = [ns.bag, *ns.args, '--json']
 
+    # the whole run's imports: fayet_identify loads the pipeline only after parsing
+    run = (
+        'import sys\nfrom fayet_ros.console import identify\n'
+        'sys.argv = ["fayet_identify", *sys.argv[1:]]\nsys.exit(identify())'
+    )
     imports = subprocess.run(
-        [sys.executable, '-X', 'importtime', '-c', 'import fayet_ros.cli.identify'],
-        capture_output=True, text=True, check=True,
+        [sys.executable, '-X', 'importtime', '-c', run, *argv_identify],
+        capture_output=True, text=True, check=False,
     )  # fmt: skip
-    rows = []
+    rows, total = [], 0
     for line in imports.stderr.splitlines():
         m = re.match(r'import time:\s+(\d+) \|\s+(\d+) \|(\s*)(\S+)', line)
         if m:
             rows.append((int(m[2]), int(m[1]), m[4]))
-    total = max((r[0] for r in rows), default=0)
-    print(f'# imports of fayet_identify: {total / 1e3:.0f} ms; slowest, cumulative and self ms')
+            total += int(m[2]) if len(m[3]) == 1 else 0  # a top-level import
+    print(
+        f'# imports of fayet_identify {" ".join(argv_identify)}: {total / 1e3:.0f} ms; '
+        'slowest, cumulative and self ms'
+    )
     for cumulative, own, name in sorted(rows, reverse=True)[: ns.top]:
         print(f'{cumulative / 1e3:8.1f} {own / 1e3:8.1f}  {name}')
 

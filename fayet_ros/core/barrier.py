@@ -22,33 +22,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from fayet_ros.core.inertia import check_consistency
 from fayet_ros.core.layout import INERTIAL, Layout
-from fayet_ros.core.solvers import (
-    Map,
-    SolverSettings,
-    SymmetricPart,
-    conjugate_gradient,
-    jacobi,
-    solve,
-)
+from fayet_ros.core.solvers import SolverSettings, SymmetricPart, matrix_cg, solve
 from fayet_ros.core.sums import FayetSums, inner
 
 __all__ = ['ConstrainedResult', 'Terms', 'NO_TERMS', 'consistent_solve']
-
-
-def _dense_map(A: NDArray[np.float64], layout: Layout) -> Map:
-    """The self-adjoint map D -> M(D) whose normal matrix in the layout's coordinates is A
-    (``<E_a, M(E_b)> = A_ab``): ``M(D) = Σ_a (A x)_a / <E_a, E_a> E_a`` with x the
-    coordinates of D (the basis is orthogonal, not orthonormal: an off-diagonal or bias
-    basis matrix has ``<E, E> = 2``)."""
-    E = layout.basis.reshape(layout.n, 16)
-    gram = np.einsum('ai,ai->a', E, E)
-    # x = coordinates of D (<E_a, D> / <E_a, E_a> for D in the subspace), then M(D)
-    left = (A / gram[:, None] / gram[None, :]) @ E
-
-    def apply(D: NDArray[np.float64]) -> NDArray[np.float64]:
-        return ((E @ D.reshape(16)) @ left).reshape(4, 4)
-
-    return apply
 
 
 @dataclass(frozen=True)
@@ -194,7 +171,8 @@ class _Barrier:
         H0 = terms.H0 if terms.regularised else None
         self.H0inv = np.zeros((4, 4)) if H0 is None else np.asarray(np.linalg.inv(H0), np.float64)
         self.inner_settings = SolverSettings(rtol=1e-10, max_iterations=settings.max_iterations)
-        self.N = sums.normal_equations(layout)[0]
+        self.N, self.b = sums.normal_equations(layout)
+        self.E = layout.basis.reshape(layout.n, 16)
         self.sym_basis = _sym(layout.basis)
         self.QE = np.einsum('kij,aij->ka', self.Q, self.sym_basis)  # <Q_k, E_a>
         self.newton_steps = self.cg_iterations = 0
@@ -208,12 +186,12 @@ class _Barrier:
         if ld is None or np.any(t <= 0):
             return None
         w = self.w
-        return (
-            self.sums.J(Z)
-            + w * (inner(self.H0inv, H) - ld)
-            - mu * ld
-            - mu * float(np.log(t).sum())
-        )
+        return self.J(Z) + w * (inner(self.H0inv, H) - ld) - mu * ld - mu * float(np.log(t).sum())
+
+    def J(self, Z: NDArray[np.float64]) -> float:
+        """``J(Z) = 1/2 x^T N x - b^T x + c`` (= ``sums.J``) from the normal equations."""
+        x = self.layout.pack(Z)
+        return 0.5 * float(x @ (self.N @ x)) - float(self.b @ x) + self.sums.c
 
     def newton_step(
         self, Z: NDArray[np.float64], mu: float
@@ -227,35 +205,53 @@ class _Barrier:
             return None
         Hinv = (V / wH) @ V.T
         t = np.einsum('kij,ij->k', Q, H)
-        # grad F = grad J + w H0^-1 - (w + mu) H^-1 - mu Σ Q_k / t_k
-        grad = self.sums.gradient(Z, layout) + layout.project(
-            w * self.H0inv - (w + mu) * Hinv - mu * np.tensordot(1.0 / t, Q, axes=1)
-        )
+        # grad F = grad J + w H0^-1 - (w + mu) H^-1 - mu Σ Q_k / t_k, as <E_a, grad F>
+        extra = w * self.H0inv - (w + mu) * Hinv - mu * np.tensordot(1.0 / t, Q, axes=1)
+        grad = self.N @ layout.pack(Z) - self.b + self.E @ extra.reshape(16)
         # The Newton map as a matrix in the layout's coordinates (M42), built once per step:
         # A = N + (w + mu) <E_a, H^-1 E_b H^-1> + mu Σ_k <Q_k, E_a><Q_k, E_b> / t_k^2
-        # (N_ab = <E_a, L(E_b)>); CG applies it as a 16x16 product, not through the sums' Q
+        # (N_ab = <E_a, L(E_b)>); the paper's CG runs on it as an (n, n) matrix
         HE = Hinv @ self.sym_basis
         A = self.N + (w + mu) * np.einsum('aij,bji->ab', HE, HE)
         if Q.shape[0]:
             A = A + (self.QE.T * (mu / t**2)) @ self.QE
-        precondition = jacobi(np.diag(A), layout) if self.precondition else None
-        step = conjugate_gradient(
-            _dense_map(A, layout), -grad, layout=layout, settings=self.inner_settings,
-            precondition=precondition,
-        )  # fmt: skip
+        step = matrix_cg(
+            A, -grad, layout=layout, settings=self.inner_settings, precondition=self.precondition
+        )
         self.cg_iterations += step.iterations
         self.newton_steps += 1
         D = layout.project(step.Z)
-        return D, -inner(grad, D)
+        return D, -float(grad @ layout.pack(D))
+
+    def step_limit(self, Z: NDArray[np.float64], D: NDArray[np.float64]) -> float:
+        """The largest t with ``H + t dH ≻ 0`` and every ``tr(Q_k (H + t dH)) > 0`` (inf: no
+        limit): the cone's from the generalized eigenvalues of (H, dH), the smallest
+        eigenvalue lam of ``C^-1 dH C^-T`` (``H = C C^T``) giving ``t = -1 / lam``."""
+        H, dH = _sym(Z), _sym(D)
+        C = np.linalg.cholesky(H)
+        Ci = np.linalg.inv(C)
+        lam = float(np.linalg.eigvalsh(Ci @ dH @ Ci.T)[0])
+        limit = -1.0 / lam if lam < 0 else np.inf
+        if self.Q.shape[0]:
+            t = np.einsum('kij,ij->k', self.Q, H)
+            q = np.einsum('kij,ij->k', self.Q, dH)
+            falling = q < 0
+            if np.any(falling):
+                limit = min(limit, float(np.min(t[falling] / -q[falling])))
+        return limit
 
     def line_search(
         self, Z: NDArray[np.float64], D: NDArray[np.float64], decrement: float, mu: float
     ) -> NDArray[np.float64] | None:
         """Backtracking from Z along D: the first point that stays feasible and decreases
-        F_mu enough (Armijo); None when the step shrinks to nothing."""
+        F_mu enough (Armijo); None when the step shrinks to nothing. The halvings that
+        would leave the domain (:meth:`step_limit`) are skipped without evaluating F."""
         F0 = self.value(Z, mu)
         assert F0 is not None  # Z is strictly feasible here
         t_step = 1.0
+        limit = self.step_limit(Z, D)
+        while t_step > 1e-12 and t_step >= limit:
+            t_step *= 0.5
         while t_step > 1e-12:
             cand = Z + t_step * D
             Fc = self.value(cand, mu)

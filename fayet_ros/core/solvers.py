@@ -7,7 +7,12 @@ Symbols: ``Z = H + K`` the unknowns in the subspace of a :class:`~fayet_ros.core
 running sums of :class:`~fayet_ros.core.sums.FayetSums`, ``<A, B> = tr(A B^T)``.
 :func:`conjugate_gradient` is the paper's steps 0-3 (section 4) for any self-adjoint positive
 map L on the subspace; in exact arithmetic it ends after at most n iterations (the dimension:
-10, or 16 with bias).
+10, or 16 with bias). It is the documented reference: :func:`solve`, :func:`solve_with_lag`
+and the barrier run the same steps by :func:`matrix_cg` on the window's operator assembled
+once as the small dense normal matrix ``N_ab = <E_a, L(E_b)>`` (n x n), in the layout's
+coordinates x (``Z = Σ x_a E_a``): ``<E_a, G> = (N x - b)_a`` and ``<D, L(D)> = d^T N d``,
+the scalar products of the 4x4 form being those of the coordinates in the metric of the
+basis (``<E_a, E_a>``: 1 or 2).
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ __all__ = [
     'CGResult',
     'SymmetricPart',
     'conjugate_gradient',
+    'matrix_cg',
     'solve',
     'jacobi',
     'direct_solve',
@@ -144,6 +150,80 @@ def conjugate_gradient(
     return CGResult(Z, p, g, bool(g <= eps))
 
 
+def matrix_cg(
+    N: NDArray[np.float64],
+    b: NDArray[np.float64],
+    x0: NDArray[np.float64] | None = None,
+    *,
+    layout: Layout = INERTIAL,
+    settings: SolverSettings = SolverSettings(),
+    precondition: bool | None = None,
+) -> CGResult:
+    """:func:`conjugate_gradient` on ``1/2 x^T N x - b^T x`` in the layout's coordinates,
+    step for step: the same ``mu_p``, ``gamma_p``, restarts and stopping rule, with L applied
+    as the (n, n) product ``N d`` instead of through the 4x4 sums. ``x0``: the warm start's
+    coordinates (None: zero); ``precondition``: the Jacobi preconditioner of
+    :func:`jacobi` (None: ``settings.precondition``), else the paper's plain CG (whose
+    ``M^-1 G`` is G itself: coordinates ``r / <E_a, E_a>``)."""
+    n = layout.n
+    if N.shape != (n, n) or b.shape != (n,):
+        raise ValueError(f'Expected N ({n}, {n}) and b ({n},), got {N.shape}, {b.shape}.')
+    x = np.zeros(n) if x0 is None else np.array(x0, dtype=np.float64)
+    if x.shape != (n,) or not np.all(np.isfinite(x)):
+        raise ValueError(f'Expected a finite ({n},) initial x0, got shape {x.shape}.')
+    use_jacobi = settings.precondition if precondition is None else precondition
+    if use_jacobi:
+        diagonal = np.diag(N)
+        m = np.where(diagonal > 0, diagonal, 1.0)
+    else:
+        m = _gram(layout)
+    restart = settings.restart or n
+    eps = settings.rtol * np.sqrt(float(b @ (b / m))) + settings.atol
+    # Step 0: r = <E_a, G_0>, y the coordinates of M^-1 G_0, d those of D_0
+    r = N @ x - b
+    y = r / m
+    gy = float(r @ y)
+    d = -y
+    p = 0
+    while np.sqrt(gy) > eps and p < settings.max_iterations:
+        # Step 1: mu_p = -<G_p, D_p> / <D_p, L(D_p)>
+        curvature = float(d @ (N @ d))
+        if not curvature > 0.0:
+            break  # direction of zero curvature: the data do not determine Z along D
+        mu = -float(r @ d) / curvature
+        # Step 2: x_{p+1} = x_p + mu_p d_p, the gradient recomputed from x
+        x = x + mu * d
+        r_next = N @ x - b
+        y_next = r_next / m
+        p += 1
+        # Step 3: gamma_p, d_{p+1}
+        if p % restart == 0:
+            d = -y_next
+        else:
+            gamma_p = max(float(r_next @ (y_next - y)) / gy, 0.0)
+            d = -y_next + gamma_p * d
+        r, y = r_next, y_next
+        gy = float(r @ y)
+    g = float(np.sqrt(gy))
+    return CGResult(layout.unpack(x), p, g, bool(g <= eps))
+
+
+def _gram(layout: Layout) -> NDArray[np.float64]:
+    """``<E_a, E_a>`` of the layout's basis (1 on the diagonal of H, 2 off it and for K)."""
+    E = layout.basis.reshape(layout.n, 16)
+    return np.einsum('ai,ai->a', E, E)
+
+
+def _start(Z0: ArrayLike | None, layout: Layout) -> NDArray[np.float64] | None:
+    """Coordinates of a warm start Z0 (checked as :func:`conjugate_gradient` does)."""
+    if Z0 is None:
+        return None
+    Z = np.asarray(Z0, dtype=np.float64)
+    if Z.shape != (4, 4) or not np.all(np.isfinite(Z)):
+        raise ValueError(f'Expected a finite (4, 4) initial Z0, got shape {Z.shape}.')
+    return layout.pack(Z)
+
+
 def jacobi(diagonal: NDArray[np.float64], layout: Layout) -> Map:
     """The Jacobi preconditioner of a map whose normal matrix in the layout's coordinates
     has this diagonal: ``Y = Σ_a <E_a, G> / N_aa E_a``, which makes CG run on the
@@ -159,13 +239,6 @@ def jacobi(diagonal: NDArray[np.float64], layout: Layout) -> Map:
     return apply
 
 
-def _preconditioner(sums: FayetSums, layout: Layout, settings: SolverSettings) -> Map | None:
-    """The Jacobi preconditioner of the sums' normal matrix, when ``settings.precondition``."""
-    if not settings.precondition:
-        return None
-    return jacobi(np.diag(sums.normal_equations(layout)[0]), layout)
-
-
 def solve(
     sums: FayetSums,
     Z0: ArrayLike | None = None,
@@ -173,12 +246,11 @@ def solve(
     layout: Layout = INERTIAL,
     settings: SolverSettings = SolverSettings(),
 ) -> CGResult:
-    """Minimise J of ``sums`` over the layout's subspace by :func:`conjugate_gradient`,
-    preconditioned by the diagonal of the normal matrix when ``settings.precondition``."""
-    precondition = _preconditioner(sums, layout, settings)
-    return conjugate_gradient(
-        sums.L, sums.B, Z0, layout=layout, settings=settings, precondition=precondition
-    )
+    """Minimise J of ``sums`` over the layout's subspace by the paper's CG (:func:`matrix_cg`
+    on the normal matrix, assembled once), preconditioned by its diagonal when
+    ``settings.precondition``; :func:`conjugate_gradient` on ``sums.L`` is the reference."""
+    N, b = sums.normal_equations(layout)
+    return matrix_cg(N, b, _start(Z0, layout), layout=layout, settings=settings)
 
 
 @dataclass(frozen=True)
@@ -210,15 +282,13 @@ def solve_with_lag(
         d = (<B_d, Z_0> - 2 e) / (2 a - <B_d, Z_1>)                                  (M53)
 
     clipped to ``max_lag``. ``Z0``, ``Z1``: warm starts."""
-    precondition = _preconditioner(sums, layout, settings)
+    N, b = sums.normal_equations(layout)
 
-    def cg(B: NDArray[np.float64], start: ArrayLike | None) -> CGResult:
-        return conjugate_gradient(
-            sums.L, B, start, layout=layout, settings=settings, precondition=precondition
-        )
+    def cg(rhs: NDArray[np.float64], start: ArrayLike | None) -> CGResult:
+        return matrix_cg(N, rhs, _start(start, layout), layout=layout, settings=settings)
 
     B_d = layout.project(sums.B_lag)
-    r0, r1 = cg(sums.B, Z0), cg(B_d, Z1)
+    r0, r1 = cg(b, Z0), cg(np.einsum('aij,ij->a', layout.basis, B_d), Z1)
     information = 2.0 * sums.a - inner(B_d, r1.Z)
     lag = 0.0
     if information > 1e-12 * max(sums.a, 1e-300):

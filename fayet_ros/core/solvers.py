@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -178,19 +179,20 @@ def matrix_cg(
     else:
         m = _gram(layout)
     restart = settings.restart or n
-    eps = settings.rtol * np.sqrt(float(b @ (b / m))) + settings.atol
+    eps = settings.rtol * math.sqrt(b @ (b / m)) + settings.atol
+    dot = np.dot  # the loop's scalar products on (n,) vectors, as Python floats
     # Step 0: r = <E_a, G_0>, y the coordinates of M^-1 G_0, d those of D_0
     r = N @ x - b
     y = r / m
-    gy = float(r @ y)
+    gy = float(dot(r, y))
     d = -y
     p = 0
-    while np.sqrt(gy) > eps and p < settings.max_iterations:
+    while math.sqrt(gy) > eps and p < settings.max_iterations:
         # Step 1: mu_p = -<G_p, D_p> / <D_p, L(D_p)>
-        curvature = float(d @ (N @ d))
+        curvature = float(dot(d, N @ d))
         if not curvature > 0.0:
             break  # direction of zero curvature: the data do not determine Z along D
-        mu = -float(r @ d) / curvature
+        mu = -float(dot(r, d)) / curvature
         # Step 2: x_{p+1} = x_p + mu_p d_p, the gradient recomputed from x
         x = x + mu * d
         r_next = N @ x - b
@@ -200,11 +202,11 @@ def matrix_cg(
         if p % restart == 0:
             d = -y_next
         else:
-            gamma_p = max(float(r_next @ (y_next - y)) / gy, 0.0)
+            gamma_p = max(float(dot(r_next, y_next - y)) / gy, 0.0)
             d = -y_next + gamma_p * d
         r, y = r_next, y_next
-        gy = float(r @ y)
-    g = float(np.sqrt(gy))
+        gy = float(dot(r, y))
+    g = math.sqrt(gy)
     return CGResult(layout.unpack(x), p, g, bool(g <= eps))
 
 

@@ -209,3 +209,34 @@ def test_the_measured_gravity_ignores_a_force_no_sensor_measures():
         mean.add(stamps, poses, stamps, wrenches, world=False)
         mean.add(stamps, poses, stamps, wrenches, world=True)
         np.testing.assert_allclose(mean.gravity(9.81, 1.0), [0.0, 0.0, -9.81], atol=1e-12)
+
+
+def test_offline_the_reference_is_renewed_as_the_data_grow(tmp_path, monkeypatch):
+    # pushes up to 54 s: the later ones are screened at a reference renewed by the data's
+    # growth, not every REFERENCE_PERIOD; the decisions are those of the renewal by the clock
+    from fayet_ros.pipeline import screen
+
+    rec = payload_recording(seed=22, duration=60.0, noise=NOISY)
+    contacts = sim.pushes(60.0, np.random.default_rng(4))
+    path = _bag(tmp_path, sim.with_contacts(rec, contacts))
+    renewed: list[float] = []
+    refresh = screen.Screening._refresh_reference
+
+    def counted(self):
+        refresh(self)
+        renewed.append(self.estimator.sums.duration)
+
+    monkeypatch.setattr(screen.Screening, '_refresh_reference', counted)
+    res = identify_bag(path, OFFLINE)
+    grown = [d for d in renewed if d > 20.0]
+    assert len(grown) >= 3, renewed
+    for before, after in zip(grown[:-1], grown[1:], strict=True):
+        assert after >= (1.0 + screen.REFERENCE_GROWTH) * before, renewed
+    by_growth = len(renewed)
+    renewed.clear()
+    monkeypatch.setattr(screen, 'REFERENCE_GROWTH', 0.0)  # every period: the clock's path
+    by_clock = identify_bag(path, OFFLINE)
+    assert len(renewed) >= 25 > by_growth + 5, (len(renewed), by_growth)
+    assert res.rejected == by_clock.rejected and res.rejected.get('contact', 0) >= 3 * 1.5 * 200
+    assert res.events == by_clock.events and res.estimate.fit.ok
+    np.testing.assert_allclose(res.estimate.Z, by_clock.estimate.Z, rtol=1e-12, atol=0)

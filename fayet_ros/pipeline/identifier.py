@@ -44,6 +44,7 @@ from fayet_ros.core.gravity import ForceMean
 from fayet_ros.core.screening import ResidualMonitor
 from fayet_ros.core.solvers import CGResult
 from fayet_ros.core.stamps import NS
+from fayet_ros.core.uncertainty import Uncertainty
 from fayet_ros.pipeline.config import PipelineSettings, SettingsError
 from fayet_ros.pipeline.estimate import MIN_SAMPLES, Estimate, Segment, WindowInfo
 from fayet_ros.pipeline.screen import Screening
@@ -110,6 +111,7 @@ class Identifier(WindowGrid, Screening, StateFile):
         self.force_mean = ForceMean()  # where gravity points, by the measured force
         self.monitor = ResidualMonitor(detect_change=settings.on_change != 'off')
         self._reference_ns: int | None = None  # stamp of the newest sample at the reference
+        self._reference_data: float | None = None  # the sums' duration [s] at it (offline)
         self.segments: list[Segment] = []  # closed by payload changes
         self.segment_start: int | None = None  # stamp of the current segment's first sample
         self.changes: list[int] = []  # stamps [ns] of the payload changes found
@@ -276,8 +278,9 @@ class Identifier(WindowGrid, Screening, StateFile):
                 1.0 if est.settings.force_weight is None else float(est.settings.force_weight)
             )
         started = time.perf_counter()
-        result = self._decide_sign(est.solve())
-        u = est.uncertainty()
+        result, u = self._decide_sign(est.solve())
+        if u is None:
+            u = est.uncertainty()
         elapsed = time.perf_counter() - started
         assert est.Z is not None  # solve() made one
         sign = self.settings.preprocess.wrench_sign * self._sign
@@ -308,13 +311,15 @@ class Identifier(WindowGrid, Screening, StateFile):
         )
         if self.settings.screen:
             self._reference_ns = self._sample_ns
+            self._reference_data = est.sums.duration
             self._set_reference(self.estimate.fit, self._trusted(u))
         return self.estimate
 
-    def _decide_sign(self, result: CGResult) -> CGResult:
+    def _decide_sign(self, result: CGResult) -> tuple[CGResult, Uncertainty | None]:
         """With ``auto_sign``, until settled: a negative least-squares mass means that the
         sensor reports the reaction (method.md §3.13): every sample so far is flipped and
-        the estimate solved again; settled once the mass is identified. The solve's result."""
+        the estimate solved again; settled once the mass is identified. The solve's result,
+        and the estimate's uncertainty if it was computed to decide (None: not computed)."""
         est = self.estimator
         if self.settings.auto_sign and not self._sign_settled and result.H[3, 3] < 0:
             self._flip_sign()
@@ -323,7 +328,8 @@ class Identifier(WindowGrid, Screening, StateFile):
             u = est.uncertainty()
             if u is not None and u.identified['mass']:
                 self._sign_settled = True
-        return result
+            return result, u
+        return result, None
 
     def _flip_sign(self) -> None:
         """Every sample so far taken with the wrench's sign flipped (exact: the sums')."""

@@ -4,7 +4,9 @@ A sample whose residual at an estimate that fits stays far above the noise for a
 time (a contact) is kept out of the sums; a residual that jumps to what a new body explains
 is a payload change, which (``on_change``) closes the segment or is only said
 (:mod:`fayet_ros.core.screening`, :mod:`fayet_ros.core.fit`). With windows each solve renews
-the reference; offline it is renewed every ``REFERENCE_PERIOD`` seconds of data.
+the reference. Offline the screened samples go into the sums every ``REFERENCE_PERIOD``
+seconds of data, and the reference is renewed there once the data in the sums have grown by
+``REFERENCE_GROWTH`` since the last one (a longer recording moves it less).
 """
 
 from __future__ import annotations
@@ -39,9 +41,12 @@ from fayet_ros.preprocess.preprocessor import Samples
 
 __all__ = ['Screening']
 
-# Without a window's solve (offline), the estimate the residuals are screened at is renewed
-# every this many seconds of data
+# Without a window's solve (offline), the screened samples go into the sums every this many
+# seconds of data ...
 REFERENCE_PERIOD = 2.0
+# ... where the estimate the residuals are screened at is renewed once the data in the sums
+# have grown by this fraction since it was (every period on the first 20 s)
+REFERENCE_GROWTH = 0.1
 # Filtered samples kept for contact_wrench() [s]: the node's window and the filter delay
 RECENT = 3.0
 
@@ -68,6 +73,7 @@ class Screening:
         _recent: Samples | None
         _accepted: list[Samples]
         _reference_ns: int | None
+        _reference_data: float | None
         _reference_Z: NDArray[np.float64] | None
         _identified: bool
         _screened_ns: int | None
@@ -99,7 +105,7 @@ class Screening:
             return
         start, n = 0, len(samples)
         while start < n:
-            # without windows, the reference is renewed every REFERENCE_PERIOD s of stamps
+            # without windows, a commit (and maybe a new reference) every REFERENCE_PERIOD s
             stop = n
             due = self._reference_due()
             if due is not None:
@@ -111,7 +117,9 @@ class Screening:
             if due is not None and self._screened_ns >= due:
                 self._commit_accepted()
                 sign = self._sign
-                self._refresh_reference()
+                self._reference_ns = self._screened_ns
+                if self._reference_grown():
+                    self._refresh_reference()
                 if self._sign != sign:  # flipped: the rest of the batch too
                     samples = replace(samples, Gamma=-samples.Gamma, dGamma=-samples.dGamma)
         if flush:
@@ -120,13 +128,19 @@ class Screening:
         self._commit_accepted()
 
     def _reference_due(self) -> int | None:
-        """Offline: the stamp [ns] at which the screening's reference is renewed (every
-        REFERENCE_PERIOD s of screened stamps, from the segment's start); None with windows
-        (each window's solve renews it)."""
+        """Offline: the stamp [ns] of the next commit, where the screening's reference may
+        be renewed (every REFERENCE_PERIOD s of screened stamps, from the segment's start);
+        None with windows (each window's solve renews it)."""
         if self.settings.window is not None or self.segment_start is None:
             return None
         base = self._reference_ns if self._reference_ns is not None else self.segment_start
         return base + int(REFERENCE_PERIOD * NS)
+
+    def _reference_grown(self) -> bool:
+        """Offline: whether the data in the sums have grown by ``REFERENCE_GROWTH`` since the
+        reference was renewed (always before the first one of a segment)."""
+        last = self._reference_data
+        return last is None or self.estimator.sums.duration >= (1.0 + REFERENCE_GROWTH) * last
 
     def _refresh_reference(self) -> None:
         """Offline (no window's solve to take it from): the estimate the residuals are
@@ -134,9 +148,9 @@ class Screening:
         last one; no force weighting, barrier or prior: a screen, not the estimate),
         trusted when it fits and its mass, COM and inertia are identified."""
         est = self.estimator
-        self._reference_ns = self._screened_ns
         if est.sums.count < MIN_SAMPLES:
             return
+        self._reference_data = est.sums.duration
         Z = least_squares(est.data, est.layout, self._reference_Z)
         if self.settings.auto_sign and not self._sign_settled and Z[3, 3] < 0:
             self._flip_sign()
@@ -323,5 +337,5 @@ class Screening:
             self._accepted = []
             self._recent = None
             self.segment_start = None
-        self._reference_ns = self._reference_Z = None
+        self._reference_ns = self._reference_Z = self._reference_data = None
         self._identified = False

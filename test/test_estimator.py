@@ -189,3 +189,22 @@ def test_state_file_missing_arrays_is_refused(tmp_path):
     )
     with pytest.raises(ValueError, match='lacks|Expected array'):
         Estimator().load(path)
+
+
+def test_sums_accumulated_in_place_equal_the_merge(noisy_samples):
+    # the estimator's pieces go into the sums of every block length in place: the same
+    # numbers, to the last bit, as FayetSums.merge
+    from dataclasses import fields
+
+    from fayet_ros.core.ladder import accumulate
+
+    n = len(noisy_samples)
+    into = sums_of(noisy_samples, slice(0, n // 3))
+    piece = sums_of(noisy_samples, slice(n // 3, n))
+    merged = into.merge(piece)
+    before = piece.copy()
+    accumulate(into, piece)
+    for f in fields(FayetSums):
+        np.testing.assert_array_equal(getattr(into, f.name), getattr(merged, f.name), f.name)
+        np.testing.assert_array_equal(getattr(piece, f.name), getattr(before, f.name), f.name)
+    assert into.count == merged.count == n

@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from fayet_ros.core import state
 from fayet_ros.core.barrier import ConstrainedResult, consistent_solve
 from fayet_ros.core.inertia import InertialParameters
-from fayet_ros.core.ladder import Blocks, in_use, prune
+from fayet_ros.core.ladder import Blocks, accumulate, in_use, prune
 from fayet_ros.core.layout import Layout
 from fayet_ros.core.posterior import PriorProblem, PriorResult
 from fayet_ros.core.priors import (
@@ -188,7 +188,7 @@ class Estimator:
         # the samples cut into blocks of the shortest length; each piece's sums go into the
         # whole and into the block being filled at every length (summed once, merged)
         shortest = self._prune()
-        start = 0
+        start, sums = 0, self.sums.copy()
         while start < w.size:
             room = shortest.length - shortest.current.duration
             cum = np.cumsum(w[start:])
@@ -201,14 +201,15 @@ class Estimator:
                 w[start:stop],
                 None if D is None else D[start:stop],
             )
-            self.sums = self.sums.merge(piece)
+            accumulate(sums, piece)
             start = stop
             for level in self.ladder:
-                level.current = level.current.merge(piece)
+                accumulate(level.current, piece)
                 if level.current.duration >= level.length - 1e-12:
                     level.scores.close_block(level.current)
                     level.current = FayetSums()
             shortest = self._prune()
+        self.sums = sums
 
     def _prune(self) -> Blocks:
         """Drop the block lengths shorter than one with enough blocks; the shortest left."""

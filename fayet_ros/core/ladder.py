@@ -7,12 +7,14 @@ Numpy only: part of the ROS-free core.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+
+import numpy as np
 
 from fayet_ros.core.sums import FayetSums
 from fayet_ros.core.uncertainty import ScoreSums
 
-__all__ = ['Blocks', 'in_use', 'prune']
+__all__ = ['Blocks', 'accumulate', 'in_use', 'prune']
 
 
 @dataclass
@@ -45,3 +47,14 @@ def in_use(ladder: list[Blocks], needed: int) -> ScoreSums:
         if level.scores.blocks >= needed:
             return level.scores
     return ladder[-1].scores
+
+
+def accumulate(into: FayetSums, piece: FayetSums) -> None:
+    """``into`` becomes the sums of both (in place: the same numbers as
+    :meth:`FayetSums.merge`, without new arrays for every piece of every block length)."""
+    for f in fields(FayetSums):
+        value = getattr(into, f.name)
+        if isinstance(value, np.ndarray):
+            value += getattr(piece, f.name)
+        else:
+            setattr(into, f.name, value + getattr(piece, f.name))

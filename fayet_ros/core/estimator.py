@@ -188,7 +188,7 @@ class Estimator:
         # the samples cut into blocks of the shortest length; each piece's sums go into the
         # whole and into the block being filled at every length (summed once, merged)
         shortest = self._prune()
-        start, sums = 0, self.sums.copy()
+        start, sums = 0, None  # the first piece merged (a new object), the others in place
         while start < w.size:
             room = shortest.length - shortest.current.duration
             cum = np.cumsum(w[start:])
@@ -201,7 +201,7 @@ class Estimator:
                 w[start:stop],
                 None if D is None else D[start:stop],
             )
-            accumulate(sums, piece)
+            sums = self.sums.merge(piece) if sums is None else accumulate(sums, piece)
             start = stop
             for level in self.ladder:
                 accumulate(level.current, piece)
@@ -209,7 +209,7 @@ class Estimator:
                     level.scores.close_block(level.current)
                     level.current = FayetSums()
             shortest = self._prune()
-        self.sums = sums
+        self.sums = self.sums if sums is None else sums
 
     def _prune(self) -> Blocks:
         """Drop the block lengths shorter than one with enough blocks; the shortest left."""

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-import numpy as np
-
 from fayet_ros.core.sums import FayetSums
 from fayet_ros.core.uncertainty import ScoreSums
 
@@ -49,12 +47,15 @@ def in_use(ladder: list[Blocks], needed: int) -> ScoreSums:
     return ladder[-1].scores
 
 
-def accumulate(into: FayetSums, piece: FayetSums) -> None:
-    """``into`` becomes the sums of both (in place: the same numbers as
+def accumulate(into: FayetSums, piece: FayetSums) -> FayetSums:
+    """``into`` becomes the sums of both, and is returned (in place: the same numbers as
     :meth:`FayetSums.merge`, without new arrays for every piece of every block length)."""
-    for f in fields(FayetSums):
-        value = getattr(into, f.name)
-        if isinstance(value, np.ndarray):
-            value += getattr(piece, f.name)
-        else:
-            setattr(into, f.name, value + getattr(piece, f.name))
+    for name in _ARRAYS:
+        getattr(into, name).__iadd__(getattr(piece, name))
+    for name in _NUMBERS:
+        setattr(into, name, getattr(into, name) + getattr(piece, name))
+    return into
+
+
+_ARRAYS = tuple(f.name for f in fields(FayetSums) if f.type == 'NDArray[np.float64]')
+_NUMBERS = tuple(f.name for f in fields(FayetSums) if f.type in ('float', 'int'))

@@ -7,12 +7,12 @@ Numpy only: part of the ROS-free core.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from fayet_ros.core.sums import FayetSums
 from fayet_ros.core.uncertainty import ScoreSums
 
-__all__ = ['Blocks', 'in_use', 'prune']
+__all__ = ['Blocks', 'accumulate', 'in_use', 'prune']
 
 
 @dataclass
@@ -45,3 +45,17 @@ def in_use(ladder: list[Blocks], needed: int) -> ScoreSums:
         if level.scores.blocks >= needed:
             return level.scores
     return ladder[-1].scores
+
+
+def accumulate(into: FayetSums, piece: FayetSums) -> FayetSums:
+    """``into`` becomes the sums of both, and is returned (in place: the same numbers as
+    :meth:`FayetSums.merge`, without new arrays for every piece of every block length)."""
+    for name in _ARRAYS:
+        getattr(into, name).__iadd__(getattr(piece, name))
+    for name in _NUMBERS:
+        setattr(into, name, getattr(into, name) + getattr(piece, name))
+    return into
+
+
+_ARRAYS = tuple(f.name for f in fields(FayetSums) if f.type == 'NDArray[np.float64]')
+_NUMBERS = tuple(f.name for f in fields(FayetSums) if f.type in ('float', 'int'))

@@ -11,56 +11,39 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from fayet_ros._exports import lazy
+from fayet_ros._exports import lazy_exports
 
-if TYPE_CHECKING:
-    from fayet_ros.core.estimator import Estimator, EstimatorSettings
-    from fayet_ros.core.inertia import InertialParameters, pseudo_inertia
-    from fayet_ros.pipeline.config import PipelineSettings, SettingsError
-    from fayet_ros.pipeline.estimate import Estimate
-    from fayet_ros.pipeline.identification import Identification, RecordingError
-    from fayet_ros.pipeline.identifier import Identifier
-    from fayet_ros.pipeline.offline import OFFLINE, identify_bag
-    from fayet_ros.pipeline.robot_input import RobotInput
-    from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
-    from fayet_ros.preprocess.preprocessor import PreprocessSettings
-    from fayet_ros.report.as_json import identification_json
+if TYPE_CHECKING:  # the public names, imported on first use (fayet_ros._exports)
+    from fayet_ros.core.estimator import Estimator as Estimator
+    from fayet_ros.core.estimator import EstimatorSettings as EstimatorSettings
+    from fayet_ros.core.inertia import InertialParameters as InertialParameters
+    from fayet_ros.core.inertia import pseudo_inertia as pseudo_inertia
+    from fayet_ros.pipeline.config import PipelineSettings as PipelineSettings
+    from fayet_ros.pipeline.config import SettingsError as SettingsError
+    from fayet_ros.pipeline.estimate import (
+        Estimate as Estimate,
+    )
+    from fayet_ros.pipeline.identification import Identification as Identification
+    from fayet_ros.pipeline.identification import RecordingError as RecordingError
+    from fayet_ros.pipeline.identifier import (
+        Identifier as Identifier,
+    )
+    from fayet_ros.pipeline.offline import OFFLINE as OFFLINE
+    from fayet_ros.pipeline.offline import identify_bag as identify_bag
+    from fayet_ros.pipeline.robot_input import (
+        RobotInput as RobotInput,
+    )
+    from fayet_ros.preprocess.batches import PoseBatch as PoseBatch
+    from fayet_ros.preprocess.batches import WrenchBatch as WrenchBatch
+    from fayet_ros.preprocess.preprocessor import (
+        PreprocessSettings as PreprocessSettings,
+    )
+    from fayet_ros.report.as_json import (
+        identification_json as identification_json,
+    )
 
 __version__ = '0.1.0'
-
-_WHERE = {
-    'pipeline.offline': ['identify_bag', 'OFFLINE'],
-    'pipeline.identification': ['Identification', 'RecordingError'],
-    'pipeline.robot_input': ['RobotInput'],
-    'pipeline.identifier': ['Identifier'],
-    'pipeline.config': ['PipelineSettings', 'SettingsError'],
-    'pipeline.estimate': ['Estimate'],
-    'preprocess.preprocessor': ['PreprocessSettings'],
-    'preprocess.batches': ['PoseBatch', 'WrenchBatch'],
-    'core.estimator': ['Estimator', 'EstimatorSettings'],
-    'core.inertia': ['InertialParameters', 'pseudo_inertia'],
-    'report.as_json': ['identification_json'],
-}
-__all__ = [
-    'Estimate',
-    'Estimator',
-    'EstimatorSettings',
-    'Identification',
-    'Identifier',
-    'InertialParameters',
-    'OFFLINE',
-    'PipelineSettings',
-    'PoseBatch',
-    'PreprocessSettings',
-    'RecordingError',
-    'RobotInput',
-    'SettingsError',
-    'WrenchBatch',
-    'identification_json',
-    'identify_bag',
-    'pseudo_inertia',
-]
-__getattr__ = lazy(__name__, _WHERE)
+__all__, __getattr__ = lazy_exports(__name__, __file__)
 
 
 def __dir__() -> list[str]:

@@ -75,6 +75,9 @@ def test_readme_python_example_runs(monkeypatch):
     assert isinstance(report, dict) and report['fit']['ok'] is True
 
 
-def test_all_lists_what_the_lazy_table_exports():
-    exported = {name for names in fayet_ros._WHERE.values() for name in names}
-    assert exported == set(fayet_ros.__all__)
+def test_all_is_what_the_type_checker_sees_imported():
+    from fayet_ros._exports import type_checking_imports
+
+    source = Path(fayet_ros.__file__).read_text(encoding='utf-8')
+    assert list(type_checking_imports(source)) == fayet_ros.__all__
+    assert 'Identifier' in fayet_ros.__all__ and '__version__' not in fayet_ros.__all__

@@ -38,7 +38,7 @@ def timed(cmd: list[str]) -> tuple[float, float, str]:
     return wall, usage.ru_maxrss / 1024, OUT.read_text()
 
 
-OUT = Path(tempfile.gettempdir()) / 'fayet_bench_out.txt'
+OUT = Path(tempfile.gettempdir()) / f'fayet_bench_out_{os.getpid()}.txt'  # one per run
 
 
 def main() -> int:

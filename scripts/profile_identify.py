@@ -47,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     for cumulative, own, name in sorted(rows, reverse=True)[: ns.top]:
         print(f'{cumulative / 1e3:8.1f} {own / 1e3:8.1f}  {name}')
 
+    from fayet_ros.console import single_threaded_blas
+
+    single_threaded_blas()  # as the console script runs: before numpy loads
     from fayet_ros.cli.identify import identify_main
 
     profile = cProfile.Profile()

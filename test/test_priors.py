@@ -318,6 +318,59 @@ def test_bounded_solve_is_the_constrained_minimum():
     assert tried > 20
 
 
+def _cone_minimum(sums, layout, start) -> float:
+    """min J s.t. H ⪰ 0 by another method (the oracle of the barrier): J of H = R R^T and the
+    bias free, minimised over (R, bias) by L-BFGS-B from ``start``'s H."""
+    from scipy.optimize import minimize
+
+    N, b = sums.normal_equations(layout)
+    E = layout.basis.reshape(layout.n, 16)
+    to_H = E[:10] / np.einsum('ai,ai->a', E[:10], E[:10])[:, None]  # dJ/dH = Σ g_a E_a/<E_a,E_a>
+
+    def f(p):
+        R = p[:16].reshape(4, 4)
+        x = np.concatenate([layout.pack(R @ R.T)[:10], p[16:]])
+        g = N @ x - b
+        G = (g[:10] @ to_H).reshape(4, 4)
+        grad = np.concatenate([(2.0 * (0.5 * (G + G.T)) @ R).ravel(), g[10:]])
+        return 0.5 * x @ N @ x - b @ x + sums.c, grad
+
+    w, V = np.linalg.eigh(0.5 * (start + start.T))
+    p = np.concatenate([(V * np.sqrt(np.maximum(w, 1e-12 * w[-1]))).ravel(),
+                        layout.pack(start)[10:]])  # fmt: skip
+    best = np.inf
+    for _ in range(3):  # restarted: L-BFGS-B's own stopping rule is loose on this scale
+        res = minimize(f, p, jac=True, method='L-BFGS-B',
+                       options={'maxiter': 100000, 'maxfun': 200000, 'ftol': 1e-16,
+                                'gtol': 1e-14, 'maxcor': 50})  # fmt: skip
+        p, best = res.x, min(best, float(res.fun))
+    return best
+
+
+def test_warm_started_cone_solves_reach_the_constrained_minimum(monkeypatch):
+    # the needle file (seed 1): the force weight's rounds warm-start each H ≻ 0 solve from
+    # the last one's, made in another weighting and so beside this one's central path; every
+    # solve must end at min J s.t. H ⪰ 0 (the oracle), to 1e-3 of what the constraint costs
+    import fayet_ros.core.estimator as estimator_module
+
+    solves = []
+
+    def recorded(sums, Z0=None, **options):
+        c = consistent_solve(sums, Z0, **options)
+        solves.append((sums, options['layout'], c))
+        return c
+
+    monkeypatch.setattr(estimator_module, 'consistent_solve', recorded)
+    identify(tool_recording(TOOLS['needle_file'], 1), None)
+    warm = [s for s in solves if s[2].active][1:]
+    assert len(warm) >= 2
+    for sums, layout, c in warm:
+        J_u, J_c = sums.J(c.Z_unconstrained), sums.J(c.Z)
+        J_min = _cone_minimum(sums, layout, c.Z)
+        assert J_min <= J_c + 1e-12 * sums.c  # the oracle starts from the barrier's answer
+        assert J_c - J_min <= 1e-3 * (J_min - J_u), (J_c, J_min, J_u)
+
+
 def test_regularised_solve_is_stationary_and_spans_data_to_prior():
     tool = TOOLS['mallet']
     sw, S, est = _weighted_sums(tool)

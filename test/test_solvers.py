@@ -116,3 +116,35 @@ def test_step_limit_is_the_edge_of_the_cone_and_of_the_bounds() -> None:
                 assert np.isinf(limit)
             else:
                 assert limit == pytest.approx(edge, rel=1e-9)
+
+
+@pytest.mark.parametrize('layout', [INERTIAL, WITH_BIAS])
+def test_barrier_newton_step_solves_the_4x4_newton_equation(layout: Layout) -> None:
+    # the step from the small dense matrix against (M42) in the 4x4 form, with every term:
+    # L(D) + (w + mu) H^-1 sym(D) H^-1 + mu Σ Q_k tr(Q_k D) / t_k^2 = -grad F, on the subspace
+    rng = np.random.default_rng(11)
+    sums = _random_sums(rng)
+    A = rng.normal(size=(3, 4, 4))
+    C = rng.normal(size=(4, 4))
+    H = C @ C.T + 0.1 * np.eye(4)
+    Q = 0.5 * (A + np.swapaxes(A, 1, 2))
+    Q = Q * np.sign(np.einsum('kij,ij->k', Q, H))[:, None, None]
+    C0 = rng.normal(size=(4, 4))
+    H0 = C0 @ C0.T + np.eye(4)
+    w, mu = 0.3 * sums.c, 1e-2 * sums.c
+    K = rng.normal(size=(4, 4))
+    Z = layout.project(H + (0.1 * (K - K.T) if layout.bias else 0.0))  # sym(Z) = H
+    barrier = _Barrier(sums, layout, SolverSettings(), Terms(Q, None, H0, w))
+    step = barrier.newton_step(layout.pack(Z), mu)
+    assert step is not None
+    D = layout.unpack(step[0])
+    Hi = np.linalg.inv(H)
+    t = np.einsum('kij,ij->k', Q, H)
+    q = np.einsum('kij,ij->k', Q, 0.5 * (D + D.T))
+    grad = sums.gradient(Z, layout) + w * np.linalg.inv(H0) - (w + mu) * Hi
+    grad = grad - mu * np.tensordot(1.0 / t, Q, axes=1)
+    lhs = sums.L(D) + (w + mu) * Hi @ (0.5 * (D + D.T)) @ Hi + mu * np.tensordot(q / t**2, Q, 1)
+    residual = layout.project(lhs + grad)
+    assert np.linalg.norm(residual) <= 1e-10 * np.linalg.norm(layout.project(grad))
+    # the decrement is <-grad F, D>
+    assert step[1] == pytest.approx(-float(np.sum(layout.project(grad) * D)), rel=1e-9)

@@ -1,5 +1,6 @@
 """The least-squares estimate under H ≻ 0, and under a prior's terms: a log-det barrier whose
-Newton steps are solved by the paper's conjugate gradients (docs/method.md §3.8, §3.14).
+Newton steps are solved on the small dense matrix of the layout's coordinates, by Cholesky
+(docs/method.md §3.8, §3.14).
 
 H ≻ 0 is exactly the condition for (m, c, I) to belong to a real mass distribution (the
 paper's section 2; Wensing, Kim & Slotine 2017); the problem is convex (M26)-(M27)::
@@ -9,7 +10,8 @@ paper's section 2; Wensing, Kim & Slotine 2017); the problem is convex (M26)-(M2
     Newton step D:  L(D) + mu H^-1 sym(D) H^-1 = -grad F_mu(Z)
 
 ``mu`` falls by a factor 10 per outer iteration down to ``mu_final`` relative to ``c`` (the
-scale of J); the duality gap ``4 mu`` bounds how far J is above its constrained minimum.
+scale of J); the duality gap ``4 mu`` bounds how far J is above its constrained minimum. A
+warm start begins at the smallest mu whose central point it is near (its Newton decrement).
 With a prior (:class:`Terms`) F gains the bounding conditions and the Bregman term (M42).
 """
 
@@ -23,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from fayet_ros.core.inertia import check_consistency
 from fayet_ros.core.layout import INERTIAL, Layout
 from fayet_ros.core.solvers import SolverSettings, SymmetricPart, matrix_cg, solve
-from fayet_ros.core.sums import FayetSums, inner
+from fayet_ros.core.sums import FayetSums
 
 __all__ = ['ConstrainedResult', 'Terms', 'NO_TERMS', 'consistent_solve']
 
@@ -66,6 +68,7 @@ _INTERIOR = 1e-3
 _NEWTON_STEPS = 50  # per barrier parameter, at most
 _MU_START = 1e-2  # barrier parameter of a cold start, relative to c
 _MU_WARM = 1e3  # ... of a warm start, relative to mu_final
+_CENTRED = 1.0  # largest Newton decrement (squared, of F_mu / mu) of a warm start
 
 
 def _sym(Z: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -159,7 +162,9 @@ def _start(Z_u: NDArray[np.float64], terms: Terms, layout: Layout) -> NDArray[np
 
 
 class _Barrier:
-    """``F_mu`` of (M42) for one problem, and its damped Newton steps."""
+    """``F_mu`` of (M42) for one problem, and its damped Newton steps, in the layout's
+    coordinates x (``Z = Σ x_a E_a``): every term is a function of the (n,) vector, the
+    Newton system the small dense (n, n) matrix of (M42)."""
 
     def __init__(
         self, sums: FayetSums, layout: Layout, settings: SolverSettings, terms: Terms
@@ -174,59 +179,75 @@ class _Barrier:
         self.N, self.b = sums.normal_equations(layout)
         self.E = layout.basis.reshape(layout.n, 16)
         self.sym_basis = _sym(layout.basis)
+        self.S = self.sym_basis.reshape(layout.n, 16)  # H(x) = (x @ S) as a 4x4
         self.QE = np.einsum('kij,aij->ka', self.Q, self.sym_basis)  # <Q_k, E_a>
+        self.h0 = self.E @ self.H0inv.reshape(16)  # <E_a, H0^-1>
         self.newton_steps = self.cg_iterations = 0
 
-    def value(self, Z: NDArray[np.float64], mu: float) -> float | None:
-        """F = J + w (tr(H0^-1 H) - log det H) - mu log det H - mu Σ log tr(Q_k H) (M42);
-        None outside the domain."""
-        H = _sym(Z)
-        ld = _logdet(H)
-        t = np.einsum('kij,ij->k', self.Q, H)
-        if ld is None or np.any(t <= 0):
-            return None
-        w = self.w
-        return self.J(Z) + w * (inner(self.H0inv, H) - ld) - mu * ld - mu * float(np.log(t).sum())
+    def H(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return (x @ self.S).reshape(4, 4)
 
-    def J(self, Z: NDArray[np.float64]) -> float:
-        """``J(Z) = 1/2 x^T N x - b^T x + c`` (= ``sums.J``) from the normal equations."""
-        x = self.layout.pack(Z)
-        return 0.5 * float(x @ (self.N @ x)) - float(self.b @ x) + self.sums.c
+    def value(self, x: NDArray[np.float64], mu: float) -> float | None:
+        """F = J + w (tr(H0^-1 H) - log det H) - mu log det H - mu Σ log tr(Q_k H) (M42);
+        None outside the domain, whose edge in the cone is the eigenvalue floor (where the
+        Newton steps stop: a step that crosses it is shortened instead)."""
+        wH = np.linalg.eigvalsh(self.H(x))
+        t = self.QE @ x
+        if not wH[0] > _FLOOR * wH[-1] or np.any(t <= 0):
+            return None
+        ld = float(np.log(wH).sum())
+        w = self.w
+        J = 0.5 * float(x @ (self.N @ x)) - float(self.b @ x) + self.sums.c
+        return J + w * (float(self.h0 @ x) - ld) - mu * ld - mu * float(np.log(t).sum())
 
     def newton_step(
-        self, Z: NDArray[np.float64], mu: float
+        self, x: NDArray[np.float64], mu: float
     ) -> tuple[NDArray[np.float64], float] | None:
-        """The Newton step D of F_mu at Z and the Newton decrement squared; None when H is at
+        """The Newton step d of F_mu at x and the Newton decrement squared; None when H is at
         the numerical boundary, where no barrier step is meaningful."""
-        layout, Q, w = self.layout, self.Q, self.w
-        H = _sym(Z)
-        wH, V = np.linalg.eigh(H)
+        w = self.w
+        wH, V = np.linalg.eigh(self.H(x))
         if wH[0] <= _FLOOR * wH[-1]:
             return None
         Hinv = (V / wH) @ V.T
-        t = np.einsum('kij,ij->k', Q, H)
+        t = self.QE @ x
         # grad F = grad J + w H0^-1 - (w + mu) H^-1 - mu Σ Q_k / t_k, as <E_a, grad F>
-        extra = w * self.H0inv - (w + mu) * Hinv - mu * np.tensordot(1.0 / t, Q, axes=1)
-        grad = self.N @ layout.pack(Z) - self.b + self.E @ extra.reshape(16)
-        # The Newton map as a matrix in the layout's coordinates (M42), built once per step:
-        # A = N + (w + mu) <E_a, H^-1 E_b H^-1> + mu Σ_k <Q_k, E_a><Q_k, E_b> / t_k^2
-        # (N_ab = <E_a, L(E_b)>); the paper's CG runs on it as an (n, n) matrix
-        HE = Hinv @ self.sym_basis
-        A = self.N + (w + mu) * np.einsum('aij,bji->ab', HE, HE)
-        if Q.shape[0]:
+        grad = self.N @ x - self.b + w * self.h0 - (w + mu) * (self.S @ Hinv.reshape(16))
+        # the Newton matrix (M42): A = N + (w + mu) <E_a, H^-1 E_b H^-1>
+        # + mu Σ_k <Q_k, E_a><Q_k, E_b> / t_k^2, the middle term as S (H^-1 ⊗ H^-1) S^T
+        A = self.N + (w + mu) * (self.S @ np.kron(Hinv, Hinv) @ self.S.T)
+        if self.Q.shape[0]:
+            grad = grad - mu * ((1.0 / t) @ self.QE)
             A = A + (self.QE.T * (mu / t**2)) @ self.QE
+        d = self._solve(A, -grad)
+        self.newton_steps += 1
+        return d, -float(grad @ d)
+
+    def _solve(self, A: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``A d = r`` by Cholesky of the unit-diagonal A (its curvatures span orders of
+        magnitude between the bias and the inertia); the paper's CG where A is not
+        numerically positive definite."""
+        diagonal = np.diag(A)
+        if np.all(diagonal > 0):
+            s = 1.0 / np.sqrt(diagonal)
+            try:
+                C = np.linalg.cholesky(A * s[:, None] * s)
+            except np.linalg.LinAlgError:
+                pass
+            else:
+                y = np.linalg.solve(C, s * r)
+                return s * np.linalg.solve(C.T, y)
         step = matrix_cg(
-            A, -grad, layout=layout, settings=self.inner_settings, precondition=self.precondition
+            A, r, layout=self.layout, settings=self.inner_settings, precondition=self.precondition
         )
         self.cg_iterations += step.iterations
-        self.newton_steps += 1
-        D = layout.project(step.Z)
-        return D, -float(grad @ layout.pack(D))
+        return self.layout.pack(step.Z)
 
     def step_limit(self, Z: NDArray[np.float64], D: NDArray[np.float64]) -> float:
         """The largest t with ``H + t dH ≻ 0`` and every ``tr(Q_k (H + t dH)) > 0`` (inf: no
-        limit): the cone's from the generalized eigenvalues of (H, dH), the smallest
-        eigenvalue lam of ``C^-1 dH C^-T`` (``H = C C^T``) giving ``t = -1 / lam``."""
+        limit) for 4x4 ``Z`` and ``D``: the cone's from the generalized eigenvalues of
+        (H, dH), the smallest eigenvalue lam of ``C^-1 dH C^-T`` (``H = C C^T``) giving
+        ``t = -1 / lam``."""
         H, dH = _sym(Z), _sym(D)
         C = np.linalg.cholesky(H)
         Ci = np.linalg.inv(C)
@@ -241,39 +262,47 @@ class _Barrier:
         return limit
 
     def line_search(
-        self, Z: NDArray[np.float64], D: NDArray[np.float64], decrement: float, mu: float
+        self, x: NDArray[np.float64], d: NDArray[np.float64], decrement: float, mu: float
     ) -> NDArray[np.float64] | None:
-        """Backtracking from Z along D: the first point that stays feasible and decreases
+        """Backtracking from x along d: the first point that stays feasible and decreases
         F_mu enough (Armijo); None when the step shrinks to nothing. The halvings that
         would leave the domain (:meth:`step_limit`) are skipped without evaluating F."""
-        F0 = self.value(Z, mu)
-        assert F0 is not None  # Z is strictly feasible here
+        F0 = self.value(x, mu)
+        assert F0 is not None  # x is strictly feasible here
         t_step = 1.0
-        limit = self.step_limit(Z, D)
+        limit = self.step_limit(self.H(x), self.H(d))
         while t_step > 1e-12 and t_step >= limit:
             t_step *= 0.5
         while t_step > 1e-12:
-            cand = Z + t_step * D
+            cand = x + t_step * d
             Fc = self.value(cand, mu)
             if Fc is not None and Fc <= F0 - 0.25 * t_step * decrement:
                 return cand
             t_step *= 0.5
         return None
 
-    def centre(self, Z: NDArray[np.float64], mu: float) -> NDArray[np.float64]:
-        """Newton on F_mu from Z, to the central path's point of this mu."""
+    def centred(self, x: NDArray[np.float64], mu: float) -> bool:
+        """Whether x is near enough the central path's point of mu that Newton converges
+        from it at once: the Newton decrement of the self-concordant F_mu / mu below
+        ``_CENTRED`` (a warm start beside the path crawls along the cone's edge)."""
+        step = self.newton_step(x, mu)
+        self.newton_steps -= step is not None  # a test, not a step taken
+        return step is not None and step[1] <= _CENTRED * mu
+
+    def centre(self, x: NDArray[np.float64], mu: float) -> NDArray[np.float64]:
+        """Newton on F_mu from x, to the central path's point of this mu."""
         for _ in range(_NEWTON_STEPS):
-            step = self.newton_step(Z, mu)
+            step = self.newton_step(x, mu)
             if step is None:
                 break
-            D, decrement = step
+            d, decrement = step
             if decrement <= 1e-12 * self.scale:
                 break  # converged: a line search could only fail on rounding
-            moved = self.line_search(Z, D, decrement, mu)
+            moved = self.line_search(x, d, decrement, mu)
             if moved is None:
                 break
-            Z = moved
-        return Z
+            x = moved
+        return x
 
 
 def _first_point(
@@ -315,17 +344,26 @@ def consistent_solve(
     scale, w, bounded = barrier.scale, barrier.w, bool(terms.Q.shape[0])
     Z, mu = _first_point(Z0, Z_u, terms, layout, mu_final)
     mu *= scale
+    if mu < _MU_START * scale:
+        # a warm start at the smallest mu whose centre it is near, else a cold one
+        x0 = layout.pack(Z)
+        while mu < _MU_START * scale and not barrier.centred(x0, mu):
+            mu *= 10.0
+        if mu >= _MU_START * scale:
+            Z, mu = _start(Z_u, terms, layout), _MU_START * scale
     if not bounded and w >= mu:
         # the Bregman term's own -w log det H keeps H ≻ 0 (and is stronger than the
         # barrier would be): no barrier, one Newton solve
         mu = mu_final = 0.0
+    x = layout.pack(Z)
     while True:
-        Z = barrier.centre(Z, mu)
+        x = barrier.centre(x, mu)
         if mu == 0.0 or (mu <= mu_final * scale and not (w > 0 and not bounded)):
             break
         # with the Bregman term alone the path ends at mu = 0: its -w log det H is the
         # only barrier left
         mu = 0.0 if mu <= mu_final * scale else 0.1 * mu
+    Z = layout.unpack(x)
     Z = _with_H(Z, _inside(_floored(_sym(Z)), terms))
     J_c = sums.J(Z)
     H = _sym(Z)

@@ -68,7 +68,9 @@ _INTERIOR = 1e-3
 _NEWTON_STEPS = 50  # per barrier parameter, at most
 _MU_START = 1e-2  # barrier parameter of a cold start, relative to c
 _MU_WARM = 1e3  # ... of a warm start, relative to mu_final
-_CENTRED = 1.0  # largest Newton decrement (squared, of F_mu / mu) of a warm start
+# Largest Newton decrement (squared, of F_mu / mu) of a point near the central path: a warm
+# start, or where the centring at a mu above the last one stops
+_CENTRED = 1.0
 
 
 def _sym(Z: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -183,6 +185,7 @@ class _Barrier:
         self.QE = np.einsum('kij,aij->ka', self.Q, self.sym_basis)  # <Q_k, E_a>
         self.h0 = self.E @ self.H0inv.reshape(16)  # <E_a, H0^-1>
         self.newton_steps = self.cg_iterations = 0
+        self._root: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
 
     def H(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         return (x @ self.S).reshape(4, 4)
@@ -210,12 +213,14 @@ class _Barrier:
         if wH[0] <= _FLOOR * wH[-1]:
             return None
         Hinv = (V / wH) @ V.T
+        self._root = (x, (V / np.sqrt(wH)) @ V.T)  # H^-1/2, for the step's limit
         t = self.QE @ x
         # grad F = grad J + w H0^-1 - (w + mu) H^-1 - mu Σ Q_k / t_k, as <E_a, grad F>
         grad = self.N @ x - self.b + w * self.h0 - (w + mu) * (self.S @ Hinv.reshape(16))
         # the Newton matrix (M42): A = N + (w + mu) <E_a, H^-1 E_b H^-1>
         # + mu Σ_k <Q_k, E_a><Q_k, E_b> / t_k^2, the middle term as S (H^-1 ⊗ H^-1) S^T
-        A = self.N + (w + mu) * (self.S @ np.kron(Hinv, Hinv) @ self.S.T)
+        kron = (Hinv[:, None, :, None] * Hinv[None, :, None, :]).reshape(16, 16)
+        A = self.N + (w + mu) * (self.S @ kron @ self.S.T)
         if self.Q.shape[0]:
             grad = grad - mu * ((1.0 / t) @ self.QE)
             A = A + (self.QE.T * (mu / t**2)) @ self.QE
@@ -224,19 +229,19 @@ class _Barrier:
         return d, -float(grad @ d)
 
     def _solve(self, A: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``A d = r`` by Cholesky of the unit-diagonal A (its curvatures span orders of
-        magnitude between the bias and the inertia); the paper's CG where A is not
-        numerically positive definite."""
+        """``A d = r`` by a dense solve of the unit-diagonal A (its curvatures span orders of
+        magnitude between the bias and the inertia), once its Cholesky factorization shows
+        it positive definite; the paper's CG where it is not."""
         diagonal = np.diag(A)
         if np.all(diagonal > 0):
             s = 1.0 / np.sqrt(diagonal)
+            unit = A * s[:, None] * s
             try:
-                C = np.linalg.cholesky(A * s[:, None] * s)
+                np.linalg.cholesky(unit)  # the test of positive definiteness
             except np.linalg.LinAlgError:
                 pass
             else:
-                y = np.linalg.solve(C, s * r)
-                return s * np.linalg.solve(C.T, y)
+                return s * np.linalg.solve(unit, s * r)
         step = matrix_cg(
             A, r, layout=self.layout, settings=self.inner_settings, precondition=self.precondition
         )
@@ -249,35 +254,50 @@ class _Barrier:
         (H, dH), the smallest eigenvalue lam of ``C^-1 dH C^-T`` (``H = C C^T``) giving
         ``t = -1 / lam``."""
         H, dH = _sym(Z), _sym(D)
-        C = np.linalg.cholesky(H)
-        Ci = np.linalg.inv(C)
-        lam = float(np.linalg.eigvalsh(Ci @ dH @ Ci.T)[0])
+        Ci = np.linalg.inv(np.linalg.cholesky(H))
+        return self._limit(Ci @ dH @ Ci.T, np.einsum('kij,ij->k', self.Q, H),
+                           np.einsum('kij,ij->k', self.Q, dH))  # fmt: skip
+
+    def _limit(
+        self, congruent: NDArray[np.float64], t: NDArray[np.float64], q: NDArray[np.float64]
+    ) -> float:
+        """:meth:`step_limit` from ``R dH R^T`` (``R^T R = H^-1``), the conditions' values
+        ``t`` and their rates ``q`` along the step."""
+        lam = float(np.linalg.eigvalsh(congruent)[0])
         limit = -1.0 / lam if lam < 0 else np.inf
-        if self.Q.shape[0]:
-            t = np.einsum('kij,ij->k', self.Q, H)
-            q = np.einsum('kij,ij->k', self.Q, dH)
-            falling = q < 0
-            if np.any(falling):
-                limit = min(limit, float(np.min(t[falling] / -q[falling])))
+        falling = q < 0
+        if np.any(falling):
+            limit = min(limit, float(np.min(t[falling] / -q[falling])))
         return limit
 
     def line_search(
-        self, x: NDArray[np.float64], d: NDArray[np.float64], decrement: float, mu: float
-    ) -> NDArray[np.float64] | None:
+        self,
+        x: NDArray[np.float64],
+        d: NDArray[np.float64],
+        decrement: float,
+        mu: float,
+        F0: float | None = None,
+    ) -> tuple[NDArray[np.float64], float] | None:
         """Backtracking from x along d: the first point that stays feasible and decreases
-        F_mu enough (Armijo); None when the step shrinks to nothing. The halvings that
-        would leave the domain (:meth:`step_limit`) are skipped without evaluating F."""
-        F0 = self.value(x, mu)
+        F_mu enough (Armijo), and F_mu there; None when the step shrinks to nothing. The
+        halvings that would leave the domain (:meth:`step_limit`) are skipped without
+        evaluating F. ``F0``: F_mu at x if known."""
+        if F0 is None:
+            F0 = self.value(x, mu)
         assert F0 is not None  # x is strictly feasible here
         t_step = 1.0
-        limit = self.step_limit(self.H(x), self.H(d))
+        root = self._root[1] if self._root is not None and self._root[0] is x else None
+        if root is None:
+            limit = self.step_limit(self.H(x), self.H(d))
+        else:  # H^-1/2 from the Newton step's eigenvalues
+            limit = self._limit(root @ self.H(d) @ root, self.QE @ x, self.QE @ d)
         while t_step > 1e-12 and t_step >= limit:
             t_step *= 0.5
         while t_step > 1e-12:
             cand = x + t_step * d
             Fc = self.value(cand, mu)
             if Fc is not None and Fc <= F0 - 0.25 * t_step * decrement:
-                return cand
+                return cand, Fc
             t_step *= 0.5
         return None
 
@@ -289,19 +309,27 @@ class _Barrier:
         self.newton_steps -= step is not None  # a test, not a step taken
         return step is not None and step[1] <= _CENTRED * mu
 
-    def centre(self, x: NDArray[np.float64], mu: float) -> NDArray[np.float64]:
-        """Newton on F_mu from x, to the central path's point of this mu."""
-        for _ in range(_NEWTON_STEPS):
+    def centre(
+        self, x: NDArray[np.float64], mu: float, *, final: bool = True
+    ) -> NDArray[np.float64]:
+        """Newton on F_mu from x, to the central path's point of this mu; not ``final``: only
+        near it (:meth:`centred`), where the next mu's Newton steps converge from as well."""
+        F = None
+        for i in range(_NEWTON_STEPS):
             step = self.newton_step(x, mu)
             if step is None:
                 break
             d, decrement = step
-            if decrement <= 1e-12 * self.scale:
-                break  # converged: a line search could only fail on rounding
-            moved = self.line_search(x, d, decrement, mu)
+            if decrement <= 1e-12 * self.scale and (i or not final):
+                # converged: a line search could only fail on rounding (the last mu's takes
+                # one step at least: from near its point, one Newton step is exact)
+                break
+            if not final and decrement <= _CENTRED * mu:
+                break
+            moved = self.line_search(x, d, decrement, mu, F)
             if moved is None:
                 break
-            x = moved
+            x, F = moved
         return x
 
 
@@ -357,8 +385,9 @@ def consistent_solve(
         mu = mu_final = 0.0
     x = layout.pack(Z)
     while True:
-        x = barrier.centre(x, mu)
-        if mu == 0.0 or (mu <= mu_final * scale and not (w > 0 and not bounded)):
+        final = mu == 0.0 or (mu <= mu_final * scale and not (w > 0 and not bounded))
+        x = barrier.centre(x, mu, final=final)
+        if final:
             break
         # with the Bregman term alone the path ends at mu = 0: its -w log det H is the
         # only barrier left

@@ -9,7 +9,7 @@ import json
 
 import numpy as np
 import pytest
-from support import BAGS, GRAVITY, run_cli
+from support import BAGS, GRAVITY, preprocess, run_cli, sums_of
 
 from fayet_ros import sim
 from fayet_ros.core import fayet, rotations
@@ -17,7 +17,7 @@ from fayet_ros.core.barrier import Terms, consistent_solve
 from fayet_ros.core.estimator import Estimator
 from fayet_ros.core.geometry import mesh_pseudo_inertia, min_volume_ellipsoid, open_edges
 from fayet_ros.core.inertia import from_pseudo_inertia
-from fayet_ros.core.layout import WITH_BIAS
+from fayet_ros.core.layout import INERTIAL, WITH_BIAS
 from fayet_ros.core.priors import (
     Bounds,
     Prior,
@@ -369,6 +369,25 @@ def test_warm_started_cone_solves_reach_the_constrained_minimum(monkeypatch):
         J_min = _cone_minimum(sums, layout, c.Z)
         assert J_min <= J_c + 1e-12 * sums.c  # the oracle starts from the barrier's answer
         assert J_c - J_min <= 1e-3 * (J_min - J_u), (J_c, J_min, J_u)
+
+
+def test_a_solve_warm_from_the_last_windows_path_ends_where_a_cold_one_does():
+    # two windows of the needle file (the second 5 samples longer): the second solve starts on the
+    # first's central path, at a mu whose point is near its own, and ends at the constrained
+    # minimum of its data as a cold solve does (the oracle: L-BFGS-B on H = R R^T)
+    samples = preprocess(tool_recording(TOOLS['needle_file'], 1))
+    n = len(samples.weights)
+    first = sums_of(samples, slice(0, n - 5))
+    second = sums_of(samples, slice(0, n))
+    c1 = consistent_solve(first)
+    assert c1.active and c1.path
+    cold = consistent_solve(second)
+    warm = consistent_solve(second, c1.Z, path=c1.path)
+    assert warm.newton_steps < cold.newton_steps  # it started on the path, below its top
+    J_u, J_min = second.J(cold.Z_unconstrained), _cone_minimum(second, INERTIAL, cold.Z)
+    for c in (cold, warm):
+        assert second.J(c.Z) - J_min <= 1e-4 * (J_min - J_u), (second.J(c.Z), J_min, J_u)
+    assert np.linalg.norm(warm.H - cold.H) <= 1e-6 * np.linalg.norm(cold.H)
 
 
 def test_regularised_solve_is_stationary_and_spans_data_to_prior():

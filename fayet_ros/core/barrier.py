@@ -17,6 +17,7 @@ With a prior (:class:`Terms`) F gains the bounding conditions and the Bregman te
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,7 +36,9 @@ class ConstrainedResult(SymmetricPart):
     """``Z``: the consistent estimate (``H`` its symmetric part); ``Z_unconstrained``: the
     plain least-squares one; ``active``: whether the constraint changed anything;
     ``distance``: relative Frobenius distance between the two H; ``J_increase``: relative
-    increase of J paid for consistency; ``newton_steps``, ``cg_iterations``: work done."""
+    increase of J paid for consistency; ``newton_steps``, ``cg_iterations``: work done;
+    ``path``: ``(mu / c, Z)`` where the centring at each mu above the last ended, largest mu
+    first (the warm start of a nearby problem: :func:`consistent_solve`)."""
 
     Z: NDArray[np.float64]
     Z_unconstrained: NDArray[np.float64]
@@ -44,6 +47,7 @@ class ConstrainedResult(SymmetricPart):
     J_increase: float
     newton_steps: int
     cg_iterations: int
+    path: tuple[tuple[float, NDArray[np.float64]], ...] = ()
 
     @property
     def H_unconstrained(self) -> NDArray[np.float64]:
@@ -346,6 +350,28 @@ def _first_point(
     return start, _MU_WARM * mu_final
 
 
+def _on_path(
+    barrier: _Barrier,
+    path: Sequence[tuple[float, NDArray[np.float64]]],
+    layout: Layout,
+    terms: Terms,
+) -> tuple[NDArray[np.float64], float] | None:
+    """The point of ``path`` (largest mu first) at the smallest mu below the cold start's
+    that is near this problem's central point of that mu, and that mu; None: none is.
+    Walked down from the largest: the path of a problem whose data differ a little stays
+    near this one's where mu is large, and leaves it where H approaches the cone's edge."""
+    found = None
+    for mu_rel, Z in path:
+        if mu_rel >= _MU_START:
+            continue
+        Z = layout.project(Z)
+        x, mu = layout.pack(Z), mu_rel * barrier.scale
+        if not terms.feasible(_sym(Z)) or _at_floor(_sym(Z)) or not barrier.centred(x, mu):
+            break
+        found = (Z, mu)
+    return found
+
+
 def consistent_solve(
     sums: FayetSums,
     Z0: ArrayLike | None = None,
@@ -355,10 +381,13 @@ def consistent_solve(
     mu_final: float = 1e-9,
     unconstrained: NDArray[np.float64] | None = None,
     terms: Terms = NO_TERMS,
+    path: Sequence[tuple[float, NDArray[np.float64]]] = (),
 ) -> ConstrainedResult:
     """``argmin J(Z) + w D(H || H0) s.t. H = sym(Z) ≻ 0 and tr(Q_k H) >= 0`` (the terms
     only when given), warm-started from ``Z0`` when it is strictly feasible (and from
-    ``unconstrained``, the plain least-squares solution, if already known). Without a prior
+    ``unconstrained``, the plain least-squares solution, if already known), or from the
+    ``path`` of a nearby problem's solve (:attr:`ConstrainedResult.path`, the last window's):
+    at its smallest mu whose point is near this problem's central path. Without a prior
     body, an unconstrained solution that satisfies every condition is returned unchanged."""
     if unconstrained is None:
         unconstrained = solve(sums, Z0, layout=layout, settings=settings).Z
@@ -372,7 +401,10 @@ def consistent_solve(
     scale, w, bounded = barrier.scale, barrier.w, bool(terms.Q.shape[0])
     Z, mu = _first_point(Z0, Z_u, terms, layout, mu_final)
     mu *= scale
-    if mu < _MU_START * scale:
+    on_path = _on_path(barrier, path, layout, terms)
+    if on_path is not None:
+        Z, mu = on_path
+    elif mu < _MU_START * scale:
         # a warm start at the smallest mu whose centre it is near, else a cold one
         x0 = layout.pack(Z)
         while mu < _MU_START * scale and not barrier.centred(x0, mu):
@@ -384,11 +416,13 @@ def consistent_solve(
         # barrier would be): no barrier, one Newton solve
         mu = mu_final = 0.0
     x = layout.pack(Z)
+    points = []
     while True:
         final = mu == 0.0 or (mu <= mu_final * scale and not (w > 0 and not bounded))
         x = barrier.centre(x, mu, final=final)
         if final:
             break
+        points.append((mu / scale, layout.unpack(x)))
         # with the Bregman term alone the path ends at mu = 0: its -w log det H is the
         # only barrier left
         mu = 0.0 if mu <= mu_final * scale else 0.1 * mu
@@ -399,5 +433,5 @@ def consistent_solve(
     distance = float(np.linalg.norm(H - H_u) / max(np.linalg.norm(H), 1e-300))
     return ConstrainedResult(
         Z, Z_u, True, distance, float((J_c - J_u) / max(abs(J_u), 1e-300)),
-        barrier.newton_steps, barrier.cg_iterations,
+        barrier.newton_steps, barrier.cg_iterations, tuple(points),
     )  # fmt: skip

@@ -296,10 +296,12 @@ class Estimator:
         Z = Si @ res.Z @ Si
         self.result = CGResult(Z, res.iterations, res.gradient_norm, res.converged)
         if self.settings.consistent:
-            self.constrained = consistent_solve(
-                sw, Z0, layout=layout, settings=solver, unconstrained=res.Z
-            )
-            c = self.constrained
+            # warm: from the last solve's central path too, in this weighting
+            last = () if Z0 is None or self.constrained is None else self.constrained.path
+            c = consistent_solve(
+                sw, Z0, layout=layout, settings=solver, unconstrained=res.Z,
+                path=[(mu, S @ Zp @ S) for mu, Zp in last],
+            )  # fmt: skip
             self.constrained = ConstrainedResult(
                 Si @ c.Z @ Si,
                 Si @ c.Z_unconstrained @ Si,
@@ -308,6 +310,7 @@ class Estimator:
                 c.J_increase,
                 c.newton_steps,
                 c.cg_iterations,
+                tuple((mu, Si @ Zp @ Si) for mu, Zp in c.path),
             )
             Z = self.constrained.Z
         self.Z = self.Z_data = layout.project(Z)
@@ -325,6 +328,7 @@ class Estimator:
             self.data, s, prior, layout=self.layout, solver=self.settings.solver,
             Z_unconstrained=self.result.Z, Z_data=self.Z_data,
             warm=None if last is None else last.Z,
+            warm_path=() if last is None else last.path,
         )  # fmt: skip
         if prior.body is None:
             self.prior_result = problem.bounds_only()

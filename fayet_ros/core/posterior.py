@@ -44,7 +44,8 @@ class PriorResult(SymmetricPart):
     data's noise scale (M43), ``auto``: whether lam was chosen by the evidence,
     ``log_evidence``: its value at lam, ``noise_from``: 'scores' (the sandwich) or
     'residual' (too few blocks: white residuals assumed); ``solves``: barrier solves made,
-    ``newton_steps``, ``cg_iterations``: the work of the last one.
+    ``newton_steps``, ``cg_iterations``: the work of the last one; ``path``: its central
+    path's points (unweighted; :attr:`ConstrainedResult.path`), the next window's warm start.
     """
 
     Z: NDArray[np.float64]
@@ -58,6 +59,7 @@ class PriorResult(SymmetricPart):
     solves: int
     newton_steps: int
     cg_iterations: int
+    path: tuple[tuple[float, NDArray[np.float64]], ...] = ()
 
 
 class PriorProblem:
@@ -76,6 +78,7 @@ class PriorProblem:
         Z_unconstrained: NDArray[np.float64],
         Z_data: NDArray[np.float64],
         warm: NDArray[np.float64] | None,
+        warm_path: tuple[tuple[float, NDArray[np.float64]], ...] = (),
     ) -> None:
         self.prior, self.layout, self.solver, self.s = prior, layout, solver, s
         S = weight_matrix(s)
@@ -89,10 +92,15 @@ class PriorProblem:
             self.Q = self.Si @ prior.bounds.Q @ self.Si  # tr(Q H) = tr(Q' H'), Q' = S^-1 Q S^-1
             self.interior = S @ np.array(prior.bounds.interior).reshape(4, 4) @ S
         self.warm = None if warm is None else S @ warm @ S
+        self.warm_path = [(mu, S @ Z @ S) for mu, Z in warm_path] if warm is not None else []
         self.solves = 0
 
     def _solve(
-        self, Z0: NDArray[np.float64] | None, H0w: NDArray[np.float64] | None = None, w: float = 0
+        self,
+        Z0: NDArray[np.float64] | None,
+        H0w: NDArray[np.float64] | None = None,
+        w: float = 0,
+        path: list[tuple[float, NDArray[np.float64]]] | None = None,
     ) -> ConstrainedResult:
         self.solves += 1
         terms = (
@@ -100,7 +108,7 @@ class PriorProblem:
         )
         return consistent_solve(
             self.sw, Z0, layout=self.layout, settings=self.solver, unconstrained=self.Z_u,
-            terms=terms,
+            terms=terms, path=path or (),
         )  # fmt: skip
 
     def _unweighted(self, Z: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -129,10 +137,11 @@ class PriorProblem:
 
     def bounds_only(self) -> PriorResult:
         """The bounds alone: constraints, no weight."""
-        c = self._solve(self.warm if self.warm is not None else self.Z_d)
+        c = self._solve(self.warm if self.warm is not None else self.Z_d, path=self.warm_path)
         return PriorResult(
             self._unweighted(c.Z), None, None, 0.0, math.nan, False, math.nan, '', self.solves,
             c.newton_steps, c.cg_iterations,
+            tuple((mu, self.Si @ Z @ self.Si) for mu, Z in c.path),
         )  # fmt: skip
 
     def with_body(

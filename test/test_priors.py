@@ -347,11 +347,18 @@ def _cone_minimum(sums, layout, start) -> float:
     return best
 
 
-def test_warm_started_cone_solves_reach_the_constrained_minimum(monkeypatch):
+@pytest.mark.parametrize('accept', ['near', 'any'])
+def test_warm_started_cone_solves_reach_the_constrained_minimum(monkeypatch, accept):
     # the needle file (seed 1): the force weight's rounds warm-start each H ≻ 0 solve from
     # the last one's, made in another weighting and so beside this one's central path; every
-    # solve must end at min J s.t. H ⪰ 0 (the oracle), to 1e-3 of what the constraint costs
+    # solve must end at min J s.t. H ⪰ 0 (the oracle), to 1e-3 of what the constraint costs.
+    # 'any': every warm start taken as near its path (a stall along the cone's edge, as on
+    # main, must then be caught and the solve restarted cold)
+    import fayet_ros.core.barrier as barrier_module
     import fayet_ros.core.estimator as estimator_module
+
+    if accept == 'any':
+        monkeypatch.setattr(barrier_module._Barrier, 'centred', lambda self, x, mu: True)
 
     solves = []
 

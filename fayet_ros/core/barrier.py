@@ -189,6 +189,7 @@ class _Barrier:
         self.QE = np.einsum('kij,aij->ka', self.Q, self.sym_basis)  # <Q_k, E_a>
         self.h0 = self.E @ self.H0inv.reshape(16)  # <E_a, H0^-1>
         self.newton_steps = self.cg_iterations = 0
+        self.stalled = False
         self._root: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
 
     def H(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -199,13 +200,19 @@ class _Barrier:
         None outside the domain, whose edge in the cone is the eigenvalue floor (where the
         Newton steps stop: a step that crosses it is shortened instead)."""
         wH = np.linalg.eigvalsh(self.H(x))
-        t = self.QE @ x
-        if not wH[0] > _FLOOR * wH[-1] or np.any(t <= 0):
+        if not wH[0] > _FLOOR * wH[-1]:
             return None
         ld = float(np.log(wH).sum())
         w = self.w
-        J = 0.5 * float(x @ (self.N @ x)) - float(self.b @ x) + self.sums.c
-        return J + w * (float(self.h0 @ x) - ld) - mu * ld - mu * float(np.log(t).sum())
+        F = float(x @ (0.5 * (self.N @ x) - self.b)) + self.sums.c - (w + mu) * ld
+        if w:
+            F += w * float(self.h0 @ x)
+        if self.QE.shape[0]:
+            t = self.QE @ x
+            if t.min() <= 0:
+                return None
+            F -= mu * float(np.log(t).sum())
+        return F
 
     def newton_step(
         self, x: NDArray[np.float64], mu: float
@@ -317,7 +324,8 @@ class _Barrier:
         self, x: NDArray[np.float64], mu: float, *, final: bool = True
     ) -> NDArray[np.float64]:
         """Newton on F_mu from x, to the central path's point of this mu; not ``final``: only
-        near it (:meth:`centred`), where the next mu's Newton steps converge from as well."""
+        near it (:meth:`centred`), where the next mu's Newton steps converge from as well.
+        ``stalled`` is set when a centring above the last mu ends before it is near."""
         F = None
         for i in range(_NEWTON_STEPS):
             step = self.newton_step(x, mu)
@@ -327,13 +335,14 @@ class _Barrier:
             if decrement <= 1e-12 * self.scale and (i or not final):
                 # converged: a line search could only fail on rounding (the last mu's takes
                 # one step at least: from near its point, one Newton step is exact)
-                break
+                return x
             if not final and decrement <= _CENTRED * mu:
-                break
+                return x
             moved = self.line_search(x, d, decrement, mu, F)
             if moved is None:
                 break
             x, F = moved
+        self.stalled = self.stalled or not final
         return x
 
 
@@ -370,6 +379,28 @@ def _on_path(
             break
         found = (Z, mu)
     return found
+
+
+def _follow(
+    barrier: _Barrier, x: NDArray[np.float64], mu: float, mu_final: float, w: float, bounded: bool
+) -> tuple[NDArray[np.float64], list[tuple[float, NDArray[np.float64]]]]:
+    """The central path from x at mu (absolute) down to ``mu_final`` (relative to c): the end
+    and the points where each mu above it ended (:attr:`ConstrainedResult.path`)."""
+    scale, layout = barrier.scale, barrier.layout
+    if not bounded and w >= mu:
+        # the Bregman term's own -w log det H keeps H ≻ 0 (and is stronger than the
+        # barrier would be): no barrier, one Newton solve
+        mu = mu_final = 0.0
+    points: list[tuple[float, NDArray[np.float64]]] = []
+    while True:
+        final = mu == 0.0 or (mu <= mu_final * scale and not (w > 0 and not bounded))
+        x = barrier.centre(x, mu, final=final)
+        if final:
+            return x, points
+        points.append((mu / scale, layout.unpack(x)))
+        # with the Bregman term alone the path ends at mu = 0: its -w log det H is the
+        # only barrier left
+        mu = 0.0 if mu <= mu_final * scale else 0.1 * mu
 
 
 def consistent_solve(
@@ -411,21 +442,14 @@ def consistent_solve(
             mu *= 10.0
         if mu >= _MU_START * scale:
             Z, mu = _start(Z_u, terms, layout), _MU_START * scale
-    if not bounded and w >= mu:
-        # the Bregman term's own -w log det H keeps H ≻ 0 (and is stronger than the
-        # barrier would be): no barrier, one Newton solve
-        mu = mu_final = 0.0
-    x = layout.pack(Z)
-    points = []
-    while True:
-        final = mu == 0.0 or (mu <= mu_final * scale and not (w > 0 and not bounded))
-        x = barrier.centre(x, mu, final=final)
-        if final:
-            break
-        points.append((mu / scale, layout.unpack(x)))
-        # with the Bregman term alone the path ends at mu = 0: its -w log det H is the
-        # only barrier left
-        mu = 0.0 if mu <= mu_final * scale else 0.1 * mu
+    x, points = _follow(barrier, layout.pack(Z), mu, mu_final, w, bounded)
+    if barrier.stalled and mu < _MU_START * scale:
+        # a warm start that was not near enough after all: cold
+        barrier.stalled = False
+        x, points = _follow(
+            barrier, layout.pack(_start(Z_u, terms, layout)), _MU_START * scale, mu_final, w,
+            bounded,
+        )  # fmt: skip
     Z = layout.unpack(x)
     Z = _with_H(Z, _inside(_floored(_sym(Z)), terms))
     J_c = sums.J(Z)

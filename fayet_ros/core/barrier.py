@@ -1,6 +1,6 @@
 """The least-squares estimate under H ≻ 0, and under a prior's terms: a log-det barrier whose
-Newton steps are solved on the small dense matrix of the layout's coordinates, by Cholesky
-(docs/method.md §3.8, §3.14).
+Newton steps are solved on the small dense matrix of the layout's coordinates, densely once
+Cholesky shows it positive definite (docs/method.md §3.8, §3.14).
 
 H ≻ 0 is exactly the condition for (m, c, I) to belong to a real mass distribution (the
 paper's section 2; Wensing, Kim & Slotine 2017); the problem is convex (M26)-(M27)::

@@ -78,7 +78,7 @@ def test_the_bundled_bags_are_both_storages() -> None:
 @pytest.mark.parametrize('name', BUNDLED)
 def test_fast_path_equals_public_reader(name: str, reference: dict) -> None:
     got, paths = read(BAGS / name)
-    assert paths == (['indexed'] if name in MCAP_BAGS else ['rosbags'])
+    assert paths == (['indexed'] if name in MCAP_BAGS else ['sqlite'])
     assert len(got['pose.stamps']) > 1000 and len(got['wrench.stamps']) > 1000
     assert_same(got, reference[name])
     # every message of the three topics: codes, bytes and log times, in order

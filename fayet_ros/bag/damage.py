@@ -58,9 +58,9 @@ class Tally:
 
 
 class Read:
-    """One read of a bag: the paths it took ('indexed', 'rosbags', 'salvage'), the messages
-    it delivered, those left out because they do not decode as their type, and once damage
-    was met, the tally of the salvage."""
+    """One read of a bag: the paths it took ('sqlite', 'indexed', 'rosbags', 'salvage'), the
+    messages it delivered, those left out because they do not decode as their type, and once
+    damage was met, the tally of the salvage."""
 
     def __init__(self) -> None:
         self.paths: list[str] = []

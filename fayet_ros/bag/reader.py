@@ -114,7 +114,7 @@ class ChunkIterator(Iterator[T]):
     by ``make(codes, datas, read)``; closes the bag when exhausted, closed or collected (if
     it owns it).
 
-    ``paths``: the read paths taken so far ('indexed', 'rosbags', 'salvage');
+    ``paths``: the read paths taken so far ('sqlite', 'indexed', 'rosbags', 'salvage');
     ``salvaged``: None, or the :class:`Salvage` of the damage met so far.
     """
 

@@ -18,10 +18,10 @@ from itertools import islice
 import os
 from pathlib import Path
 import re
+import sys
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from rosbags.rosbag2 import Reader
 
 from fayet_ros.bag.damage import Read
 from fayet_ros.bag.errors import BagError, TopicInfo, read_failed
@@ -29,11 +29,15 @@ from fayet_ros.bag.messages import MAX_LOG_NS
 from fayet_ros.errors import one_line
 
 if TYPE_CHECKING:
+    from rosbags.rosbag2 import Reader
+    from typing_extensions import TypeIs
+
     from fayet_ros.bag.damage import Tally
     from fayet_ros.bag.mcap_index import Block, IndexedMcap
     from fayet_ros.bag.salvage import RawBlock
     from fayet_ros.bag.salvage_mcap import McapFile
     from fayet_ros.bag.salvage_sqlite import SqliteFile
+    from fayet_ros.bag.sqlite_fast import SqliteBag
 
 __all__ = ['Cursor', 'Source', 'indexed_mcap', 'reader_blocks', 'storage_files']
 
@@ -54,6 +58,8 @@ def storage_files(bag: Path) -> list[Path]:
 
 
 def _rosbags_reader(path: Path) -> Reader:
+    from rosbags.rosbag2 import Reader  # not for the bags of the sqlite3 path
+
     reader = Reader(path)
     reader.open()
     return reader
@@ -76,16 +82,24 @@ class Scan:
 
 
 class Source:
-    """An opened bag: a rosbags Reader, or, when rosbags cannot open its storage (damaged,
-    cut short, no metadata.yaml), the storage files read by :mod:`fayet_ros.bag.salvage`."""
+    """An opened bag: a healthy sqlite3 bag directory opened by
+    :mod:`fayet_ros.bag.sqlite_fast`, else a rosbags Reader, or, when rosbags cannot open its
+    storage (damaged, cut short, no metadata.yaml), the storage files read by
+    :mod:`fayet_ros.bag.salvage`."""
 
     def __init__(self, bag: Path) -> None:
         self.bag = bag
-        self.reader: Reader | None = None
+        self.reader: Reader | SqliteBag | None = None
         self.damage: str | None = None  # why the storage is salvaged from the start
         self.per_message_zstd = False  # metadata says: compression_mode message
         self.files = storage_files(bag)
         self._scan: Scan | None = None
+        if self.files and all(f.suffix == '.db3' for f in self.files):
+            from fayet_ros.bag.sqlite_fast import open_sqlite
+
+            self.reader = open_sqlite(bag)
+            if self.reader is not None:
+                return
         try:
             self.reader = _rosbags_reader(bag)
             return
@@ -273,11 +287,11 @@ def topic_infos(counts: dict[tuple[str, str], int]) -> list[TopicInfo]:
     ]
 
 
-def _topics(reader: Reader) -> list[TopicInfo]:
+def _topics(reader: Reader | SqliteBag) -> list[TopicInfo]:
     return topic_infos(_counts(reader))
 
 
-def _counts(reader: Reader) -> dict[tuple[str, str], int]:
+def _counts(reader: Reader | SqliteBag) -> dict[tuple[str, str], int]:
     counts: dict[tuple[str, str], int] = {}
     for conn in reader.connections:
         key = (conn.topic, conn.msgtype)
@@ -348,7 +362,7 @@ class Cursor:
 
 
 def indexed_mcap(
-    reader: Reader, wanted: dict[tuple[str, str], int] | None = None
+    reader: Reader | SqliteBag, wanted: dict[tuple[str, str], int] | None = None
 ) -> IndexedMcap | None:
     """The indexed MCAP path for the files of an open reader, or None where it does not
     apply (see :func:`fayet_ros.bag.mcap_index.probe`)."""
@@ -369,7 +383,7 @@ def _mcap_only(files: list[Path]) -> bool:
 
 
 def reader_blocks(
-    reader: Reader,
+    reader: Reader | SqliteBag,
     code: dict[str, int],
     read: Read,
     cursor: Cursor,
@@ -378,10 +392,20 @@ def reader_blocks(
     start: int | None = None,
     stop: int | None = None,
 ) -> Iterator[Block]:
-    """Blocks of the topics of code: the indexed MCAP path of :mod:`fayet_ros.bag.mcap_index`
-    where it applies, else rosbags' public ``Reader.messages``. fast=False forces
-    ``Reader.messages`` (the reference the fast path is tested against). Damage raises
-    _Damage; the cursor follows what was delivered."""
+    """Blocks of the topics of code: the sqlite3 path of :mod:`fayet_ros.bag.sqlite_fast` or
+    the indexed MCAP path of :mod:`fayet_ros.bag.mcap_index` where it applies, else rosbags'
+    public ``Reader.messages``. fast=False forces ``Reader.messages`` (the reference the fast
+    paths are tested against). Damage raises _Damage; the cursor follows what was delivered."""
+    if _is_sqlite(reader):
+        if fast:
+            yield from _sqlite_blocks(reader, code, read, cursor, start, stop)
+            return
+        reference = _rosbags_reader(reader.path)
+        try:
+            yield from reader_blocks(reference, code, read, cursor, start=start, stop=stop)
+        finally:
+            reference.close()
+        return
     conns = [c for c in reader.connections if c.topic in code]
     if fast and _mcap_only(storage_files(Path(str(reader.path)))):
         from fayet_ros.bag.mcap_index import IndexDamage
@@ -410,6 +434,31 @@ def reader_blocks(
         messages = reader.messages(connections=conns, start=first, stop=stop)
         yield from cursor.after(_rosbags_blocks(messages, code))
     except Exception as err:  # rosbags raises ReaderError, struct.error, apsw errors ...
+        raise _Damage(one_line(err)) from err
+
+
+def _is_sqlite(reader: Reader | SqliteBag) -> TypeIs[SqliteBag]:
+    # the module is loaded when a SqliteBag exists (and stays unloaded for MCAP bags)
+    fast = sys.modules.get('fayet_ros.bag.sqlite_fast')
+    return fast is not None and isinstance(reader, fast.SqliteBag)
+
+
+def _sqlite_blocks(
+    reader: SqliteBag,
+    code: dict[str, int],
+    read: Read,
+    cursor: Cursor,
+    start: int | None,
+    stop: int | None,
+) -> Iterator[Block]:
+    from fayet_ros.bag.sqlite_fast import SqliteReadError
+
+    read.paths.append('sqlite')
+    try:
+        for block in reader.blocks(code, start, stop):
+            cursor.advance(block)
+            yield block
+    except SqliteReadError as err:
         raise _Damage(one_line(err)) from err
 
 

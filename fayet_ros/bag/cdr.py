@@ -18,12 +18,14 @@ other encodings, damaged bytes) is left to the caller's deserializer: rosbags' i
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fayet_ros.bag.errors import BagError
+from fayet_ros.bag.packed import Packed, lengths_of
 from fayet_ros.core.stamps import NS
 
 __all__ = [
@@ -40,7 +42,7 @@ __all__ = [
 
 
 def decode_stamped(
-    raws: list[bytes], nfloat: int
+    raws: Sequence[bytes], nfloat: int
 ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.bool_], str | None]:
     """Stamps (n,) [ns], values (n, nfloat), which messages were decoded (n,), and the first
     message's frame_id (None if it was not decoded). Undecoded rows are left zero."""
@@ -51,7 +53,7 @@ def decode_stamped(
     first_frame_id: str | None = None
     if n == 0:
         return stamps, values, done, first_frame_id
-    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
+    lengths = lengths_of(raws)
     # one length (one frame_id) is the common case, and np.unique is slow to start
     lo, hi = int(lengths.min()), int(lengths.max())
     unique = np.array([lo]) if lo == hi else np.unique(lengths)
@@ -59,11 +61,12 @@ def decode_stamped(
         pad_end = length - 4 - 8 * nfloat  # end of header + padding, counted after 4 bytes
         if pad_end < 16 or pad_end % 8:
             continue
-        if unique.size == 1:
-            rows = np.arange(n)
+        rows = np.arange(n) if unique.size == 1 else np.flatnonzero(lengths == length)
+        if isinstance(raws, Packed):
+            buf = raws.rows(rows, length)
+        elif unique.size == 1:
             buf = np.frombuffer(b''.join(raws), np.uint8).reshape(n, length)
         else:
-            rows = np.flatnonzero(lengths == length)
             buf = np.frombuffer(b''.join([raws[i] for i in rows.tolist()]), np.uint8)
             buf = buf.reshape(rows.size, length)
         strlen = np.ascontiguousarray(buf[:, 12:16]).view('<u4')[:, 0].astype(np.int64)

@@ -22,7 +22,7 @@ publish_time u64, data.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import suppress
 from pathlib import Path
 from typing import IO, Any, NamedTuple
@@ -32,12 +32,16 @@ from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk, ChunkIndex
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
+
+from fayet_ros.bag.packed import Packed
 
 __all__ = ['Block', 'IndexDamage', 'IndexedMcap', 'probe']
 
-# (codes of the topics, CDR bytes, log times [ns] (int64)) of consecutive messages, in bag order
-Block = tuple[list[int], list[bytes], NDArray[np.int64]]
+# (codes of the topics, CDR bytes, log times [ns] (int64)) of consecutive messages, in bag order;
+# the bytes a list, or (this path) a Packed
+Block = tuple[list[int], Sequence[bytes], NDArray[np.int64]]
 
 
 class IndexDamage(Exception):
@@ -46,7 +50,9 @@ class IndexDamage(Exception):
 
 def _u64_at(buf: NDArray[np.uint8], offsets: NDArray[np.int64], shift: int) -> NDArray:
     """Little-endian uint64 at offsets + shift of buf, as int64 (values < 2**63 here)."""
-    cols = buf[offsets[:, None] + (shift + np.arange(8))]
+    if not offsets.size:
+        return np.empty(0, np.int64)
+    cols = sliding_window_view(buf, 8)[offsets + shift]  # rows of 8 bytes, no index array
     return cols.view('<u8')[:, 0].astype(np.int64)
 
 
@@ -271,12 +277,15 @@ class IndexedMcap:
             else:
                 ready = pending[0].size
             if ready:
-                offs, ends = pending[2][:ready].tolist(), pending[3][:ready].tolist()
-                if len(held) == 1:
-                    datas = [records[o + 31 : e] for o, e in zip(offs, ends, strict=True)]
-                else:
-                    nos = pending[5][:ready].tolist()
-                    datas = [held[n][o + 31 : e] for o, e, n in zip(offs, ends, nos, strict=True)]
+                starts = pending[2][:ready] + 31  # a message's data after its 31-byte head
+                nos = pending[5][:ready]
+                used = np.flatnonzero(np.bincount(nos))  # np.unique would load numpy.ma
+                datas = Packed(
+                    [held[n] for n in used.tolist()],
+                    np.searchsorted(used, nos).astype(np.int64),
+                    starts,
+                    pending[3][:ready] - starts,
+                )
                 yield code_of[pending[4][:ready]].tolist(), datas, pending[0][:ready]
             pending = [a[ready:] for a in pending]
             for n in set(held) - set(pending[5].tolist()):

@@ -10,7 +10,7 @@ by one.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 from typing import Any
 
@@ -81,7 +81,7 @@ def _invalid(topic: str, msgtype: str, err: BaseException) -> str:
 
 
 def decode_stamped(
-    raws: list[bytes],
+    raws: Sequence[bytes],
     nfloat: int,
     msgtype: str,
     floats_of: Callable[[Any], list[float]],
@@ -125,7 +125,7 @@ def decode_stamped(
     return stamps, values, first_frame_id or '', len(bad), why
 
 
-def decode_poses(raws: list[bytes], topic: str) -> tuple[PoseArrays, int, str]:
+def decode_poses(raws: Sequence[bytes], topic: str) -> tuple[PoseArrays, int, str]:
     """PoseStamped messages; those that do not decode left out (their number, why)."""
     stamps, values, frame_id, bad, why = decode_stamped(
         raws, 7, POSE_TYPE, cdr.pose_floats, topic, lenient=True
@@ -133,7 +133,7 @@ def decode_poses(raws: list[bytes], topic: str) -> tuple[PoseArrays, int, str]:
     return PoseArrays(stamps, values[:, :3], values[:, 3:], frame_id), bad, why
 
 
-def decode_wrenches(raws: list[bytes], topic: str) -> tuple[WrenchArrays, int, str]:
+def decode_wrenches(raws: Sequence[bytes], topic: str) -> tuple[WrenchArrays, int, str]:
     """WrenchStamped messages; those that do not decode left out (their number, why)."""
     stamps, values, frame_id, bad, why = decode_stamped(
         raws, 6, WRENCH_TYPE, cdr.wrench_floats, topic, lenient=True

@@ -13,9 +13,9 @@ rosbags, mcap or SQLite exception leaves this module.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Generator, Iterator
+from collections.abc import Callable, Generator, Iterator, Sequence
 from contextlib import contextmanager, suppress
-from itertools import compress
+from itertools import chain, compress
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
@@ -33,6 +33,7 @@ from fayet_ros.bag.messages import (
     decode_poses,
     decode_wrenches,
 )
+from fayet_ros.bag.packed import Packed, concat
 from fayet_ros.bag.source import SUFFIXES, Source, storage_files
 
 if TYPE_CHECKING:
@@ -92,13 +93,19 @@ def _opened(path: str | os.PathLike[str]) -> Iterator[Source]:
 
 def _chunk_of(
     codes: list[int],
-    datas: list[bytes],
+    datas: Sequence[bytes],
     pose_topic: str,
     wrench_topic: str,
     read: Read,
 ) -> Chunk:
-    pose_raw = list(compress(datas, [1 - c for c in codes]))
-    wrench_raw = list(compress(datas, codes))
+    pose_raw: Sequence[bytes]
+    wrench_raw: Sequence[bytes]
+    if isinstance(datas, Packed):
+        is_wrench = np.array(codes, bool)
+        pose_raw, wrench_raw = datas.take(np.flatnonzero(~is_wrench)), datas.take(is_wrench)
+    else:
+        pose_raw = list(compress(datas, [1 - c for c in codes]))
+        wrench_raw = list(compress(datas, codes))
     # a message that does not decode is damage: left out and reported, not the end of the read
     pose, bad, why = decode_poses(pose_raw, pose_topic)
     if bad:
@@ -122,7 +129,7 @@ class ChunkIterator(Iterator[T]):
         self,
         src: Source,
         code: dict[str, int],
-        make: Callable[[list[int], list[bytes], Read], T],
+        make: Callable[[list[int], Sequence[bytes], Read], T],
         chunk_size: int,
         *,
         fast: bool = True,
@@ -142,19 +149,24 @@ class ChunkIterator(Iterator[T]):
         return self._read.salvaged
 
     def _run(
-        self, blocks: Iterator[Block], make: Callable[[list[int], list[bytes], Read], T], size: int
+        self,
+        blocks: Iterator[Block],
+        make: Callable[[list[int], Sequence[bytes], Read], T],
+        size: int,
     ) -> Generator[T, None, None]:
         codes: list[int] = []
-        datas: list[bytes] = []
+        parts: list[Sequence[bytes]] = []  # the bytes of codes' messages, block by block
         read = self._read
         for block_codes, block_datas, _ in blocks:
             codes += block_codes
-            datas += block_datas
-            while len(datas) >= size:
+            parts.append(block_datas)
+            while len(codes) >= size:
+                datas = _joined(parts)
                 yield make(codes[:size], datas[:size], read)
-                del codes[:size], datas[:size]
-        if datas:
-            yield make(codes, datas, read)
+                del codes[:size]
+                parts = [datas[size:]]
+        if codes:
+            yield make(codes, _joined(parts), read)
         if read.undecodable and not read.delivered:  # nothing decodes: not damage, wrong data
             raise BagError(read.why_undecodable)
 
@@ -179,10 +191,17 @@ class ChunkIterator(Iterator[T]):
         self.close()
 
 
+def _joined(parts: list[Sequence[bytes]]) -> Sequence[bytes]:
+    """The messages of parts in one sequence: a Packed if all are (no bytes copied)."""
+    if all(isinstance(p, Packed) for p in parts):
+        return concat(parts)  # type: ignore[arg-type]  # all Packed
+    return list(chain.from_iterable(parts))
+
+
 def _pose_chunks(
     src: Source, pose_topic: str, wrench_topic: str, chunk_size: int, fast: bool, owns: bool
 ) -> ChunkIterator[Chunk]:
-    def make(codes: list[int], datas: list[bytes], read: Read) -> Chunk:
+    def make(codes: list[int], datas: Sequence[bytes], read: Read) -> Chunk:
         return _chunk_of(codes, datas, pose_topic, wrench_topic, read)
 
     code = {pose_topic: 0, wrench_topic: 1}

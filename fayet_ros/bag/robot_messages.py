@@ -7,6 +7,7 @@ that do not decode are left out and counted. Arrays: :mod:`fayet_ros.bag.arrays`
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import os
 
 from fayet_ros.bag import messages
@@ -41,7 +42,7 @@ def iter_robot_chunks(
         raise
     topic_of = dict(zip(code.values(), code, strict=True))
 
-    def make(codes: list[int], datas: list[bytes], read: Read) -> RobotChunk:
+    def make(codes: list[int], datas: Sequence[bytes], read: Read) -> RobotChunk:
         return _robot_chunk(codes, datas, topic_of, read)
 
     return ChunkIterator(src, code, make, chunk_size)
@@ -70,7 +71,7 @@ def _robot_topics(
 
 
 def _robot_chunk(
-    codes: list[int], datas: list[bytes], topic_of: dict[int, str], read: Read
+    codes: list[int], datas: Sequence[bytes], topic_of: dict[int, str], read: Read
 ) -> RobotChunk:
     raws: dict[int, list[bytes]] = {k: [] for k in topic_of}
     for c, d in zip(codes, datas, strict=True):

@@ -15,5 +15,8 @@ def median(x: NDArray, axis: int = 0) -> NDArray:
     n = x.shape[axis]
     if n % 2:
         return np.take(np.partition(x, n // 2, axis=axis), n // 2, axis=axis)
-    p = np.partition(x, (n // 2 - 1, n // 2), axis=axis)
-    return 0.5 * (np.take(p, n // 2 - 1, axis=axis) + np.take(p, n // 2, axis=axis))
+    # one kth (two make partition several times slower): the lower middle value is the
+    # largest of those before the upper one
+    p = np.partition(x, n // 2, axis=axis)
+    lower = np.take(p, np.arange(n // 2), axis=axis).max(axis=axis)
+    return 0.5 * (lower + np.take(p, n // 2, axis=axis))

@@ -132,9 +132,10 @@ class FayetSums:
         self.Q += wPsi.reshape(n, 16).T @ Psi.reshape(n, 16)
         # X += ∫ Psi^T Gamma dt
         self.X += wPsi.T @ Gr
-        # C += ∫ Psi dt, G += ∫ Gamma dt
-        self.C += np.tensordot(w, Psi, axes=1)
-        self.G += np.tensordot(w, Gamma, axes=1)
+        # C += ∫ Psi dt, G += ∫ Gamma dt (the product tensordot makes, without its overhead)
+        w_row = w.reshape(1, n)
+        self.C += np.dot(w_row, Psi.reshape(n, 16)).reshape(4, 4)
+        self.G += np.dot(w_row, Gamma.reshape(n, 16)).reshape(4, 4)
         # c += 1/4 ∫ ||Gamma||^2 dt, torque block (2 |M|^2) and force column (2 |F|^2) apart
         self.c_torque += 0.25 * float(w @ np.square(Gamma[:, :3, :3]).sum(axis=(1, 2)))
         self.c_force += 0.5 * float(w @ np.square(Gamma[:, :3, 3]).sum(axis=1))
@@ -144,7 +145,7 @@ class FayetSums:
                 raise ValueError(f'Expected `dGamma` of shape {Gamma.shape}, got {D.shape}.')
             # Xd += ∫ Psi^T dGamma dt, Gd += ∫ dGamma dt, e, a as c (torque, force apart)
             self.Xd += wPsi.T @ D.reshape(4 * n, 4)
-            self.Gd += np.tensordot(w, D, axes=1)
+            self.Gd += np.dot(w_row, D.reshape(n, 16)).reshape(4, 4)
             self.e_torque += 0.25 * float(w @ (Gamma[:, :3, :3] * D[:, :3, :3]).sum(axis=(1, 2)))
             self.e_force += 0.5 * float(w @ (Gamma[:, :3, 3] * D[:, :3, 3]).sum(axis=1))
             self.a_torque += 0.25 * float(w @ np.square(D[:, :3, :3]).sum(axis=(1, 2)))

@@ -181,10 +181,14 @@ def edited(src: Path, out: Path, old: str, new: str) -> Path:
 @pytest.mark.parametrize(
     ('old', 'new', 'taken'),
     [
-        # the same metadata written otherwise: quoted, in flow style, with comments
-        ('storage_identifier: sqlite3', "storage_identifier: 'sqlite3'  # plugin", True),
-        ('  version: 9', '  version: 9\n  extra: {a: [1, 2], b: "c"}', True),
+        # the same metadata written otherwise: quoted, more keys, other spellings
+        ('storage_identifier: sqlite3', "storage_identifier: 'sqlite3'", True),
+        ('storage_identifier: sqlite3', 'storage_identifier: "sqlite3"', True),
+        ('  version: 9', '  version: 9\n  extra:\n    a:\n    - 1\n    - "c"\n    b: {}', True),
         ('custom_data: null', 'custom_data: ~', True),
+        # outside the subset read without a YAML library: rosbags reads it
+        ('storage_identifier: sqlite3', 'storage_identifier: sqlite3  # plugin', False),
+        ('  version: 9', '  version: 9\n  extra: {a: [1, 2], b: "c"}', False),
         # a scalar YAML 1.1 and 1.2 read otherwise, an explicit tag, a duplicate key
         ('custom_data: null', 'custom_data: {flag: yes}', False),
         ('custom_data: null', 'custom_data: {n: 012}', False),
@@ -222,13 +226,15 @@ def test_a_compressed_bag_is_left_to_rosbags(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     'text',
     [
-        'a: 1\nb: [x, "y", 0]\nc: {d: true, e: False, f: null, g: ""}\n',
+        'a: 1\nb:\n- x\n- "y"\n- 0\nc:\n  d: true\n  e: False\n  f: null\n  g: ""\n',
         'a: -1', 'a: 1.5', 'a: 1e3', 'a: 0x1F', 'a: 0o17', 'a: 1_000', 'a: .inf', 'a: on',
         'a: No', 'a: 2024-01-01', 'a: 1:20', "a: '012'", 'a: |\n  two\n  lines\n', 'a: [] ',
         'a: &x 1\nb: *x', 'a: {<<: {b: 1}}', 'a: NULL', 'a: TRUE', 'a: tRue', 'a: "1"',
+        "a: 'it''s'", 'a: "x\\ty"', 'a: b c', 'a: b\n  c', 'a:\n- 1\nb: 2', 'a: \t1',
+        'a: \ufeffb', '- 1\n- - 2', '[]', 'a:\n  - b: 1\n    c:\n    - 2\n  - 3',
     ],
 )  # fmt: skip
-def test_metadata_scalars_read_as_rosbags_reads_them_or_not_at_all(text: str) -> None:
+def test_metadata_text_read_as_rosbags_reads_it_or_not_at_all(text: str) -> None:
     from ruamel.yaml import YAML
 
     want = YAML(typ='safe').load(text)
@@ -236,4 +242,43 @@ def test_metadata_scalars_read_as_rosbags_reads_them_or_not_at_all(text: str) ->
         got = sqlite_fast._load(text)
     except sqlite_fast._Doubt:
         return
-    assert got == want and type(got['a']) is type(want['a'])
+    assert sqlite_fast._same(got, want), (got, want)
+
+
+def test_metadata_files_edited_at_random_are_read_as_rosbags_reads_them_or_not_at_all(
+    tmp_path: Path,
+) -> None:
+    from ruamel.yaml import YAML
+
+    ruamel = YAML(typ='safe')
+    texts = [(BAGS / n / 'metadata.yaml').read_text() for n in SQLITE_BAGS]
+    texts.append((write_bag(tmp_path / 'b', n=50) / 'metadata.yaml').read_text())
+    for text in texts:  # as written: read
+        assert sqlite_fast._same(sqlite_fast._load(text), ruamel.load(text))
+    rng = np.random.default_rng(9)
+    bits = ['- ', '-', ' ', ':', ': ', '#', "'", '"', '[', ']', '{', '}', 'yes', '012', '1.5',
+            '~', 'True', '\t', 'a: b', '- a', '&x', '*x', '!!str', '|', '>', '%', '1_0', '-1',
+            '\\n', "''", 'x:', '? ', 'on', '\r', '\x85']  # fmt: skip
+    read = 0
+    for k in range(3000):
+        lines = texts[k % len(texts)].split('\n')
+        for _ in range(int(rng.integers(1, 4))):
+            i = int(rng.integers(len(lines)))
+            j = int(rng.integers(len(lines[i]) + 1))
+            op = rng.random()
+            if op < 0.4:
+                lines[i] = lines[i][:j] + bits[int(rng.integers(len(bits)))] + lines[i][j:]
+            elif op < 0.6:
+                lines[i] = ' ' + lines[i] if op < 0.5 else lines[i][1:]
+            elif op < 0.8:
+                lines.insert(i, lines[int(rng.integers(len(lines)))])
+            else:
+                lines[i] = lines[i][:j] + lines[i][j + 1 :]
+        text = '\n'.join(lines)
+        try:
+            got = sqlite_fast._load(text)
+        except sqlite_fast._Doubt:
+            continue
+        read += 1
+        assert sqlite_fast._same(got, ruamel.load(text)), text  # and ruamel reads it too
+    assert read > 300  # the subset is not empty

@@ -1,17 +1,16 @@
-"""The fast read path of healthy sqlite3 bags: metadata.yaml through libyaml (PyYAML's C
-parser, each value interpreted strictly) and the .db3 files through the standard library's
-sqlite3, so that rosbags is not imported; the same messages as rosbags' ``Reader.messages``,
-in the same order.
+"""The fast read path of healthy sqlite3 bags: metadata.yaml read strictly
+(:mod:`fayet_ros.bag.strict_yaml`) and the .db3 files through the standard library's sqlite3,
+so that neither rosbags nor a YAML library is imported; the same messages as rosbags'
+``Reader.messages``, in the same order.
 
 :func:`open_sqlite` returns a :class:`SqliteBag` (the part of rosbags' ``Reader`` that
 :class:`fayet_ros.bag.source.Source` uses: ``connections``, ``start_time``, ``end_time``,
 ``compression_mode``, ``path``) only where it can be sure to read what rosbags reads, else
 None and the caller opens the bag with rosbags, which decides (and reports) as before:
 
-- metadata.yaml: one document whose scalars are read as YAML 1.2's core schema reads them
-  (what rosbags' ruamel.yaml does); a scalar whose reading could differ between YAML 1.1 and
-  1.2 (``yes``, ``012``, ``1_000``, a float where an int is expected ...), a duplicate key, a
-  tag or a merge key is a doubt;
+- metadata.yaml: read as rosbags' ruamel.yaml reads it, or not at all (a doubt: anything
+  outside :mod:`fayet_ros.bag.strict_yaml`'s subset, a value of another type than rosbag2
+  writes there);
 - rosbag2 version <= 9, storage sqlite3, no compression, CDR, every file present;
 - per .db3 file: the queries rosbags runs when it opens one succeed (a damaged file fails here
   as it fails there), a ``messages(timestamp)`` index (rosbags' ``ORDER BY timestamp`` then
@@ -29,13 +28,14 @@ from collections.abc import Iterator
 from contextlib import suppress
 from operator import itemgetter
 from pathlib import Path, PurePath
-import re
 import sqlite3
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-import yaml
+
+from fayet_ros.bag.strict_yaml import Doubt as _Doubt
+from fayet_ros.bag.strict_yaml import load as _load
 
 if TYPE_CHECKING:
     from fayet_ros.bag.mcap_index import Block
@@ -50,10 +50,6 @@ class SqliteReadError(Exception):
     """SQLite failed while the fast path read a file (one line); the caller salvages."""
 
 
-class _Doubt(Exception):
-    """The fast path cannot be sure to read the bag as rosbags does."""
-
-
 class Conn(NamedTuple):
     """A topic of metadata.yaml: what Source reads of rosbags' Connection."""
 
@@ -61,51 +57,6 @@ class Conn(NamedTuple):
     topic: str
     msgtype: str
     msgcount: int
-
-
-# YAML 1.2 core schema (plain scalars); anything else plain that 1.1 reads otherwise is a doubt
-_NULL = re.compile(r'(?:~|null|Null|NULL|)\Z')
-_BOOL = {'true': True, 'True': True, 'TRUE': True, 'false': False, 'False': False, 'FALSE': False}
-_INT = re.compile(r'(?:0|[1-9][0-9]*)\Z')
-_NUMBERISH = re.compile(r'[-+.0-9]')
-_BOOL11 = re.compile(r'(?:y|Y|yes|Yes|YES|n|N|no|No|NO|on|On|ON|off|Off|OFF)\Z')
-
-
-def _value(node: yaml.Node) -> Any:
-    """A node's value as YAML 1.2 core reads it, or _Doubt."""
-    if isinstance(node, yaml.MappingNode):
-        out: dict[str, Any] = {}
-        for k, v in node.value:
-            key = _value(k)
-            if not isinstance(key, str) or key in out or key == '<<':
-                raise _Doubt(f'mapping key {key!r}')
-            out[key] = _value(v)
-        return out
-    if isinstance(node, yaml.SequenceNode):
-        return [_value(v) for v in node.value]
-    assert isinstance(node, yaml.ScalarNode)
-    text = node.value
-    if node.style:  # quoted or block: a string (no explicit tags, see _load)
-        return text
-    if _NULL.match(text):
-        return None
-    if text in _BOOL:
-        return _BOOL[text]
-    if _INT.match(text):
-        return int(text)
-    if _NUMBERISH.match(text) or _BOOL11.match(text) or ':' in text:
-        raise _Doubt(f'scalar {text!r}')
-    return text
-
-
-def _load(text: str) -> Any:
-    if '%YAML' in text or '!' in text:
-        raise _Doubt('directive or tag')
-    try:
-        node = yaml.compose(text, Loader=yaml.CSafeLoader)
-    except yaml.YAMLError as err:
-        raise _Doubt(str(err)) from err
-    return None if node is None else _value(node)
 
 
 def _typed(x: Any, kind: type) -> Any:

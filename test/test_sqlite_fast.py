@@ -217,6 +217,18 @@ def test_unusual_metadata(tmp_path: Path, old: str, new: str, taken: bool) -> No
         assert len(got) == 600
 
 
+def test_metadata_that_is_not_utf8_is_left_to_rosbags(tmp_path: Path) -> None:
+    path = write_bag(tmp_path / 'b', n=50)
+    meta = path / 'metadata.yaml'
+    meta.write_bytes(meta.read_bytes().replace(b'ros_distro: rosbags', b'ros_distro: \xff'))
+    assert sqlite_fast.open_sqlite(path) is None  # no exception: rosbags says what it says
+    with pytest.raises(Exception) as rosbags_says:
+        Reader(path).open()
+    with pytest.raises(bag_reader.BagError, match='cannot read bag'):
+        bag_reader.Bag(path)
+    assert 'utf-8' in str(rosbags_says.value)
+
+
 def test_a_compressed_bag_is_left_to_rosbags(tmp_path: Path) -> None:
     path = write_bag(tmp_path / 'b', n=500, compression=CompressionMode.MESSAGE)
     assert sqlite_fast.open_sqlite(path) is None

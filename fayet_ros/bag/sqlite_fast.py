@@ -306,7 +306,7 @@ def open_sqlite(bag: Path) -> SqliteBag | None:
         info.get('files', [])[:]  # as rosbags takes it
         for p in paths:
             files.append(_File(p, topics))
-    except (_Doubt, KeyError, TypeError, AttributeError, OSError, sqlite3.Error):
+    except Exception:  # a doubt, a key or type rosbags would not take, SQLite's errors ...
         for f in files:
             f.db.close()
         return None

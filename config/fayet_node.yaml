@@ -24,6 +24,15 @@
     # identified), 'warn' logs it and goes on, 'off' does not test for one. ['reset', 'warn' or
     # 'off']
     on_change: 'reset'
+    # How ~/contact_wrench is computed: 'causal' publishes one per input wrench from its
+    # callback (the gravity part from the newest pose, the accelerations from a causal fit
+    # lagging contact_delay); 'smoothed' publishes the low-passed residual of the filtered
+    # samples, about a second later, in bursts (less noise, no lag). Applies live. ['causal' or
+    # 'smoothed']
+    contact_filter: 'causal'
+    # Delay [s] of the causal fit of the accelerations in ~/contact_wrench (contact_filter
+    # causal): longer averages out more pose noise and lags more. Applies live.
+    contact_delay: 0.005
     # Gravitational acceleration in the world frame [m/s^2]. A change restarts the sums. [3
     # finite numbers]
     gravity: [0.0, 0.0, -9.81]

@@ -1155,10 +1155,54 @@ def test_static_poses_identify_mass_com_and_offset_and_withhold_the_inertia(
     np.testing.assert_allclose([f.x, f.y, f.z], BIAS.bias_force, rtol=0, atol=0.05)
 
 
+def test_the_causal_contact_wrench_is_one_per_input_wrench_at_once(noisy: Recording) -> None:
+    """``contact_filter: causal`` (the default): once the estimate fits, every input wrench
+    gets its ~/contact_wrench in the callback that took it (when the node has taken a
+    batch, its contact wrenches are published: none waits for a window), exactly one, with
+    the input's stamp and frame; the gravity and the payload taken out (no contact here)."""
+    h = Harness(flush_after=0.3)
+    try:
+        contacts: list[WrenchStamped] = []
+        h.client.create_subscription(
+            WrenchStamped, 'fayet_node/contact_wrench', contacts.append,
+            QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE),
+        )  # fmt: skip
+        h.spin_until(
+            lambda: h.node.outputs.contact.get_subscription_count() >= 1,
+            WAIT,
+            'contact subscriber',
+        )
+        h.feed(noisy, stop=6.0, step=0.05)
+        first = h.node.contacts_published
+        assert first > 0, 'no estimate that fits after 6 s'
+        n = h.sent[1]
+        h.feed(noisy, start=6.0, stop=9.0, step=0.05)
+        # each batch's wrenches went out as the node took them
+        assert h.node.contacts_published - first == h.sent[1] - n
+        h.spin_until(
+            lambda: len(contacts) >= h.node.contacts_published, WAIT, 'the contact wrenches'
+        )
+        got = np.array([stamp_ns(c) for c in contacts])
+        stamps = noisy.wrench.stamps
+        hi = noisy.t0 + int(9.0 * NS)
+        expected = stamps[(stamps >= got[0]) & (stamps < hi)]
+        np.testing.assert_array_equal(got, expected)  # one each, in order, stamped like it
+        assert {c.header.frame_id for c in contacts} == {'body'}
+        force = np.array(
+            [[c.wrench.force.x, c.wrench.force.y, c.wrench.force.z] for c in contacts]
+        )
+        # without a contact: what is left is noise and the lag of the accelerations (a few
+        # N on this motion, bench/bench_contact.py), not the payload's 20 N of gravity
+        assert np.sqrt(np.mean(force**2)) < 4.0, np.sqrt(np.mean(force**2))
+    finally:
+        h.close()
+
+
 def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
     """+0.5 kg grasped at 20 s of 40: m = 0 on the latched inertia at the change, the new
-    payload meets the live bar within 10 s of data after it; ~/contact_wrench is published
-    per input wrench while someone subscribes, near the sensor's noise without a contact."""
+    payload meets the live bar within 10 s of data after it; ~/contact_wrench
+    (``contact_filter: smoothed``) is published per input wrench while someone subscribes,
+    near the sensor's noise without a contact."""
     from fayet_ros import sim
     from fayet_ros.pipeline.recordings import write_recording
 
@@ -1169,7 +1213,7 @@ def test_a_payload_change_live_and_the_contact_wrench(tmp_path: Path) -> None:
     )  # fmt: skip
     write_recording(rec, str(tmp_path / 'switch'))
     bag = load_bag(tmp_path / 'switch')
-    h = Harness(flush_after=0.3)
+    h = Harness(flush_after=0.3, contact_filter='smoothed')
     try:
         contacts: list[WrenchStamped] = []
         h.client.create_subscription(

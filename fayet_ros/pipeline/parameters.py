@@ -12,6 +12,7 @@ from typing import Any
 
 from fayet_ros.core.estimator import EstimatorSettings
 from fayet_ros.pipeline.config import PipelineSettings, estimate_bias
+from fayet_ros.pipeline.contact import CONTACT_FILTERS
 from fayet_ros.pipeline.prior_files import build_prior
 from fayet_ros.pipeline.saving import confine, resolve_output_dir
 from fayet_ros.pipeline.settings_table import DEFAULT, SETTINGS, Param, time_offset_of
@@ -40,6 +41,8 @@ class NodeSettings:
       ``link_name``: the URDF link it writes
     - ``max_description_size``: bytes of a serialized robot_description above which it is
       refused unread; ``max_message_size``: likewise for a pose, wrench or joint state message
+    - ``contact_filter``, ``contact_delay`` [s]: how ``~/contact_wrench`` is computed
+      (:mod:`fayet_ros.pipeline.contact`)
     """
 
     body_frame: str = DEFAULT['body_frame']
@@ -53,6 +56,8 @@ class NodeSettings:
     link_name: str = DEFAULT['link_name']
     max_description_size: int = DEFAULT['max_description_size']
     max_message_size: int = DEFAULT['max_message_size']
+    contact_filter: str = DEFAULT['contact_filter']
+    contact_delay: float = DEFAULT['contact_delay']
 
     def __post_init__(self) -> None:
         if self.pose_source not in POSE_SOURCES:
@@ -67,6 +72,13 @@ class NodeSettings:
             )
         if not (self.flush_after >= 0 and math.isfinite(self.flush_after)):
             raise ValueError(f'Expected flush_after >= 0 s, got {self.flush_after}.')
+        if self.contact_filter not in CONTACT_FILTERS:
+            raise ValueError(
+                f'Expected contact_filter {" or ".join(map(repr, CONTACT_FILTERS))}, got '
+                f'{self.contact_filter!r}.'
+            )
+        if not (0 <= self.contact_delay <= 1):
+            raise ValueError(f'Expected contact_delay in [0, 1] s, got {self.contact_delay}.')
         if not self.max_condition >= 1:
             raise ValueError(f'Expected max_condition >= 1, got {self.max_condition}.')
         if self.save_path and self.output_dir:
@@ -179,5 +191,7 @@ def settings_from(
         link_name=str(values['link_name']) or 'payload',
         max_description_size=int(values['max_description_size']),
         max_message_size=int(values['max_message_size']),
+        contact_filter=str(values['contact_filter']),
+        contact_delay=_number(values, 'contact_delay'),
     )
     return pipeline, node

@@ -176,6 +176,22 @@ SETTINGS: tuple[Setting, ...] = (
         scope='live', constraints="'reset', 'warn' or 'off'",
     ),
     Setting(
+        'contact_filter', 'str', 'causal',
+        "How ~/contact_wrench is computed: 'causal' publishes one per input wrench from its "
+        'callback (the gravity part from the newest pose, the accelerations from a causal '
+        "fit lagging contact_delay); 'smoothed' publishes the low-passed residual of the "
+        'filtered samples, about a second later, in bursts (less noise, no lag).',
+        '`causal` (one per input wrench, at once) or `smoothed` (low-passed, a second late)',
+        scope='live', live='Applies live.', constraints="'causal' or 'smoothed'",
+    ),
+    Setting(
+        'contact_delay', 'float', 0.005,
+        'Delay [s] of the causal fit of the accelerations in ~/contact_wrench (contact_filter '
+        'causal): longer averages out more pose noise and lags more.',
+        "delay of `causal` contact wrench's accelerations [s]",
+        scope='live', live='Applies live.', float_range=(0.0, 1.0),
+    ),
+    Setting(
         'gravity', 'float[3]', [0.0, 0.0, -9.81],
         'Gravitational acceleration in the world frame [m/s^2].',
         'in W [m/s^2]',

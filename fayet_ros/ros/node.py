@@ -327,6 +327,12 @@ class FayetNode(Node):
         take_queued((self._pose, self._wrench), self._drain_limit)
         self._last_message = time.monotonic()
         pose, wrench = self._decoded()
+        causal = self.settings.contact_filter == 'causal'
+        if causal:  # before the identification's work, from the poses so far
+            self.outputs.contact_now(
+                self.identifier, pose, wrench, delay=self.settings.contact_delay,
+                frame=self.wrench_frame, robot=self.robot,
+            )  # fmt: skip
         windows = self.identifier.windows
         try:
             estimates = self.identifier.push(pose, wrench)
@@ -338,10 +344,11 @@ class FayetNode(Node):
             self._publish(estimate)
         self._withdraw()
         new_samples = self.identifier.windows != windows
-        self.outputs.contact_wrench(
-            self.identifier, wrench.stamps, new_samples=new_samples, frame=self.wrench_frame,
-            robot=self.robot,
-        )  # fmt: skip
+        if not causal:
+            self.outputs.contact_wrench(
+                self.identifier, wrench.stamps, new_samples=new_samples,
+                frame=self.wrench_frame, robot=self.robot,
+            )  # fmt: skip
         if new_samples:
             self._publish_diagnostics()
 

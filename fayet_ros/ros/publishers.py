@@ -1,6 +1,8 @@
 """What ``fayet_node`` publishes, and how each message is filled: the estimate (``inertia``,
 ``~/pseudo_inertia``, ``~/bias``, ``~/markers``, all latched), "no estimate" when it is
-withdrawn, ``~/contact_wrench`` per input wrench, and ``/diagnostics``. The node decides when;
+withdrawn, ``~/contact_wrench`` per input wrench (``contact_filter: causal``: from the
+wrench's callback, :mod:`fayet_ros.pipeline.contact`; ``smoothed``: a filter delay later, from
+the filtered samples), and ``/diagnostics``. The node decides when;
 the frames come from it (B for the estimate, the wrench's own frame for the bias and the
 contact wrench).
 """
@@ -18,9 +20,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
+from fayet_ros.bag.cdr import encode_stamped
 from fayet_ros.core.stamps import NS
+from fayet_ros.pipeline.contact import ContactCompensator
 from fayet_ros.pipeline.estimate import Estimate
 from fayet_ros.pipeline.identifier import Identifier
+from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 from fayet_ros.report.markers import Shape, estimate_shapes, shapes
 from fayet_ros.report.messages import fill_inertia
 from fayet_ros.report.status import Status, in_wrench_frame
@@ -105,6 +110,7 @@ class Publishers:
         # ready to publish: the stamps apart (int64 ns: a float64 would round them by 256 ns)
         self._contact_stamps = np.zeros(0, np.int64)
         self._contact_out = np.zeros((0, 6))  # force, torque
+        self._compensator: ContactCompensator | None = None  # contact_filter: causal
 
     def estimate(
         self, estimate: Estimate, *, frame: str, wrench_frame: str, robot: LiveJointStates | None
@@ -153,6 +159,62 @@ class Publishers:
         self.inertia.publish(msg)  # every field 0: m = 0 means "no estimate"
         self.markers.publish(markers_msg(shapes(None), msg.header))
 
+    def contact_now(
+        self,
+        identifier: Identifier,
+        pose: PoseBatch,
+        wrench: WrenchBatch,
+        *,
+        delay: float,
+        frame: str,
+        robot: LiveJointStates | None,
+    ) -> None:
+        """``contact_filter: causal``: ``~/contact_wrench`` for each of the wrenches just
+        taken (stamps, forces, torques in B), at once, from the poses so far (``pose``:
+        stamps, positions, quaternions of B, those just taken included); only while
+        subscribed, and while the estimate fits."""
+        identifier.keep_recent = False
+        if self.contact.get_subscription_count() == 0:
+            self._compensator = None  # its poses would be stale when someone subscribes
+            return
+        pre = identifier.settings.preprocess
+        comp = self._compensator
+        if comp is None or (comp.delay, tuple(comp.gravity), comp.max_gap) != (
+            delay, pre.gravity, pre.max_gap,
+        ):  # fmt: skip
+            comp = self._compensator = ContactCompensator(
+                delay=delay, gravity=pre.gravity, max_gap=pre.max_gap
+            )
+        comp.add_poses(*pose)
+        est = identifier.estimate
+        stamps, forces, torques = wrench
+        if (
+            est is None
+            or est.fit is None
+            or not est.fit.ok
+            or pre.wrench_frame != 'body'
+            or not stamps.size
+        ):
+            return
+        contact = comp.contact(
+            stamps, forces, torques, est.Z, sign=est.wrench_sign,
+            time_offset=est.time_offset or 0.0,
+        )  # fmt: skip
+        ready = np.isfinite(contact).all(axis=1)
+        force, torque = contact[ready, :3], contact[ready, 3:]
+        moved = robot.wrench if robot is not None else None
+        if moved is not None and len(force):
+            force, torque = moved.back(force, torque)  # in the sensor's own axes
+        n = int(ready.sum())
+        if not n:
+            return
+        data, size = encode_stamped(
+            stamps[ready].astype(np.int64), np.column_stack([force, torque]), frame, 'wrench'
+        )
+        for at in range(0, n * size, size):
+            self.contact.publish(data[at : at + size])
+        self.contacts += n
+
     def contact_wrench(
         self,
         identifier: Identifier,
@@ -162,9 +224,9 @@ class Publishers:
         frame: str,
         robot: LiveJointStates | None,
     ) -> None:
-        """``~/contact_wrench`` for the wrench stamps known so far, once the filtered samples
-        reach them (a filter delay later: computed when a window brought new ones); only
-        while subscribed."""
+        """``contact_filter: smoothed``: ``~/contact_wrench`` for the wrench stamps known so
+        far, once the filtered samples reach them (a filter delay later: computed when a
+        window brought new ones); only while subscribed."""
         subscribed = self.contact.get_subscription_count() > 0
         identifier.keep_recent = subscribed
         if not subscribed:

@@ -213,13 +213,17 @@ def row_contact(tmp: Path) -> list[Row]:
     stamps = np.round(log[:, 1] / 1e3)  # to the microsecond: the stamps' float rounding
     unique = len(np.unique(stamps))
     share = unique / max(sent, 1)
+    # of the inputs from the first contact wrench on (none before an estimate fits: 5 s of
+    # the 30 s at the defaults); every 1 ms in the bag
+    since = unique / max(1.0, (stamps.max() - stamps.min()) / 1e3 + 1) if unique else 0.0
     one_each = published == sent and unique == len(stamps)
     # bursts: the longest silence between two arrivals (inputs come every 0.5 ms at 2x)
     gap = float(np.max(np.diff(np.sort(log[:, 0])))) if len(log) > 1 else float('nan')
     return [
         (
             '6 ~/contact_wrench best effort, 2x',
-            f'{100 * share:.1f} % of stamps, lag median {1e3 * lag:.0f} ms',
+            f'{100 * share:.1f} % of stamps ({100 * since:.1f} % from the first one on), '
+            f'lag median {1e3 * lag:.0f} ms',
             '-',
             '>= 95 %, <= 50 ms',
             met(share >= 0.95 and lag <= 0.05),

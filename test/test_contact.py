@@ -86,8 +86,8 @@ def test_the_contact_is_the_injected_one_under_the_true_body(seed: int) -> None:
     recorded - bias - model is the injected contact, up to what the causal fit cannot know.
     That error is bounded by the dynamic part's change over the lag (the fit's centre is
     DELAY before the newest pose, which is at most one pose interval old): L (d + h), L =
-    max |d/dt dynamic|; and by the fit's truncation: a cubic through poses spanning W
-    reproduces the second derivative up to about W^2 x the fourth, i.e. W^2 x max |d^2/dt^2
+    max |d/dt dynamic|; and by the fit's truncation: a quartic through poses spanning W
+    reproduces the second derivative up to about W^3 x the fifth, i.e. W^3 x max |d^3/dt^3
     dynamic|. Both from the simulator's Newton-Euler on a fine grid."""
     rec, contacts, motion = recording(seed)
     got = fed(rec, ContactCompensator(delay=DELAY, gravity=GRAVITY))
@@ -103,8 +103,8 @@ def test_the_contact_is_the_injected_one_under_the_true_body(seed: int) -> None:
     t = np.arange(0.0, 20.0, h)
     dyn = dynamic(rec.truth, motion, t)
     L1 = np.abs(np.diff(dyn, axis=0)).max(axis=0) / h
-    L2 = np.abs(np.diff(dyn, 2, axis=0)).max(axis=0) / h**2
-    tol = L1 * (DELAY + h) + L2 * MIN_WINDOW**2
+    L3 = np.abs(np.diff(dyn, 3, axis=0)).max(axis=0) / h**3
+    tol = L1 * (DELAY + h) + L3 * MIN_WINDOW**3
     assert (tol[:3] < 0.05).all() and (tol[3:] < 0.005).all(), tol  # a test that can fail
     worst = np.abs(err).max(axis=0)
     assert (worst <= tol).all(), (worst, tol)

@@ -9,7 +9,7 @@ stamp plus the estimate's ``time_offset``), from the poses received so far:
 - the static part, ``-R^T gravity``, from the newest pose at or before that stamp, turned on
   to the stamp by its angular velocity (no filter, no delay);
 - the dynamic part, ``R^T R_dd`` and ``R^T T_dd``, from a causal local fit: the
-  least-squares cubic through the poses of the last ``max(2 delay, MIN_WINDOW)`` seconds (at
+  least-squares quartic through the poses of the last ``max(2 delay, MIN_WINDOW)`` seconds (at
   their own stamps), evaluated ``delay`` before the newest pose. A longer fit averages out
   more pose noise; a longer delay predicts less and lags the accelerations more.
 
@@ -38,10 +38,10 @@ __all__ = ['CONTACT_FILTERS', 'ContactCompensator', 'fit_weights']
 #: :meth:`fayet_ros.pipeline.screen.Screening.contact_wrench`)
 CONTACT_FILTERS = ('causal', 'smoothed')
 
-_DEGREE = 3  # of the local fit
+_DEGREE = 4  # of the local fit
 #: The shortest span [s] of poses a fit takes (longer ones: twice the delay, centred); on
 #: bench/bench_contact.py's recordings shorter fits carry more pose noise than they save lag
-MIN_WINDOW = 0.08
+MIN_WINDOW = 0.12
 _INTERVALS = 32  # poses whose median interval sets the fit's length
 _SPAN_TOLERANCE = 1.5  # a fit spanning more than this times its nominal length has a dropout
 _KEEP = 1.0  # s of poses kept behind the newest (wrenches arrive later than poses)

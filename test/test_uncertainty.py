@@ -191,3 +191,53 @@ def test_scores_in_batches_equal_scores_block_by_block(noisy_recording, monkeypa
         for name in ('Y0', 'Y1', 'last'):
             a, b = getattr(batched, name), getattr(single, name)
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.abs(b).max(), err_msg=name)
+
+
+def _score_vector(block: FayetSums, layout) -> np.ndarray:  # noqa: ANN001
+    """A block's score vector by the 4x4 sums' normal equations at force weights 1 and 2."""
+    from fayet_ros.core.sums import normal_equations_of, rhs_of
+
+    arrays = [getattr(block, k)[None] for k in 'PQXCG']
+    N1, b1 = normal_equations_of(*arrays, np.array([block.duration]), layout, 1.0)
+    N2, b2 = normal_equations_of(*arrays, np.array([block.duration]), layout, 2.0)
+    d1, d2 = (rhs_of(block.Xd[None], block.Gd[None], layout, s) for s in (1.0, 2.0))
+    N_F, b_F, d_F = (N2 - N1) / 3.0, (b2 - b1) / 3.0, (d2 - d1) / 3.0
+    return np.concatenate([(N1 - N_F).ravel(), N_F.ravel(), (b1 - b_F)[0], b_F[0],
+                           (d1 - d_F)[0], d_F[0]])  # fmt: skip
+
+
+def test_scores_by_their_linear_maps_equal_the_normal_equations_of_each_block():
+    # flush takes each block's score vector as fixed linear maps of its sums; the reference
+    # is the normal equations of the block's 4x4 sums (weights 1 and 2), block by block
+    from fayet_ros.core.layout import INERTIAL, WITH_BIAS
+    from fayet_ros.core.uncertainty import ScoreSums
+
+    rng = np.random.default_rng(3)
+    blocks = []
+    for _ in range(70):  # more than one batch
+        n = int(rng.integers(5, 40))
+        Psi = rng.normal(size=(n, 4, 4))
+        Psi[:, 3] = 0.0
+        Gamma = rng.normal(size=(n, 4, 4))
+        block = FayetSums()
+        block.add(Psi, Gamma - np.swapaxes(Gamma, 1, 2), rng.uniform(1e-3, 2e-3, n),
+                  rng.normal(size=(n, 4, 4)))  # fmt: skip
+        blocks.append(block)
+    for layout in (INERTIAL, WITH_BIAS):
+        scores = ScoreSums(layout)
+        for block in blocks:
+            scores.close_block(block)
+        scores.flush()
+        Y = np.stack([_score_vector(b, layout) for b in blocks])
+        Y0, Y1 = Y.T @ Y, Y[1:].T @ Y[:-1]
+        for a, b, name in (
+            (scores.Y0, Y0, 'Y0'),
+            (scores.Y1, Y1, 'Y1'),
+            (scores.last, Y[-1], 'last'),
+        ):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max(), err_msg=name)
+        # N_T and N_F symmetric, as the normal matrices are
+        n = layout.n
+        for part in (slice(0, n * n), slice(n * n, 2 * n * n)):
+            N = scores.last[part].reshape(n, n)
+            assert np.array_equal(N, N.T)

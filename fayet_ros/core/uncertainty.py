@@ -63,6 +63,56 @@ IDENTIFIED_INERTIA = 0.1
 _BATCH = 64
 
 
+# A block's sums as the inputs of its score: (P, Q, C, T) for N (Q symmetric: its upper
+# triangle), (X, G) or (Xd, Gd) for b
+_QU = np.triu_indices(16)
+_N_INPUTS = 16 + _QU[0].size + 16 + 1
+_B_INPUTS = 16 + 16
+_SCORE_MAPS: dict[Layout, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]] = {}
+
+
+def _score_maps(
+    layout: Layout,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
+    """The linear maps from a block's sums to its score vector's parts: ``A_N`` from
+    ``[vec P, triu Q, vec C, T]`` to the upper triangles of ``N_T`` and ``N_F``, the columns
+    that make ``[vec N_T, vec N_F]`` of them, and ``A_b`` (32, 2 n) from ``[vec X, vec G]`` to
+    ``[b_T, b_F]`` (and from Xd, Gd to bd); by :func:`normal_equations_of` of unit sums at
+    force weights 1 and 2 (``N_T + N_F`` and ``N_T + 4 N_F``; the basis and weights are
+    powers of two: the maps are exact)."""
+    maps = _SCORE_MAPS.get(layout)
+    if maps is not None:
+        return maps
+    n = layout.n
+    m = 16 + 256 + 16 + 1
+    unit = np.eye(m)
+    P, Q, C, T = unit[:, :16], unit[:, 16:272], unit[:, 272:288], unit[:, 288]
+    zero = np.zeros((m, 4, 4))
+    N1, N2 = (
+        normal_equations_of(
+            P.reshape(-1, 4, 4), Q.reshape(-1, 16, 16), zero, C.reshape(-1, 4, 4), zero, T,
+            layout, s,
+        )[0]
+        for s in (1.0, 2.0)
+    )  # fmt: skip
+    N_F = (N2 - N1) / 3.0
+    iu = np.triu_indices(n)
+    A = np.concatenate([(N1 - N_F)[:, iu[0], iu[1]], N_F[:, iu[0], iu[1]]], axis=1)
+    # Q_ij and Q_ji are one input (Q = ∫ vec Psi vec Psi^T dt)
+    A_Q = A[16:272].reshape(16, 16, -1)
+    A_Q = A_Q + np.swapaxes(A_Q, 0, 1) - np.where(np.eye(16, dtype=bool)[..., None], A_Q, 0.0)
+    A_N = np.concatenate([A[:16], A_Q[_QU], A[272:]])
+    tri = np.zeros((n, n), dtype=np.intp)
+    tri[iu], tri[iu[1], iu[0]] = np.arange(iu[0].size), np.arange(iu[0].size)
+    columns = np.concatenate([tri.reshape(n * n), iu[0].size + tri.reshape(n * n)])
+    unit = np.eye(_B_INPUTS).reshape(_B_INPUTS, 2, 4, 4)
+    b1, b2 = (rhs_of(unit[:, 0], unit[:, 1], layout, s) for s in (1.0, 2.0))
+    b_F = (b2 - b1) / 3.0
+    maps = (A_N, np.concatenate([b1 - b_F, b_F], axis=1), columns)
+    _SCORE_MAPS[layout] = maps
+    return maps
+
+
 @dataclass
 class ScoreSums:
     """Running coefficients of the sandwich's middle matrix M (see the module docstring).
@@ -101,20 +151,22 @@ class ScoreSums:
         if not self._pending:
             return
         blocks, self._pending = self._pending, []
-        n = self.layout.n
-        P, Q, X, C, G = (np.stack([getattr(b, k) for b in blocks]) for k in 'PQXCG')
-        Xd, Gd = (np.stack([getattr(b, k) for b in blocks]) for k in ('Xd', 'Gd'))
-        T = np.array([b.duration for b in blocks])
-        N1, b1 = normal_equations_of(P, Q, X, C, G, T, self.layout, 1.0)  # N_T + N_F
-        N2, b2 = normal_equations_of(P, Q, X, C, G, T, self.layout, 2.0)  # N_T + 4 N_F
-        N_F, b_F = (N2 - N1) / 3.0, (b2 - b1) / 3.0
-        d1, d2 = rhs_of(Xd, Gd, self.layout, 1.0), rhs_of(Xd, Gd, self.layout, 2.0)
-        d_F = (d2 - d1) / 3.0
         k = len(blocks)
-        Y = np.concatenate(
-            [(N1 - N_F).reshape(k, n * n), N_F.reshape(k, n * n), b1 - b_F, b_F, d1 - d_F, d_F],
-            axis=1,
-        )
+        # each score vector is linear in the block's sums: two products with fixed maps
+        A_N, A_b, columns = _score_maps(self.layout)
+        V_N = np.empty((k, _N_INPUTS))
+        V_b = np.empty((2 * k, _B_INPUTS))
+        for i, b in enumerate(blocks):
+            V_N[i, :16] = b.P.reshape(16)
+            V_N[i, 16:152] = b.Q[_QU]
+            V_N[i, 152:168] = b.C.reshape(16)
+            V_N[i, 168] = b.duration
+            V_b[i, :16] = b.X.reshape(16)
+            V_b[i, 16:] = b.G.reshape(16)
+            V_b[k + i, :16] = b.Xd.reshape(16)
+            V_b[k + i, 16:] = b.Gd.reshape(16)
+        W = V_b @ A_b
+        Y = np.concatenate([(V_N @ A_N)[:, columns], W[:k], W[k:]], axis=1)
         # Y0 += Σ y_k y_k^T, Y1 += Σ y_k y_{k-1}^T (the first one with the last before)
         self.Y0 += Y.T @ Y
         self.Y1 += Y[1:].T @ Y[:-1]

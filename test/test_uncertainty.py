@@ -241,3 +241,18 @@ def test_scores_by_their_linear_maps_equal_the_normal_equations_of_each_block():
         for part in (slice(0, n * n), slice(n * n, 2 * n * n)):
             N = scores.last[part].reshape(n, n)
             assert np.array_equal(N, N.T)
+
+
+def test_the_normal_map_is_normal_equations_of_unit_sums():
+    # the derivatives of N by the sums, term by term, equal N of each unit input exactly
+    from fayet_ros.core.layout import INERTIAL, WITH_BIAS
+    from fayet_ros.core.sums import normal_equations_of
+    from fayet_ros.core.uncertainty import _normal_map
+
+    unit, zero = np.eye(289), np.zeros((289, 4, 4))
+    P, Q, C = (unit[:, a:b].reshape(289, w, w) for a, b, w in ((0, 16, 4), (16, 272, 16),
+                                                               (272, 288, 4)))  # fmt: skip
+    for layout in (INERTIAL, WITH_BIAS):
+        for s in (1.0, 2.0, 0.3):
+            N = normal_equations_of(P, Q, zero, C, zero, unit[:, 288], layout, s)[0]
+            np.testing.assert_allclose(_normal_map(layout, s), N, rtol=1e-15, atol=0)

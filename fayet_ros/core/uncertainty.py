@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.layout import INERTIAL, Layout, unvech
-from fayet_ros.core.sums import FayetSums, normal_equations_of, rhs_of
+from fayet_ros.core.sums import FayetSums, _scaling, _skew, _sym, normal_equations_of, rhs_of
 from fayet_ros.core.transforms import WrenchTransform
 
 __all__ = [
@@ -84,17 +84,7 @@ def _score_maps(
     if maps is not None:
         return maps
     n = layout.n
-    m = 16 + 256 + 16 + 1
-    unit = np.eye(m)
-    P, Q, C, T = unit[:, :16], unit[:, 16:272], unit[:, 272:288], unit[:, 288]
-    zero = np.zeros((m, 4, 4))
-    N1, N2 = (
-        normal_equations_of(
-            P.reshape(-1, 4, 4), Q.reshape(-1, 16, 16), zero, C.reshape(-1, 4, 4), zero, T,
-            layout, s,
-        )[0]
-        for s in (1.0, 2.0)
-    )  # fmt: skip
+    N1, N2 = (_normal_map(layout, s) for s in (1.0, 2.0))
     N_F = (N2 - N1) / 3.0
     iu = np.triu_indices(n)
     A = np.concatenate([(N1 - N_F)[:, iu[0], iu[1]], N_F[:, iu[0], iu[1]]], axis=1)
@@ -111,6 +101,40 @@ def _score_maps(
     maps = (A_N, np.concatenate([b1 - b_F, b_F], axis=1), columns)
     _SCORE_MAPS[layout] = maps
     return maps
+
+
+def _normal_map(layout: Layout, force_weight: float) -> NDArray[np.float64]:
+    """(289, n, n): the derivatives of :func:`normal_equations_of`'s N by the sums'
+    ``[vec P, vec Q, vec C, T]`` (N is linear in them): ``N_ab = <E_a, L(E_b)>`` of
+    :meth:`FayetSums.L` term by term, symmetrised, of the weighted sums (the inputs scaled
+    as :meth:`FayetSums.weighted` scales them, N as ``D N D``)."""
+    E = layout.basis
+    H, K = _sym(E), _skew(E)
+    # d<E_a, 1/2 (P H_b + H_b P^T)>/dP = 1/2 (E_a H_b^T + E_a^T H_b)
+    dP = 0.5 * (np.einsum('axl,byl->xyab', E, H) + np.einsum('aix,biy->xyab', E, H))
+    # d<E_a, -1/2 (S_b + S_b^T)>/dQ_ijkl = -sym(E_a)_il H_b,jk
+    dQ = -np.einsum('ail,bjk->ijklab', H, H)
+    # the C terms: 1/2 (C^T K_b - K_b C) + 1/2 (C H_b - H_b C^T)
+    dC = 0.5 * (
+        np.einsum('bxl,ayl->xyab', K, E)
+        - np.einsum('bix,aiy->xyab', K, E)
+        + np.einsum('axl,byl->xyab', E, H)
+        - np.einsum('aix,biy->xyab', E, H)
+    )
+    dT = 0.5 * np.einsum('aij,bij->ab', E, K)
+    n = layout.n
+    A = np.concatenate(
+        [dP.reshape(16, n, n), dQ.reshape(256, n, n), dC.reshape(16, n, n), dT[None]]
+    )
+    A = 0.5 * (A + np.swapaxes(A, 1, 2))
+    s = float(force_weight)
+    if s == 1.0:
+        return A
+    d = np.array([1.0, 1.0, 1.0, s])
+    f = (d[:, None] / d[None, :]).reshape(16)
+    g = np.concatenate([1.0 / np.outer(d, d).reshape(16), np.outer(f, f).reshape(256), f, [1.0]])
+    D = _scaling(layout, s)
+    return A * g[:, None, None] * np.outer(D, D)
 
 
 @dataclass

@@ -208,3 +208,54 @@ def test_sums_accumulated_in_place_equal_the_merge(noisy_samples):
         np.testing.assert_array_equal(getattr(into, f.name), getattr(merged, f.name), f.name)
         np.testing.assert_array_equal(getattr(piece, f.name), getattr(before, f.name), f.name)
     assert into.count == merged.count == n
+
+
+def _sums_by_definition(Psi, Gamma, w, D) -> dict[str, object]:  # noqa: ANN001
+    """The integrals of FayetSums as written in its module docstring, sample by sample."""
+    M, F = Gamma[:, :3, :3], Gamma[:, :3, 3]
+    DM, DF = D[:, :3, :3], D[:, :3, 3]
+    return {
+        'P': np.einsum('n,nki,nkj->ij', w, Psi, Psi),
+        'Q': np.einsum('n,na,nb->ab', w, Psi.reshape(-1, 16), Psi.reshape(-1, 16)),
+        'X': np.einsum('n,nki,nkj->ij', w, Psi, Gamma),
+        'C': np.einsum('n,nij->ij', w, Psi),
+        'G': np.einsum('n,nij->ij', w, Gamma),
+        'Xd': np.einsum('n,nki,nkj->ij', w, Psi, D),
+        'Gd': np.einsum('n,nij->ij', w, D),
+        'c_torque': 0.25 * np.einsum('n,nij,nij->', w, M, M),
+        'c_force': 0.5 * np.einsum('n,ni,ni->', w, F, F),
+        'e_torque': 0.25 * np.einsum('n,nij,nij->', w, M, DM),
+        'e_force': 0.5 * np.einsum('n,ni,ni->', w, F, DF),
+        'a_torque': 0.25 * np.einsum('n,nij,nij->', w, DM, DM),
+        'a_force': 0.5 * np.einsum('n,ni,ni->', w, DF, DF),
+        'duration': w.sum(),
+    }
+
+
+def test_sums_of_a_batch_cut_into_pieces_equal_their_definition(noisy_samples):
+    # the estimator prepares a batch once (SampleRows) and adds it piece by piece
+    # (add_rows): each piece's sums are the integrals of its samples, and add() of the
+    # piece gives the same numbers to the last bit
+    from fayet_ros.core.sums import SampleRows
+
+    s = noisy_samples[:3000]
+    rng = np.random.default_rng(4)
+    cuts = np.unique(np.concatenate([[0, 1, 2], rng.integers(0, len(s), 60), [len(s)]]))
+    for D in (s.dGamma, None):
+        rows = SampleRows(s.Psi, s.Gamma, s.weights, D)
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            piece, alone = FayetSums(), FayetSums()
+            piece.add_rows(rows, int(a), int(b))
+            alone.add(s.Psi[a:b], s.Gamma[a:b], s.weights[a:b], None if D is None else D[a:b])
+            zero = np.zeros_like(s.Gamma[a:b])
+            want = _sums_by_definition(
+                s.Psi[a:b], s.Gamma[a:b], s.weights[a:b], zero if D is None else D[a:b]
+            )
+            for name, value in want.items():
+                got = getattr(piece, name)
+                scale = np.abs(value).max() or 1.0
+                np.testing.assert_allclose(got, value, rtol=0, atol=1e-13 * scale, err_msg=name)
+                np.testing.assert_array_equal(got, getattr(alone, name), name)
+            assert piece.count == b - a
+    with pytest.raises(ValueError, match='dGamma'):
+        SampleRows(s.Psi, s.Gamma, s.weights, s.dGamma[:, :3])

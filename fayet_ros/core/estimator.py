@@ -34,7 +34,7 @@ from fayet_ros.core.priors import (
     bregman_hessian,
 )
 from fayet_ros.core.solvers import CGResult, SolverSettings, solve, solve_with_lag
-from fayet_ros.core.sums import FayetSums, weight_matrix
+from fayet_ros.core.sums import FayetSums, SampleRows, weight_matrix
 from fayet_ros.core.uncertainty import (
     ScoreSums,
     Uncertainty,
@@ -175,10 +175,8 @@ class Estimator:
         dGamma: ArrayLike | None = None,
     ) -> None:
         """Add samples (see :meth:`FayetSums.add`), forgetting old data first if configured."""
-        Psi = np.asarray(Psi, dtype=np.float64)
-        Gamma = np.asarray(Gamma, dtype=np.float64)
-        D = None if dGamma is None else np.asarray(dGamma, dtype=np.float64)
-        w = np.asarray(weights, dtype=np.float64)
+        rows = SampleRows(Psi, Gamma, weights, dGamma)
+        w = rows.w
         if self.settings.half_life > 0 and w.size:
             # old integrals decay by 2^(-Δ/half_life) over the Δ seconds of new data
             f = 0.5 ** (float(w.sum()) / self.settings.half_life)
@@ -195,12 +193,7 @@ class Estimator:
             n = int(np.searchsorted(cum, room - 1e-12, 'left')) + 1
             stop = min(start + n, w.size)
             piece = FayetSums()
-            piece.add(
-                Psi[start:stop],
-                Gamma[start:stop],
-                w[start:stop],
-                None if D is None else D[start:stop],
-            )
+            piece.add_rows(rows, start, stop)
             sums = self.sums.merge(piece) if sums is None else accumulate(sums, piece)
             start = stop
             for level in self.ladder:

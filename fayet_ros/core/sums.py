@@ -45,7 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from fayet_ros.core.layout import INERTIAL, Layout
 
-__all__ = ['FayetSums', 'inner', 'weight_matrix', 'normal_equations_of', 'rhs_of']
+__all__ = ['FayetSums', 'SampleRows', 'inner', 'weight_matrix', 'normal_equations_of', 'rhs_of']
 
 
 def inner(A: NDArray[np.float64], B: NDArray[np.float64]) -> float:
@@ -69,6 +69,41 @@ def _sym(A: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def _skew(A: NDArray[np.float64]) -> NDArray[np.float64]:
     return 0.5 * (A - np.swapaxes(A, -1, -2))
+
+
+class SampleRows:
+    """Samples for :meth:`FayetSums.add_rows`, checked, with what each sample adds to the
+    scalar sums computed once for all of them: ``Psi``, ``Gamma``, ``D`` (dGamma or None)
+    (n, 4, 4), ``w`` (n,), ``wPsi = w Psi``; per sample ``MM = |M|^2`` summed over the
+    torque block, ``FF`` over the force column, ``MD``, ``FD`` of Gamma * dGamma, ``DD_M``,
+    ``DD_F`` of dGamma^2."""
+
+    __slots__ = ('Psi', 'Gamma', 'D', 'w', 'n', 'wPsi', 'MM', 'FF', 'MD', 'FD', 'DD_M', 'DD_F')
+
+    def __init__(
+        self, Psi: ArrayLike, Gamma: ArrayLike, weights: ArrayLike, dGamma: ArrayLike | None
+    ) -> None:
+        Psi = np.asarray(Psi, dtype=np.float64)
+        Gamma = np.asarray(Gamma, dtype=np.float64)
+        w = np.asarray(weights, dtype=np.float64)
+        n = w.shape[0]
+        if Psi.shape != (n, 4, 4) or Gamma.shape != (n, 4, 4) or w.shape != (n,):
+            raise ValueError(
+                'Expected `Psi`, `Gamma` of shape (n, 4, 4) and `weights` of shape (n,), '
+                f'got {Psi.shape}, {Gamma.shape}, {w.shape}.'
+            )
+        D = None if dGamma is None else np.asarray(dGamma, dtype=np.float64)
+        if D is not None and D.shape != Gamma.shape:
+            raise ValueError(f'Expected `dGamma` of shape {Gamma.shape}, got {D.shape}.')
+        self.Psi, self.Gamma, self.D, self.w, self.n = Psi, Gamma, D, w, n
+        self.wPsi = Psi * w[:, None, None]
+        self.MM = np.square(Gamma[:, :3, :3]).sum(axis=(1, 2))
+        self.FF = np.square(Gamma[:, :3, 3]).sum(axis=1)
+        if D is not None:
+            self.MD = (Gamma[:, :3, :3] * D[:, :3, :3]).sum(axis=(1, 2))
+            self.FD = (Gamma[:, :3, 3] * D[:, :3, 3]).sum(axis=1)
+            self.DD_M = np.square(D[:, :3, :3]).sum(axis=(1, 2))
+            self.DD_F = np.square(D[:, :3, 3]).sum(axis=1)
 
 
 @dataclass
@@ -112,22 +147,22 @@ class FayetSums:
     ) -> None:
         """Add samples: ``Psi, Gamma`` (n, 4, 4), ``weights`` (n,) integration weights [s],
         ``dGamma`` (n, 4, 4) the time derivative of Gamma (None: not known, zeros)."""
-        Psi = np.asarray(Psi, dtype=np.float64)
-        Gamma = np.asarray(Gamma, dtype=np.float64)
-        w = np.asarray(weights, dtype=np.float64)
-        n = w.shape[0]
-        if Psi.shape != (n, 4, 4) or Gamma.shape != (n, 4, 4) or w.shape != (n,):
-            raise ValueError(
-                'Expected `Psi`, `Gamma` of shape (n, 4, 4) and `weights` of shape (n,), '
-                f'got {Psi.shape}, {Gamma.shape}, {w.shape}.'
-            )
-        if n == 0:
+        rows = SampleRows(Psi, Gamma, weights, dGamma)
+        if rows.n:
+            self.add_rows(rows, 0, rows.n)
+
+    def add_rows(self, rows: SampleRows, start: int, stop: int) -> None:
+        """Add the samples ``start:stop`` of ``rows`` (the same sums as :meth:`add` of
+        them, bit for bit: each piece's products on its own rows)."""
+        n = stop - start
+        if n <= 0:
             return
+        Psi, w = rows.Psi[start:stop], rows.w[start:stop]
         # Rows (n, k) stacked: Σ_n Σ_k X[n, k, i] Y[n, k, j] is one (4n, 4)^T (4n, 4) product
-        wPsi = (Psi * w[:, None, None]).reshape(4 * n, 4)
-        rows, Gr = Psi.reshape(4 * n, 4), Gamma.reshape(4 * n, 4)
+        wPsi = rows.wPsi[start:stop].reshape(4 * n, 4)
+        Gr = rows.Gamma[start:stop].reshape(4 * n, 4)
         # P += ∫ Psi^T Psi dt
-        self.P += wPsi.T @ rows
+        self.P += wPsi.T @ Psi.reshape(4 * n, 4)
         # Q += ∫ vec(Psi) vec(Psi)^T dt  (BLAS on one thread: fayet_ros.console)
         self.Q += wPsi.reshape(n, 16).T @ Psi.reshape(n, 16)
         # X += ∫ Psi^T Gamma dt
@@ -135,21 +170,19 @@ class FayetSums:
         # C += ∫ Psi dt, G += ∫ Gamma dt (the product tensordot makes, without its overhead)
         w_row = w.reshape(1, n)
         self.C += np.dot(w_row, Psi.reshape(n, 16)).reshape(4, 4)
-        self.G += np.dot(w_row, Gamma.reshape(n, 16)).reshape(4, 4)
+        self.G += np.dot(w_row, Gr.reshape(n, 16)).reshape(4, 4)
         # c += 1/4 ∫ ||Gamma||^2 dt, torque block (2 |M|^2) and force column (2 |F|^2) apart
-        self.c_torque += 0.25 * float(w @ np.square(Gamma[:, :3, :3]).sum(axis=(1, 2)))
-        self.c_force += 0.5 * float(w @ np.square(Gamma[:, :3, 3]).sum(axis=1))
-        if dGamma is not None:
-            D = np.asarray(dGamma, dtype=np.float64)
-            if D.shape != Gamma.shape:
-                raise ValueError(f'Expected `dGamma` of shape {Gamma.shape}, got {D.shape}.')
+        self.c_torque += 0.25 * float(w @ rows.MM[start:stop])
+        self.c_force += 0.5 * float(w @ rows.FF[start:stop])
+        if rows.D is not None:
             # Xd += ∫ Psi^T dGamma dt, Gd += ∫ dGamma dt, e, a as c (torque, force apart)
+            D = rows.D[start:stop]
             self.Xd += wPsi.T @ D.reshape(4 * n, 4)
             self.Gd += np.dot(w_row, D.reshape(n, 16)).reshape(4, 4)
-            self.e_torque += 0.25 * float(w @ (Gamma[:, :3, :3] * D[:, :3, :3]).sum(axis=(1, 2)))
-            self.e_force += 0.5 * float(w @ (Gamma[:, :3, 3] * D[:, :3, 3]).sum(axis=1))
-            self.a_torque += 0.25 * float(w @ np.square(D[:, :3, :3]).sum(axis=(1, 2)))
-            self.a_force += 0.5 * float(w @ np.square(D[:, :3, 3]).sum(axis=1))
+            self.e_torque += 0.25 * float(w @ rows.MD[start:stop])
+            self.e_force += 0.5 * float(w @ rows.FD[start:stop])
+            self.a_torque += 0.25 * float(w @ rows.DD_M[start:stop])
+            self.a_force += 0.5 * float(w @ rows.DD_F[start:stop])
         self.duration += float(w.sum())
         self.count += n
 

@@ -188,6 +188,7 @@ def test_an_offline_run_stays_lean():
     # without a robot input or a prior: no URDF, TF, meshes or XML
     assert not {m for m in mods if m.startswith(('fayet_ros.robot', 'xml.'))}
     assert 'fayet_ros.pipeline.prior_files' not in mods
+    assert 'fayet_ros.pipeline.robot_input' not in mods
 
 
 def test_a_sqlite_bag_is_read_without_the_mcap_library():

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,12 +46,11 @@ from fayet_ros.pipeline.identification import (
     pick_topic,
 )
 from fayet_ros.pipeline.identifier import Identifier
-from fayet_ros.pipeline.robot_input import (
-    RobotInput,
-    identify_robot,
-)
 from fayet_ros.preprocess.batches import WrenchBatch
 from fayet_ros.preprocess.stages.fir import smallest_cutoff
+
+if TYPE_CHECKING:
+    from fayet_ros.pipeline.robot_input import RobotInput
 
 __all__ = ['OFFLINE', 'identify_bag', 'no_samples_error', 'bag_sums']
 
@@ -134,6 +134,8 @@ def _identify_pass(
     """One read of the bag; ``turn`` (3, 3): the wrench's axes turned by it first (a
     diagnosis of the frame)."""
     if robot is not None:
+        from fayet_ros.pipeline.robot_input import identify_robot  # only for a robot's poses
+
         return identify_robot(path, settings, robot, wrench_topic=wrench_topic, progress=progress)
     with bag.Bag(path) as opened:
         topics = opened.topics

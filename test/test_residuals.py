@@ -41,6 +41,23 @@ def test_the_noise_meter_reads_the_noise_of_a_moving_body():
     assert abs(lv.pose_rate - 200) < 1e-6 and abs(lv.wrench_rate - 1000) < 1e-6
 
 
+def test_the_noise_meter_reads_chunks_in_any_order_as_in_stamp_order():
+    # chunks in stamp order are read as they are, others sorted first: the same levels,
+    # to the last bit, as the sorted chunk gives
+    rec = payload_recording(seed=4, duration=10.0, noise=NOISY)
+    poses = np.concatenate([rec.positions, rec.quaternions], 1)
+    wrenches = np.concatenate([rec.forces, rec.torques], 1)
+    shuffle = np.random.default_rng(2).permutation
+    p, w = shuffle(rec.pose_stamps.size), shuffle(rec.wrench_stamps.size)
+    ordered, shuffled = NoiseMeter(), NoiseMeter()
+    ordered.add_poses(rec.pose_stamps, poses)
+    ordered.add_wrenches(rec.wrench_stamps, wrenches)
+    shuffled.add_poses(rec.pose_stamps[p], poses[p])
+    shuffled.add_wrenches(rec.wrench_stamps[w], wrenches[w])
+    assert ordered.levels == shuffled.levels
+    assert ordered.levels.force > 0 and ordered.levels.position > 0
+
+
 @pytest.fixture(scope='module')
 def pushed():
     rec = payload_recording(seed=21, duration=30.0, noise=NOISY)

@@ -76,8 +76,9 @@ class NoiseMeter:
         self, kind: str, stamps: NDArray[np.int64], values: NDArray[np.float64]
     ) -> NDArray[np.float64]:
         """The finite rows of a chunk in stamp order; the stream's rate counted."""
-        order = np.argsort(stamps, kind='stable')
-        stamps, values = stamps[order], values[order]
+        if np.any(stamps[1:] < stamps[:-1]):  # (in order, the common case: as they are)
+            order = np.argsort(stamps, kind='stable')
+            stamps, values = stamps[order], values[order]
         ok = np.all(np.isfinite(values), axis=1)
         steps = np.diff(stamps[ok])
         steps = steps[steps > 0]

@@ -79,3 +79,18 @@ def test_exact_samples_recover_H():
     np.testing.assert_allclose(result.H, body.pseudo_inertia, rtol=0, atol=1e-9)
     # J = 1/2 <H, L H> - <B, H> + c cancels to rounding (~1e-16 c) at the exact solution
     assert sums.J(result.H) < 1e-12 * sums.c
+
+
+def test_the_body_form_of_a_stack_is_that_of_each_sample():
+    # one H for a stack of Psi is one (4n, 4) x (4, 4) product: the reference is each
+    # sample's own product, and a non-contiguous stack gives the same
+    rng = np.random.default_rng(8)
+    Psi = rng.normal(size=(300, 4, 4))
+    H = rng.normal(size=(4, 4))  # not symmetric: a transposed product would show
+    want = np.stack([P @ H - (P @ H).T for P in Psi])  # H^T in the second for a general H
+    for stack in (Psi, Psi[::2], np.swapaxes(np.swapaxes(Psi, 1, 2).copy(), 1, 2)):
+        got = fayet.fayet_body(H, stack)
+        ref = want if stack.shape[0] == 300 else want[::2]
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-14 * np.abs(ref).max())
+    assert fayet.fayet_body(H, Psi[0]).shape == (4, 4)
+    assert fayet.fayet_body(np.stack([H, 2 * H]), Psi[:2]).shape == (2, 4, 4)

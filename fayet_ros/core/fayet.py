@@ -138,7 +138,12 @@ def fayet_world(H: ArrayLike, Omega: ArrayLike, Theta: ArrayLike) -> NDArray[np.
 
 def fayet_body(H: ArrayLike, Psi: ArrayLike) -> NDArray[np.float64]:
     """Left side of the body form: ``Psi H - H Psi^T``."""
-    A = np.asarray(Psi, dtype=np.float64) @ np.asarray(H, dtype=np.float64)
+    Psi, H = np.asarray(Psi, dtype=np.float64), np.asarray(H, dtype=np.float64)
+    if H.shape == (4, 4) and Psi.ndim == 3 and Psi.shape[1:] == (4, 4):
+        # one H for a stack: one (4n, 4) x (4, 4) product instead of n small ones
+        A = (np.ascontiguousarray(Psi).reshape(-1, 4) @ H).reshape(Psi.shape)
+    else:
+        A = Psi @ H
     return A - np.swapaxes(A, -1, -2)
 
 

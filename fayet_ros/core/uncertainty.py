@@ -77,9 +77,9 @@ def _score_maps(
     """The linear maps from a block's sums to its score vector's parts: ``A_N`` from
     ``[vec P, triu Q, vec C, T]`` to the upper triangles of ``N_T`` and ``N_F``, the columns
     that make ``[vec N_T, vec N_F]`` of them, and ``A_b`` (32, 2 n) from ``[vec X, vec G]`` to
-    ``[b_T, b_F]`` (and from Xd, Gd to bd); by :func:`normal_equations_of` of unit sums at
-    force weights 1 and 2 (``N_T + N_F`` and ``N_T + 4 N_F``; the basis and weights are
-    powers of two: the maps are exact)."""
+    ``[b_T, b_F]`` (and from Xd, Gd to bd); from the maps of N (:func:`_normal_map`) and b
+    (:func:`rhs_of` of unit sums) at force weights 1 and 2 (``N_T + N_F``, ``N_T + 4 N_F``;
+    the basis and the weights are powers of two: the maps are exact)."""
     maps = _SCORE_MAPS.get(layout)
     if maps is not None:
         return maps

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.layout import INERTIAL, Layout, unvech
-from fayet_ros.core.sums import FayetSums, normal_equations_of, rhs_of
+from fayet_ros.core.sums import FayetSums, _scaling, _skew, _sym, normal_equations_of, rhs_of
 from fayet_ros.core.transforms import WrenchTransform
 
 __all__ = [
@@ -61,6 +61,80 @@ IDENTIFIED_INERTIA = 0.1
 # Closed blocks are turned into score vectors this many at a time (one vectorised solve of
 # their normal equations; the products Y0, Y1 are then two matrix products)
 _BATCH = 64
+
+
+# A block's sums as the inputs of its score: (P, Q, C, T) for N (Q symmetric: its upper
+# triangle), (X, G) or (Xd, Gd) for b
+_QU = np.triu_indices(16)
+_N_INPUTS = 16 + _QU[0].size + 16 + 1
+_B_INPUTS = 16 + 16
+_SCORE_MAPS: dict[Layout, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]] = {}
+
+
+def _score_maps(
+    layout: Layout,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
+    """The linear maps from a block's sums to its score vector's parts: ``A_N`` from
+    ``[vec P, triu Q, vec C, T]`` to the upper triangles of ``N_T`` and ``N_F``, the columns
+    that make ``[vec N_T, vec N_F]`` of them, and ``A_b`` (32, 2 n) from ``[vec X, vec G]`` to
+    ``[b_T, b_F]`` (and from Xd, Gd to bd); from the maps of N (:func:`_normal_map`) and b
+    (:func:`rhs_of` of unit sums) at force weights 1 and 2 (``N_T + N_F``, ``N_T + 4 N_F``;
+    the basis and the weights are powers of two: the maps are exact)."""
+    maps = _SCORE_MAPS.get(layout)
+    if maps is not None:
+        return maps
+    n = layout.n
+    N1, N2 = (_normal_map(layout, s) for s in (1.0, 2.0))
+    N_F = (N2 - N1) / 3.0
+    iu = np.triu_indices(n)
+    A = np.concatenate([(N1 - N_F)[:, iu[0], iu[1]], N_F[:, iu[0], iu[1]]], axis=1)
+    # Q_ij and Q_ji are one input (Q = ∫ vec Psi vec Psi^T dt)
+    A_Q = A[16:272].reshape(16, 16, -1)
+    A_Q = A_Q + np.swapaxes(A_Q, 0, 1) - np.where(np.eye(16, dtype=bool)[..., None], A_Q, 0.0)
+    A_N = np.concatenate([A[:16], A_Q[_QU], A[272:]])
+    tri = np.zeros((n, n), dtype=np.intp)
+    tri[iu], tri[iu[1], iu[0]] = np.arange(iu[0].size), np.arange(iu[0].size)
+    columns = np.concatenate([tri.reshape(n * n), iu[0].size + tri.reshape(n * n)])
+    unit = np.eye(_B_INPUTS).reshape(_B_INPUTS, 2, 4, 4)
+    b1, b2 = (rhs_of(unit[:, 0], unit[:, 1], layout, s) for s in (1.0, 2.0))
+    b_F = (b2 - b1) / 3.0
+    maps = (A_N, np.concatenate([b1 - b_F, b_F], axis=1), columns)
+    _SCORE_MAPS[layout] = maps
+    return maps
+
+
+def _normal_map(layout: Layout, force_weight: float) -> NDArray[np.float64]:
+    """(289, n, n): the derivatives of :func:`normal_equations_of`'s N by the sums'
+    ``[vec P, vec Q, vec C, T]`` (N is linear in them): ``N_ab = <E_a, L(E_b)>`` of
+    :meth:`FayetSums.L` term by term, symmetrised, of the weighted sums (the inputs scaled
+    as :meth:`FayetSums.weighted` scales them, N as ``D N D``)."""
+    E = layout.basis
+    H, K = _sym(E), _skew(E)
+    # d<E_a, 1/2 (P H_b + H_b P^T)>/dP = 1/2 (E_a H_b^T + E_a^T H_b)
+    dP = 0.5 * (np.einsum('axl,byl->xyab', E, H) + np.einsum('aix,biy->xyab', E, H))
+    # d<E_a, -1/2 (S_b + S_b^T)>/dQ_ijkl = -sym(E_a)_il H_b,jk
+    dQ = -np.einsum('ail,bjk->ijklab', H, H)
+    # the C terms: 1/2 (C^T K_b - K_b C) + 1/2 (C H_b - H_b C^T)
+    dC = 0.5 * (
+        np.einsum('bxl,ayl->xyab', K, E)
+        - np.einsum('bix,aiy->xyab', K, E)
+        + np.einsum('axl,byl->xyab', E, H)
+        - np.einsum('aix,biy->xyab', E, H)
+    )
+    dT = 0.5 * np.einsum('aij,bij->ab', E, K)
+    n = layout.n
+    A = np.concatenate(
+        [dP.reshape(16, n, n), dQ.reshape(256, n, n), dC.reshape(16, n, n), dT[None]]
+    )
+    A = 0.5 * (A + np.swapaxes(A, 1, 2))
+    s = float(force_weight)
+    if s == 1.0:
+        return A
+    d = np.array([1.0, 1.0, 1.0, s])
+    f = (d[:, None] / d[None, :]).reshape(16)
+    g = np.concatenate([1.0 / np.outer(d, d).reshape(16), np.outer(f, f).reshape(256), f, [1.0]])
+    D = _scaling(layout, s)
+    return A * g[:, None, None] * np.outer(D, D)
 
 
 @dataclass
@@ -101,20 +175,22 @@ class ScoreSums:
         if not self._pending:
             return
         blocks, self._pending = self._pending, []
-        n = self.layout.n
-        P, Q, X, C, G = (np.stack([getattr(b, k) for b in blocks]) for k in 'PQXCG')
-        Xd, Gd = (np.stack([getattr(b, k) for b in blocks]) for k in ('Xd', 'Gd'))
-        T = np.array([b.duration for b in blocks])
-        N1, b1 = normal_equations_of(P, Q, X, C, G, T, self.layout, 1.0)  # N_T + N_F
-        N2, b2 = normal_equations_of(P, Q, X, C, G, T, self.layout, 2.0)  # N_T + 4 N_F
-        N_F, b_F = (N2 - N1) / 3.0, (b2 - b1) / 3.0
-        d1, d2 = rhs_of(Xd, Gd, self.layout, 1.0), rhs_of(Xd, Gd, self.layout, 2.0)
-        d_F = (d2 - d1) / 3.0
         k = len(blocks)
-        Y = np.concatenate(
-            [(N1 - N_F).reshape(k, n * n), N_F.reshape(k, n * n), b1 - b_F, b_F, d1 - d_F, d_F],
-            axis=1,
-        )
+        # each score vector is linear in the block's sums: two products with fixed maps
+        A_N, A_b, columns = _score_maps(self.layout)
+        V_N = np.empty((k, _N_INPUTS))
+        V_b = np.empty((2 * k, _B_INPUTS))
+        for i, b in enumerate(blocks):
+            V_N[i, :16] = b.P.reshape(16)
+            V_N[i, 16:152] = b.Q[_QU]
+            V_N[i, 152:168] = b.C.reshape(16)
+            V_N[i, 168] = b.duration
+            V_b[i, :16] = b.X.reshape(16)
+            V_b[i, 16:] = b.G.reshape(16)
+            V_b[k + i, :16] = b.Xd.reshape(16)
+            V_b[k + i, 16:] = b.Gd.reshape(16)
+        W = V_b @ A_b
+        Y = np.concatenate([(V_N @ A_N)[:, columns], W[:k], W[k:]], axis=1)
         # Y0 += Σ y_k y_k^T, Y1 += Σ y_k y_{k-1}^T (the first one with the last before)
         self.Y0 += Y.T @ Y
         self.Y1 += Y[1:].T @ Y[:-1]

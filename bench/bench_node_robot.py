@@ -7,7 +7,7 @@ wall time; 100 % = one core), messages received, and for the arm the last estima
 against the truth. The difference of the two CPU shares is what the joint-state path (decode,
 forward kinematics, the wrench's frame) costs beyond the pose path. First, that path alone in
 this process: 20 s of 500 Hz joint states (6 joints) decoded and turned into poses in the
-batches the node takes them (5 messages, 10 ms), as CPU time of this process per second of
+batches the node pushes them (50 messages, 100 ms), as CPU time of this process per second of
 data (target: under 5 % of a core).
 
     python bench/bench_node_robot.py [--rate R]
@@ -43,11 +43,12 @@ from fayet_ros.pipeline.recordings import write_arm_recording  # noqa: E402
 from fayet_ros.report import as_json, messages  # noqa: E402
 
 SECONDS = 40.0
+BATCH = 50  # joint states the node pushes at once at 500 Hz (its _PUSH_PERIOD, 0.1 s)
 
 
 def joint_state_path_share(seconds: float = 20.0) -> float:
     """CPU seconds per second of data of decoding and forward kinematics of 500 Hz joint
-    states (6 joints) in batches of 5 messages, in this process."""
+    states (6 joints) in batches of BATCH messages, in this process."""
     from rosbags.typesys import Stores, get_typestore
 
     from fayet_ros.bag import cdr
@@ -75,8 +76,8 @@ def joint_state_path_share(seconds: float = 20.0) -> float:
     live.set_sensor(sim.SENSOR)
     started = time.process_time()
     poses = 0
-    for k in range(0, len(raws), 5):
-        stamps, groups, _, _ = cdr.decode_joint_states(raws[k : k + 5])
+    for k in range(0, len(raws), BATCH):
+        stamps, groups, _, _ = cdr.decode_joint_states(raws[k : k + BATCH])
         poses += len(live.push(stamps, groups).stamps)
     share = (time.process_time() - started) / seconds
     if poses != len(raws):
@@ -138,8 +139,8 @@ def main() -> int:
     rate = p.parse_args().rate
     share = joint_state_path_share()
     print(
-        f'joint-state path in process (decode + forward kinematics, 500 Hz, batches of 5): '
-        f'{100 * share:.2f} % of a core (target < 5 %)'
+        f'joint-state path in process (decode + forward kinematics, 500 Hz, batches of '
+        f'{BATCH}): {100 * share:.2f} % of a core (target < 5 %)'
     )
     with tempfile.TemporaryDirectory() as tmp:
         rec = sim.arm_experiment(

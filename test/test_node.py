@@ -552,6 +552,47 @@ def test_final_estimate_matches_offline(replay: Replay, noisy: Recording, offlin
     assert d_cli <= 1e-6
 
 
+def test_the_inputs_never_wake_the_executor_and_batches_change_no_estimate(
+    noisy: Recording, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the node's timer takes the input subscriptions (the executor never waits on them: a
+    # message does not wake it) and pushes what it took every _PUSH_PERIOD of wall time;
+    # pushed at every take instead, the same samples make the same windows and estimates
+    from fayet_ros.ros import node as node_module
+
+    runs = []
+    for period in (0.0, node_module._PUSH_PERIOD):
+        monkeypatch.setattr(node_module, '_PUSH_PERIOD', period)
+        h = Harness(flush_after=0.3)
+        try:
+            inputs = [
+                s for s in h.node.subscriptions if s.topic_name.endswith(('/pose', '/wrench'))
+            ]
+            assert len(inputs) == 2
+            assert not any(h.executor.can_execute(s) for s in inputs)
+            published: list[NDArray] = []
+            outputs = h.node.outputs
+            publish = outputs.estimate
+
+            def record(
+                estimate: Any, publish: Any = publish, out: list = published, **kwargs: Any
+            ) -> None:
+                out.append(estimate.H.copy())
+                publish(estimate, **kwargs)
+
+            monkeypatch.setattr(outputs, 'estimate', record)
+            h.feed(noisy, stop=10.0, step=0.25)  # bursts of 250 wrenches and 50 poses
+            values = h.wait_for_flush()
+            assert [int(values[f'{k} messages received']) for k in ('pose', 'wrench')] == h.sent
+            runs.append(published)
+        finally:
+            h.close()
+    unbatched, batched = runs
+    assert len(batched) == len(unbatched) >= 5
+    for a, b in zip(unbatched, batched, strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-15)
+
+
 def test_reset_empties_the_state(harness: Harness, noisy: Recording) -> None:
     harness.feed(noisy, stop=12.0)
     harness.spin_until(lambda: len(harness.estimates) >= 1, WAIT, 'a first published estimate')

@@ -12,8 +12,10 @@ from scipy.spatial.transform import Rotation
 
 from fayet_ros import sim
 from fayet_ros.bag.arrays import JointStates
+from fayet_ros.bag.cdr import JointStateGroup
 from fayet_ros.core.rotations import quaternion_to_matrix
 from fayet_ros.core.transforms import WrenchTransform, homogeneous, invert, rpy_to_matrix
+from fayet_ros.robot.live import LiveJointStates
 from fayet_ros.robot.model import JointStatePoses, RobotError
 from fayet_ros.robot.urdf import load_urdf, parse_urdf
 
@@ -62,6 +64,56 @@ def test_joint_states_in_any_order_give_the_same_poses():
     X = model.chain('world', sim.SENSOR).transforms(q)
     np.testing.assert_allclose(got[1], X[:, :3, 3], rtol=0, atol=1e-15)
     np.testing.assert_allclose(quaternion_to_matrix(got[2]), X[:, :3, :3], rtol=0, atol=1e-14)
+
+
+def test_live_joint_states_in_one_batch_equal_one_message_at_a_time():
+    # the node pushes the joint states it took in a batch (one forward kinematics call);
+    # the reference: every message pushed on its own, as it came
+    rng = np.random.default_rng(5)
+    n = 400
+    q = rng.uniform(-3, 3, (n, 6))
+    stamps = 10**9 + 2_000_000 * np.arange(n, dtype=np.int64)
+    order = rng.permutation(6)
+    layouts = [
+        (NAMES, q),
+        (tuple(NAMES[i] for i in order) + ('finger_joint',), np.c_[q[:, order], q[:, 0]]),
+        (NAMES[1:], q[:, 1:]),  # a joint of the chain missing
+        (('finger_joint',), q[:, :1]),  # a gripper's own joint states
+    ]
+    which = rng.choice(len(layouts), n, p=[0.5, 0.3, 0.1, 0.1])
+
+    def groups(rows: np.ndarray) -> list[JointStateGroup]:
+        out = []
+        for k, (names, positions) in enumerate(layouts):
+            mine = np.flatnonzero(which[rows] == k)
+            if mine.size:
+                out.append(JointStateGroup(mine, names, positions[rows[mine]]))
+        return out
+
+    def live() -> LiveJointStates:
+        robot = LiveJointStates(hold=n)
+        robot.set_description(UR5E)
+        robot.set_sensor(sim.SENSOR)
+        return robot
+
+    batched = live()
+    got = batched.push(stamps, groups(np.arange(n)))
+    single = live()
+    parts = [single.push(stamps[i : i + 1], groups(np.array([i]))) for i in range(n)]
+    keep = np.isin(which, (0, 1))
+    np.testing.assert_array_equal(got.stamps, stamps[keep])
+    np.testing.assert_array_equal(got.stamps, np.concatenate([p.stamps for p in parts]))
+    for field in ('positions', 'quaternions'):
+        ref = np.concatenate([getattr(p, field) for p in parts])
+        np.testing.assert_allclose(getattr(got, field), ref, rtol=0, atol=1e-15)
+    expected = {
+        'joint_state_missing_joint': int(np.sum(which == 2)),
+        'joint_state_other_joints': int(np.sum(which == 3)),
+    }
+    assert batched.take_rejected() == single.take_rejected() == expected
+    # and the poses are those of the chain
+    X = parse_urdf(UR5E).chain('world', sim.SENSOR).transforms(q[keep])
+    np.testing.assert_allclose(got.positions, X[:, :3, 3], rtol=0, atol=1e-15)
 
 
 ALL_TYPES = """<robot name="types">

@@ -2,9 +2,10 @@
 (:class:`Inbox`), and decoded many at once with numpy (:mod:`fayet_ros.bag.cdr`; rclpy's
 deserializer for what numpy does not decode).
 
-rclpy's executor rebuilds its wait set for every message it dispatches: a callback per
-message does not keep up with kHz inputs. So a callback takes every message already queued on
-both subscriptions (:func:`take_queued`), waits a few ms for more and takes again.
+rclpy's executor rebuilds its wait set for every wake-up, and a callback per message does not
+keep up with kHz inputs. So the input subscriptions are in a :class:`PolledGroup`, which the
+executor never waits on nor dispatches: a timer of the node takes everything queued on them
+(:meth:`Inbox.drain`; the subscription's ``queue_depth`` holds what comes in between).
 """
 
 from __future__ import annotations
@@ -15,15 +16,14 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from rclpy.callback_groups import CallbackGroup
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from fayet_ros.bag import cdr
 from fayet_ros.core.stamps import NS
 
-__all__ = ['Inbox', 'take_queued', 'decode_stamped', 'decode_joint_states']
-
-_COALESCE = 0.01  # s to let input queue up after a wake-up, before taking it
+__all__ = ['Inbox', 'PolledGroup', 'decode_stamped', 'decode_joint_states']
 
 
 def decode_stamped(
@@ -74,38 +74,36 @@ class Inbox:
         self.subscription: Any = None
         self.last = time.monotonic()  # when a message last came (wall clock)
 
-    def _keep(self, raw: bytes) -> None:
-        if len(raw) > self.limit:
-            self.too_large += 1
-        else:
-            self.raws.append(raw)
-
-    def add(self, raw: bytes) -> None:
-        """Store one message (the one the executor took)."""
-        self._keep(raw)
-        self.received += 1
-        self.last = time.monotonic()
-
     @property
     def silence(self) -> tuple[str, str, float]:
         """(topic, message type, seconds since its last message)."""
         kind = f'{self.msg_type.__module__.split(".")[0]}/{self.msg_type.__name__}'
         return self.subscription.topic_name, kind, time.monotonic() - self.last
 
-    def drain(self, limit: int) -> None:
-        """Store every message already queued on the subscription (at most limit)."""
-        count = 0
+    def drain(self, limit: int) -> int:
+        """Store every message already queued on the subscription (at most ``limit``); how
+        many were taken."""
+        taken: list[bytes] = []
+        append, msg_type = taken.append, self.msg_type
         handle = self.subscription.handle
         with handle:
-            while count < limit:
-                taken = handle.take_message(self.msg_type, True)
-                if taken is None:
+            take = handle.take_message
+            for _ in range(limit):
+                message = take(msg_type, True)
+                if message is None:
                     break
-                self._keep(taken[0])
-                count += 1
+                append(message[0])
+        count = len(taken)
+        if not count:
+            return 0
+        if max(map(len, taken)) > self.limit:
+            kept = [raw for raw in taken if len(raw) <= self.limit]
+            self.too_large += count - len(kept)
+            taken = kept
+        self.raws.extend(taken)
         self.received += count
-        if count:
-            self.last = time.monotonic()
+        self.last = time.monotonic()
+        return count
 
     def decode(self) -> tuple[NDArray[np.int64], NDArray[np.float64], int]:
         """Arrays of the stored messages (emptied), and how many did not decode."""
@@ -160,11 +158,15 @@ def decode_joint_states(
     return stamps, groups, len(bad)
 
 
-def take_queued(inboxes: tuple[Inbox, ...], limit: int) -> None:
-    """Store what is queued on every inbox's subscription, let a few ms more queue up, and
-    store that too (at most ``limit`` messages per inbox each time)."""
-    for inbox in inboxes:
-        inbox.drain(limit)
-    time.sleep(_COALESCE)
-    for inbox in inboxes:
-        inbox.drain(limit)
+class PolledGroup(CallbackGroup):
+    """A callback group whose entities the executor never waits on nor runs: subscriptions
+    taken by the node itself (:meth:`Inbox.drain`), so that a message does not wake it."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass

@@ -44,8 +44,12 @@ Input: both subscriptions are best-effort (which matches best-effort and reliabl
 publishers; ``qos_overrides./wrench.subscription.reliability:=reliable`` and likewise for
 the pose or joint states make them reliable at start-up) and keep the last ``queue_depth``
 messages, serialized (``raw``; one above ``max_message_size`` is dropped undecoded and
-counted, ``*_too_large``), taken in bulk (:mod:`fayet_ros.ros.inbox`). What is published and
-how: :mod:`fayet_ros.ros.publishers`; ``~/save``: :mod:`fayet_ros.ros.save`.
+counted, ``*_too_large``). They never wake the executor: a timer takes what is queued
+every ``_TAKE_PERIOD`` (:mod:`fayet_ros.ros.inbox`); what it took is held and goes into the
+pipeline every ``_PUSH_PERIOD``, decoded with numpy in one batch (forward kinematics once per
+batch; while ``~/contact_wrench`` has a subscriber, poses and wrenches are decoded at each
+take). What is published and how:
+:mod:`fayet_ros.ros.publishers`; ``~/save``: :mod:`fayet_ros.ros.save`.
 """
 
 from __future__ import annotations
@@ -58,6 +62,8 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
+import numpy as np
+from numpy.typing import NDArray
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -87,7 +93,7 @@ from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO
 from fayet_ros.report.status import Frames, node_status
 from fayet_ros.robot.live import LiveJointStates
-from fayet_ros.ros.inbox import Inbox, decode_joint_states, take_queued
+from fayet_ros.ros.inbox import Inbox, PolledGroup, decode_joint_states
 from fayet_ros.ros.publishers import LATCHED, Publishers, status_msg
 from fayet_ros.ros.save import save_estimate
 
@@ -98,6 +104,8 @@ STATUS_NAME = 'fayet_node: identification'
 
 _DIAGNOSTICS_PERIOD = 1.0  # s of wall time between diagnostics when no window completes
 _IDLE_TICK = 0.1  # s of wall time between idle checks
+_TAKE_PERIOD = 0.04  # s of wall time between two takes of the inputs (each wakes the executor)
+_PUSH_PERIOD = 0.1  # s of wall time the decoded input is held before it enters the pipeline
 _STOP_POLL = 0.1  # s of wall time: longest wait of the spin loop (a signal ends it then)
 _BODY = 'body'  # header.frame_id of the estimate while no body frame is known
 
@@ -137,14 +145,23 @@ class FayetNode(Node):
         self._wrench_frame: str | None = None  # header.frame_id of the first wrench
         self._error = ''  # a settings error the data showed (the diagnostics say it)
         self.robot: LiveJointStates | None = None
+        # decoded input not yet pushed into the pipeline (stamps, values) per take; the
+        # joint states wait in their inbox, serialized
+        self._held_pose: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
+        self._held_wrench: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
+        self._pushed_at = time.monotonic()
+        self._windows_seen = 0  # identifier.windows at the last contact wrench
         self._subscribe(self.get_parameter('queue_depth').value)
         self.outputs = Publishers(self)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/save', self._on_save)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
-        # idle checks run on the steady clock: a replayed bag that ends stops /clock too
-        self.create_timer(_IDLE_TICK, self._on_idle, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # one timer takes the input and checks for idleness (each wake-up of the executor
+        # costs), on the steady clock: a replayed bag that ends stops /clock too
+        self._idle_checked = time.monotonic()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(_TAKE_PERIOD, self._on_tick, clock=steady)
         self._log_start()
         if self.robot is not None and self.robot.model_error:
             self.get_logger().error(self.robot.model_error)
@@ -164,6 +181,7 @@ class FayetNode(Node):
         # subscription does not match best-effort publishers, and has lost messages resent)
         overridable = QoSOverridingOptions([QoSPolicyKind.RELIABILITY])
         self._drain_limit = depth
+        polled = PolledGroup()  # taken by _on_take, never by the executor
         if self.settings.pose_source == 'joint_states':
             # the pose inbox takes JointState messages; they are decoded by layout
             self._pose = Inbox('joint_state', 0, JointState, list, limit)
@@ -174,7 +192,7 @@ class FayetNode(Node):
             pose_type, pose_topic = PoseStamped, 'pose'
         self._wrench = Inbox('wrench', 6, WrenchStamped, cdr.wrench_floats, limit)
         self._pose.subscription = self.create_subscription(
-            pose_type, pose_topic, self._on_pose, qos_in,
+            pose_type, pose_topic, _untaken, qos_in, callback_group=polled,
             raw=True, qos_overriding_options=overridable,
         )  # fmt: skip
         if self.robot is not None:
@@ -185,7 +203,7 @@ class FayetNode(Node):
                     String, 'robot_description', self._on_description, LATCHED, raw=True
                 )
         self._wrench.subscription = self.create_subscription(
-            WrenchStamped, 'wrench', self._on_wrench, qos_in,
+            WrenchStamped, 'wrench', _untaken, qos_in, callback_group=polled,
             raw=True, qos_overriding_options=overridable,
         )  # fmt: skip
 
@@ -260,6 +278,8 @@ class FayetNode(Node):
 
     def _on_parsed(self) -> None:
         assert self.robot is not None
+        if self._holding:  # what was taken before goes in with the chain it came with
+            self._on_input(push=True)
         line = self.robot.take_parsed()
         if line is None:
             return
@@ -296,6 +316,8 @@ class FayetNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, changes: list[Parameter]) -> None:
+        if self._holding:  # what was taken before the change goes in as it came
+            self._on_input(push=True)
         before = self.settings
         pipeline, self.settings = settings_from(self._values(), output_dir=before.output_dir)
         names = ', '.join(sorted(p.name for p in changes))
@@ -316,28 +338,40 @@ class FayetNode(Node):
             self._withdraw()
 
     # ------------------------------------------------------------------ input
-    def _on_pose(self, raw: bytes) -> None:
-        self._on_input(self._pose, raw)
+    def _on_tick(self) -> None:
+        self._on_take()
+        now = time.monotonic()
+        if now - self._idle_checked >= _IDLE_TICK:
+            self._idle_checked = now
+            self._on_idle()
 
-    def _on_wrench(self, raw: bytes) -> None:
-        self._on_input(self._wrench, raw)
+    def _on_take(self) -> None:
+        """Take what the input subscriptions queued."""
+        limit = self._drain_limit
+        took = self._pose.drain(limit) + self._wrench.drain(limit)
+        if took:
+            self._last_message = time.monotonic()
+        if took or (self._holding and time.monotonic() - self._pushed_at >= _PUSH_PERIOD):
+            self._on_input()
 
-    def _on_input(self, inbox: Inbox, raw: bytes) -> None:
-        inbox.add(raw)
-        take_queued((self._pose, self._wrench), self._drain_limit)
-        self._last_message = time.monotonic()
-        pose, wrench = self._decoded()
-        windows = self.identifier.windows
-        try:
-            estimates = self.identifier.push(pose, wrench)
-        except SettingsError as err:  # the data are dropped (counted); the node goes on
-            self._settings_error(str(err))
-            return
-        self._error = ''
-        for estimate in estimates:
-            self._publish(estimate)
-        self._withdraw()
-        new_samples = self.identifier.windows != windows
+    @property
+    def _holding(self) -> bool:
+        """Input taken that the pipeline has not had yet."""
+        return bool(self._held_pose or self._held_wrench or self._pose.raws or self._wrench.raws)
+
+    def _on_input(self, *, push: bool = False) -> None:
+        """The messages just taken held; every ``_PUSH_PERIOD`` (or ``push``) what is held
+        goes into the pipeline, and the estimates of the windows it completes are published.
+        Decoded at once only while ``~/contact_wrench`` has a subscriber (else when pushed)."""
+        pose, wrench = _NO_POSES, _NO_WRENCHES
+        if self.outputs.contact.get_subscription_count() > 0:
+            pose, wrench = self._decode_taken()
+        if push or time.monotonic() - self._pushed_at >= _PUSH_PERIOD:
+            if not self._push_held():  # a settings error: the data are dropped (counted)
+                return
+        # windows processed since the last call (by this push or another: see status)
+        new_samples = self.identifier.windows != self._windows_seen
+        self._windows_seen = self.identifier.windows
         self.outputs.contact_wrench(
             self.identifier, wrench.stamps, new_samples=new_samples, frame=self.wrench_frame,
             robot=self.robot,
@@ -345,9 +379,29 @@ class FayetNode(Node):
         if new_samples:
             self._publish_diagnostics()
 
-    def _decoded(self) -> tuple[PoseBatch, WrenchBatch]:
-        """The messages the inboxes hold as arrays (emptied), those left out counted; the
-        wrench in B when it is moved from the sensor's frame."""
+    def _push_held(self) -> bool:
+        """What is held into the pipeline, the estimates of the windows it completes
+        published; False on a settings error (said; the data are counted and dropped)."""
+        self._pushed_at = time.monotonic()
+        if not self._holding:
+            return True
+        pose, wrench = self._held_batches()
+        try:
+            estimates = self.identifier.push(pose, wrench)
+        except SettingsError as err:  # the data are dropped (counted); the node goes on
+            self._settings_error(str(err))
+            return False
+        self._error = ''
+        for estimate in estimates:
+            self._publish(estimate)
+        self._withdraw()
+        return True
+
+    def _decode_taken(self) -> tuple[PoseBatch, WrenchBatch]:
+        """The poses and wrenches the inboxes hold, decoded (inboxes emptied, those left out
+        counted) and held; the batches of them: the wrench in B when it is moved from the
+        sensor's frame; no poses from joint states (they wait in their inbox, serialized, for
+        one forward kinematics of the whole batch)."""
         for i in (self._pose, self._wrench):
             self.identifier.count_rejected(f'{i.kind}_too_large', i.too_large)
             i.too_large = 0
@@ -355,30 +409,52 @@ class FayetNode(Node):
         self.identifier.count_rejected('wrench_undecodable', bad)
         if frame_id is not None and self._wrench_frame is None:
             self._wrench_frame = frame_id
-        if self.robot is None:
+        robot = self.robot
+        if robot is not None and self._wrench_frame is not None:
+            was = robot.error
+            robot.set_sensor(self._wrench_frame)
+            if robot.error and robot.error != was:
+                self.get_logger().error(robot.error)
+        forces, torques = wv[:, :3], wv[:, 3:]
+        moved = robot.wrench if robot is not None else None
+        if moved is not None and len(ws):
+            forces, torques = moved.apply(forces, torques)
+            wv = np.column_stack([forces, torques])
+        if len(ws):
+            self._held_wrench.append((ws, wv))
+        ps, pv = np.zeros(0, np.int64), np.zeros((0, 7))
+        if robot is None and self._pose.raws:
             ps, pv, bad = self._pose.decode()
             self.identifier.count_rejected('pose_undecodable', bad)
+            if len(ps):
+                self._held_pose.append((ps, pv))
+        return PoseBatch(ps, pv[:, :3], pv[:, 3:]), WrenchBatch(ws, forces, torques)
+
+    def _held_batches(self) -> tuple[PoseBatch, WrenchBatch]:
+        """What is held as one pose and one wrench batch (emptied)."""
+        self._decode_taken()
+        ws, wv = _joined(self._held_wrench, 6)
+        self._held_wrench = []
+        if self.robot is None:
+            ps, pv = _joined(self._held_pose, 7)
+            self._held_pose = []
             pose = PoseBatch(ps, pv[:, :3], pv[:, 3:])
         else:
             pose = self._joint_state_poses()
-        forces, torques = wv[:, :3], wv[:, 3:]
-        moved = self.robot.wrench if self.robot is not None else None
-        if moved is not None and len(ws):
-            forces, torques = moved.apply(forces, torques)
-        return pose, WrenchBatch(ws, forces, torques)
+        return pose, WrenchBatch(ws, wv[:, :3], wv[:, 3:])
+
+    def _drop_held(self) -> None:
+        for inbox in (self._pose, self._wrench):
+            inbox.raws.clear()
+        self._held_pose, self._held_wrench = [], []
 
     def _joint_state_poses(self) -> PoseBatch:
-        """The joint states taken so far as poses of B (forward kinematics)."""
+        """The joint states taken so far as poses of B (forward kinematics, one batch)."""
         robot = self.robot
         assert robot is not None
         raws, self._pose.raws = self._pose.raws, []
         stamps, groups, bad = decode_joint_states(raws)
         self.identifier.count_rejected('joint_state_undecodable', bad)
-        if self._wrench_frame is not None:
-            was = robot.error
-            robot.set_sensor(self._wrench_frame)
-            if robot.error and robot.error != was:
-                self.get_logger().error(robot.error)
         error = robot.error
         pose = robot.push(stamps, groups)
         for cause, n in robot.take_rejected().items():
@@ -414,7 +490,10 @@ class FayetNode(Node):
         return self._pose.received, self._wrench.received
 
     def status(self) -> DiagnosticStatus:
-        """The diagnostic status of the identification (also published on /diagnostics)."""
+        """The diagnostic status of the identification (also published on /diagnostics),
+        of every message taken (what is held goes into the pipeline first)."""
+        if self._holding:
+            self._push_held()
         moved = self.robot.wrench if self.robot is not None else None
         status = node_status(
             self.identifier,
@@ -444,11 +523,10 @@ class FayetNode(Node):
     def _on_idle(self) -> None:
         now = time.monotonic()
         flush_after = self.settings.flush_after
-        if (
-            flush_after > 0
-            and now - self._last_message >= flush_after
-            and self.identifier.needs_flush
-        ):
+        silent = flush_after > 0 and now - self._last_message >= flush_after
+        if silent and self._holding:  # the held end first
+            self._on_input(push=True)
+        if silent and self.identifier.needs_flush:
             try:
                 estimate = self.identifier.flush()
             except SettingsError as err:  # as in _on_input: counted, said, the node goes on
@@ -461,11 +539,11 @@ class FayetNode(Node):
             self._publish_diagnostics()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        for inbox in (self._pose, self._wrench):
-            inbox.raws.clear()
+        self._drop_held()
         if self.robot is not None:
             self.robot.drop_held()
         response.message = self.identifier.reset()
+        self._windows_seen = 0
         response.success = True
         self.outputs.published = self.outputs.matrices = 0
         self._withdraw()
@@ -497,7 +575,31 @@ class FayetNode(Node):
         """A clean shutdown: what is buffered goes into the sums and the state file is saved
         (:meth:`Identifier.save_on_exit`); publishes and logs nothing (the ROS context may be
         shut down already)."""
+        if self._holding:
+            pose, wrench = self._held_batches()
+            try:
+                self.identifier.push(pose, wrench)
+            except SettingsError:
+                pass  # counted by the pipeline; the sums are saved as they are
         return self.identifier.save_on_exit()
+
+
+_NO_POSES = PoseBatch(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 4)))
+_NO_WRENCHES = WrenchBatch(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+def _untaken(raw: bytes) -> None:
+    """The callback of the input subscriptions, never called (:class:`PolledGroup`)."""
+
+
+def _joined(
+    held: list[tuple[NDArray[np.int64], NDArray[np.float64]]], width: int
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    if not held:
+        return np.zeros(0, np.int64), np.zeros((0, width))
+    if len(held) == 1:
+        return held[0]
+    return np.concatenate([h[0] for h in held]), np.concatenate([h[1] for h in held])
 
 
 _USAGE = """usage: fayet_node [--ros-args -r pose:=TOPIC -r wrench:=TOPIC -p NAME:=VALUE ...]

@@ -41,6 +41,9 @@ from fayet_ros import bag, sim  # noqa: E402
 POSE_RATE, WRENCH_RATE = 500.0, 1000.0
 NOISE = sim.Noise(position=1e-4, orientation=1e-3, force=0.2, torque=0.01)
 CLK_TCK = os.sysconf('SC_CLK_TCK')
+# fayet_node as installed and launched: its console entry (one BLAS thread,
+# fayet_ros/console.py); ``python -m fayet_ros.ros.node`` would also run OpenBLAS's threads
+NODE = [sys.executable, '-c', 'import sys; from fayet_ros.console import node; sys.exit(node())']
 
 
 def write_recording(path: Path, seconds: float) -> None:
@@ -119,7 +122,7 @@ def run(
     rss_at: dict[float, float] = {}
     node = subprocess.Popen(
         [
-            sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-r', f'__ns:={ns}',
+            *NODE, '--ros-args', '-r', f'__ns:={ns}',
             '-r', '/diagnostics:=diagnostics', '--log-level', 'warn',
             *[x for p in parameters for x in ('-p', p)],
         ],

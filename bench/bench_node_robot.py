@@ -35,7 +35,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / 'bench'))
 
-from bench_node import cpu_seconds, env  # noqa: E402
+from bench_node import NODE, cpu_seconds, env  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fayet_ros import bag, sim  # noqa: E402
@@ -92,7 +92,7 @@ def run(path: Path, topics: list[str], parameters: list[str], rate: float, ns: s
 
     args = [x for p in parameters for x in ('-p', p)]
     node = subprocess.Popen(
-        [sys.executable, '-m', 'fayet_ros.ros.node', '--ros-args', '-r', f'__ns:={ns}',
+        [*NODE, '--ros-args', '-r', f'__ns:={ns}',
          '-r', '/diagnostics:=diagnostics', '--log-level', 'warn', *args],
         env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip

@@ -16,10 +16,31 @@ from test_node import LATCHED, NOISY_BAG, Harness, load_bag, parameters_of  # no
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from fayet_ros.core.inertia import box  # noqa: E402
+from fayet_ros.core.layout import Layout  # noqa: E402
 from fayet_ros.core.rotations import quaternion_to_matrix  # noqa: E402
-from fayet_ros.report.markers import box_edges  # noqa: E402
+from fayet_ros.core.uncertainty import derived_jacobian  # noqa: E402
+from fayet_ros.report.markers import box_edges, com_jacobian  # noqa: E402
 
 pytestmark = pytest.mark.ros
+
+
+def test_the_com_jacobian_is_that_of_the_central_differences() -> None:
+    # the ellipsoid's covariance maps through d c / d x, exact here; the reference: the
+    # uncertainty's central differences of (m, c, I_G)
+    rng = np.random.default_rng(4)
+    for bias in (False, True):
+        layout = Layout(bias=bias)
+        for _ in range(20):
+            body = box(
+                rng.uniform(0.05, 20.0), rng.uniform(0.02, 0.5, 3), center=rng.normal(0, 0.2, 3)
+            )
+            x = np.concatenate(
+                [layout.pack(body.pseudo_inertia)[:10], rng.normal(size=layout.n - 10)]
+            )
+            reference = derived_jacobian(x)[1:4]
+            np.testing.assert_allclose(
+                com_jacobian(x), reference, rtol=1e-6, atol=1e-7 * np.abs(reference).max()
+            )
 
 
 def _by_ns(msg: MarkerArray) -> dict[str, Marker]:

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from fayet_ros.core.inertia import InertialParameters
 from fayet_ros.core.layout import Layout
 from fayet_ros.core.rotations import matrix_to_quaternion
-from fayet_ros.core.uncertainty import Uncertainty, derived_jacobian
+from fayet_ros.core.uncertainty import Uncertainty
 
 __all__ = [
     'NAMESPACES',
@@ -38,6 +38,7 @@ __all__ = [
     'MIN_EDGE',
     'Shape',
     'box_edges',
+    'com_jacobian',
     'shapes',
     'estimate_shapes',
 ]
@@ -148,6 +149,23 @@ def shapes(
     return out
 
 
+# where h (H[0:3, 3]) and m (H[3, 3]) are among the ten coordinates of H (upper triangle)
+_H_INDEX = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(*np.triu_indices(4), strict=True))}
+_H_COLUMN = [_H_INDEX[(i, 3)] for i in range(3)]
+_MASS = _H_INDEX[(3, 3)]
+
+
+def com_jacobian(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``d c / d x`` (3, n) at coordinates x (n,) of a layout, exactly: ``c = h / m`` with
+    ``h = H[0:3, 3]``, ``m = H[3, 3]`` of H's ten coordinates ``x[:10]``."""
+    m = float(x[_MASS])
+    c = x[_H_COLUMN] / m
+    J = np.zeros((3, x.shape[0]))
+    J[np.arange(3), _H_COLUMN] = 1.0 / m
+    J[:, _MASS] = -c / m
+    return J
+
+
 def estimate_shapes(
     parameters: InertialParameters | None,
     uncertainty: Uncertainty | None,
@@ -162,6 +180,6 @@ def estimate_shapes(
         identified = uncertainty.identified
         if uncertainty.known and parameters is not None and parameters.mass > 0:
             layout = Layout(bias=uncertainty.cov.shape[0] == 16)
-            J = derived_jacobian(layout.pack(Z))[1:4]  # d c / d x
+            J = com_jacobian(layout.pack(Z))
             cov_c = J @ uncertainty.cov @ J.T
     return shapes(parameters, com_covariance=cov_c, identified=identified)

@@ -105,7 +105,7 @@ STATUS_NAME = 'fayet_node: identification'
 _DIAGNOSTICS_PERIOD = 1.0  # s of wall time between diagnostics when no window completes
 _IDLE_TICK = 0.1  # s of wall time between idle checks
 _TAKE_PERIOD = 0.04  # s of wall time between two takes of the inputs (each wakes the executor)
-_PUSH_PERIOD = 0.1  # s of wall time the decoded input is held before it enters the pipeline
+_PUSH_PERIOD = 0.1  # s of wall time the input taken is held before it enters the pipeline
 _STOP_POLL = 0.1  # s of wall time: longest wait of the spin loop (a signal ends it then)
 _BODY = 'body'  # header.frame_id of the estimate while no body frame is known
 
@@ -145,8 +145,8 @@ class FayetNode(Node):
         self._wrench_frame: str | None = None  # header.frame_id of the first wrench
         self._error = ''  # a settings error the data showed (the diagnostics say it)
         self.robot: LiveJointStates | None = None
-        # decoded input not yet pushed into the pipeline (stamps, values) per take; the
-        # joint states wait in their inbox, serialized
+        # input decoded but not yet pushed into the pipeline, (stamps, values) per decoding;
+        # what is not decoded yet waits in its inbox, serialized
         self._held_pose: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
         self._held_wrench: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
         self._pushed_at = time.monotonic()

@@ -393,3 +393,45 @@ def listeners():
     yield made
     for listener in made:
         listener.close()
+
+
+def test_the_causal_contact_wrench_from_joint_states_is_the_push_in_the_sensors_axes(
+    harness_factory,
+):
+    """Robot stack, B = tool0 apart from the sensor's frame: each input wrench gets one
+    ~/contact_wrench as the node takes it (poses by forward kinematics of the joint states
+    taken with it), in the sensor's frame and axes, and it is the injected push there."""
+    contacts = sim.pushes(20.0, np.random.default_rng([5, 1]))
+    rec = sim.arm_experiment(
+        duration=20.0, noise=sim.ARM_NOISY, sensor=sim.ARM_SENSOR,
+        rng=np.random.default_rng(5), contacts=contacts,
+    )  # fmt: skip
+    h = harness_factory(body_frame='tool0', flush_after=0.3)
+    got: list[WrenchStamped] = []
+    h.client.create_subscription(
+        WrenchStamped, 'fayet_node/contact_wrench', got.append,
+        QoSProfile(depth=30_000, reliability=ReliabilityPolicy.RELIABLE),
+    )  # fmt: skip
+    h.spin_until(
+        lambda: h.node.outputs.contact.get_subscription_count() >= 1, WAIT, 'contact subscriber'
+    )
+    h.describe(URDF)
+    h.spin_until(lambda: h.node.robot.ready, 10.0, 'the robot description')
+    for k in range(40):  # 0.5 s at a time, each time until the subscriber has caught up
+        h.feed(rec, 0.5, start=0.5 * k)
+        h.spin_until(lambda: len(got) >= h.node.contacts_published, WAIT, 'contact wrenches')
+    assert h.node.contacts_published > 0, 'no estimate that fits in 20 s'
+    stamps = np.array([stamp_ns(c) for c in got])
+    assert np.all(np.diff(stamps) > 0)
+    assert set(stamps) <= set(rec.wrench_stamps.tolist())  # stamped like their inputs
+    assert {c.header.frame_id for c in got} == {rec.wrench_frame}
+    force = np.array([[c.wrench.force.x, c.wrench.force.y, c.wrench.force.z] for c in got])
+    push, _ = sim.contact_wrench_at(contacts, (stamps - rec.wrench_stamps[0]) / NS)
+    sign = -1.0 if sim.ARM_SENSOR.reaction else 1.0  # in the recorded stream's sign
+    pushing = np.linalg.norm(push, axis=1) > 2.0
+    assert pushing.sum() > 500, pushing.sum()
+    err = force - sign * push
+    rms = float(np.sqrt(np.mean(np.sum(err[pushing] ** 2, axis=1))))
+    size = float(np.sqrt(np.mean(np.sum(push[pushing] ** 2, axis=1))))
+    # a frame or sign taken wrongly leaves errors of the push's size (and the 18 N payload)
+    assert rms < 0.25 * size, (rms, size)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -624,6 +625,25 @@ def test_the_node_finds_the_weights_a_cold_solve_finds_after_a_start_at_rest():
         _, best = evidence_maximum(est, fine=False)
         assert r.log_evidence >= best - EVIDENCE_TOLERANCE, (r.lam, r.log_evidence, best)
     assert inertia_error(e.parameters, tool.body) < 0.05
+
+
+def test_a_start_at_rest_takes_the_noise_scale_of_its_residual():
+    # the first window at rest: the thin ruler's data-only H grows along the second moments
+    # the data do not see until the eigenvalue floor, where J's torque part cancels below 0;
+    # the noise scale from the residual fell to 1e-300 c and the evidence's A overflowed
+    tool = TOOLS['ruler']
+    rec = tool_recording(tool, 1)
+    settings = replace(OFFLINE, estimator=replace(OFFLINE.estimator, prior=mesh_prior(tool)))
+    ident = Identifier(replace(settings, window=1.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', RuntimeWarning)
+        estimates = ident.push(
+            PoseBatch(rec.pose_stamps, rec.positions, rec.quaternions),
+            WrenchBatch(rec.wrench_stamps, rec.forces, rec.torques),
+        )
+    residual = [e.prior.sigma2 for e in estimates if e.prior and e.prior.noise_from == 'residual']
+    assert len(residual) >= 2  # the first windows have too few blocks for the sandwich
+    assert np.all(np.isfinite(residual)) and min(residual) > 0.1 * max(residual), residual
 
 
 # ---------------------------------------------------------------------------- command line

@@ -126,13 +126,17 @@ class PriorProblem:
         """``sigma2`` (M43): the data's noise scale in J, such that ``N / sigma2``
         matches the precision of the data-only estimate, ``tr(N cov) / n`` with its sandwich
         covariance; with too few blocks for one, from the residual as if white:
-        ``J / (3 count)`` (J = 1/2 Σ w |r|^2 over 6 components, w = duration / count)."""
+        ``J / (3 count)`` (J = 1/2 Σ w |r|^2 over 6 components, w = duration / count; its
+        torque and force parts each at least 0)."""
         u = uncertainty(sums, scores, Z_data, force_weight=self.s, lag=lag)
         if u.known:
             sigma2 = float(np.trace(N @ u.cov)) / self.layout.n
             if np.isfinite(sigma2) and sigma2 > 0:
                 return sigma2, 'scores'
-        J = max(self.sw.J(self.Z_d), 1e-300 * max(self.sw.c, 1e-300))
+        # each part a sum of squares: one below 0 is rounding (far along a direction the
+        # data do not see, e.g. the second moments at rest, J cancels to its last digits)
+        J = sum(max(part, 0.0) for part in self.sw.J_parts(self.Z_d))
+        J = max(J, 1e-300 * max(self.sw.c, 1e-300))
         return J / (3.0 * max(sums.count, 1)), 'residual'
 
     def bounds_only(self) -> PriorResult:

@@ -283,16 +283,33 @@ def _derived(x: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.concatenate([[p.mass], p.com, p.inertia[np.triu_indices(3)]])
 
 
+def _derived_many(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_derived` of each row of x (k, >= 10), in the same operations element by
+    element (:meth:`InertialParameters.from_pseudo_inertia`), so the same numbers."""
+    H = unvech(x[:, :10])
+    m = H[:, 3, 3]
+    c = H[:, :3, 3] / m[:, None]
+    K0 = 0.5 * (H[:, :3, :3] + np.swapaxes(H[:, :3, :3], 1, 2))
+    trace = (K0[:, 0, 0] + K0[:, 1, 1]) + K0[:, 2, 2]
+    I_A = trace[:, None, None] * np.eye(3) - K0
+    cc = np.array([float(ci @ ci) for ci in c])  # the dot product of _steiner, row by row
+    steiner = m[:, None, None] * (cc[:, None, None] * np.eye(3) - c[:, :, None] * c[:, None, :])
+    I_G = I_A - steiner
+    I_G = 0.5 * (I_G + np.swapaxes(I_G, 1, 2))
+    iu = np.triu_indices(3)
+    return np.concatenate([m[:, None], c, I_G[:, iu[0], iu[1]]], axis=1)
+
+
 def derived_jacobian(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """``d(m, c, upper triangle of I_G) / dx`` (10, n) at coordinates x (n,) of a layout, by
     central differences (the map is smooth where m > 0); zero columns for the bias."""
     xh = x[:10]
     h = 1e-7 * np.maximum(np.abs(xh), np.abs(xh).max() * 1e-6)
+    steps = np.zeros((10, x.shape[0]))
+    steps[np.arange(10), np.arange(10)] = h
+    forward, backward = _derived_many(x + steps), _derived_many(x - steps)
     Jac = np.zeros((10, x.shape[0]))
-    for i in range(10):
-        e = np.zeros(x.shape[0])
-        e[i] = h[i]
-        Jac[:, i] = (_derived(x + e) - _derived(x - e)) / (2 * h[i])
+    Jac[:, :10] = ((forward - backward) / (2 * h[:, None])).T
     return Jac
 
 

@@ -13,6 +13,7 @@ import pytest
 from support import BAGS, GRAVITY, preprocess, run_cli, sums_of
 
 from fayet_ros import sim
+from fayet_ros.core import barrier as barrier_module
 from fayet_ros.core import fayet, rotations
 from fayet_ros.core.barrier import Terms, consistent_solve
 from fayet_ros.core.estimator import Estimator
@@ -396,6 +397,40 @@ def test_a_solve_warm_from_the_last_windows_path_ends_where_a_cold_one_does():
     for c in (cold, warm):
         assert second.J(c.Z) - J_min <= 1e-4 * (J_min - J_u), (second.J(c.Z), J_min, J_u)
     assert np.linalg.norm(warm.H - cold.H) <= 1e-6 * np.linalg.norm(cold.H)
+
+
+def test_a_warm_solve_that_takes_its_tested_newton_steps_is_the_one_that_recomputes_them(
+    monkeypatch,
+):
+    # the warm start's tests of centred() keep their Newton steps, which the first step of
+    # the centring from a tested point takes: the same iterates as recomputing them
+    samples = preprocess(tool_recording(TOOLS['needle_file'], 1))
+    n = len(samples.weights)
+    first, second = sums_of(samples, slice(0, n - 5)), sums_of(samples, slice(0, n))
+    c1 = consistent_solve(first)
+    kept = consistent_solve(second, c1.Z, path=c1.path)
+    taken = []
+    lookup = barrier_module._Barrier.newton_step
+
+    def counted(self, x, mu):
+        taken.append((mu, x.tobytes()) in self._tested)
+        return lookup(self, x, mu)
+
+    monkeypatch.setattr(barrier_module._Barrier, 'newton_step', counted)
+    consistent_solve(second, c1.Z, path=c1.path)
+    assert any(taken)  # the solve took a tested step (and the reference below recomputes it)
+    monkeypatch.setattr(barrier_module._Barrier, 'centred', _centred_recomputed)
+    recomputed = consistent_solve(second, c1.Z, path=c1.path)
+    assert np.array_equal(kept.Z, recomputed.Z)
+    assert kept.newton_steps == recomputed.newton_steps
+    assert all(np.array_equal(a[1], b[1]) for a, b in zip(kept.path, recomputed.path, strict=True))
+
+
+def _centred_recomputed(self, x, mu):
+    # centred() as before the tests kept their steps
+    step = self.newton_step(x, mu)
+    self.newton_steps -= step is not None
+    return step is not None and step[1] <= barrier_module._CENTRED * mu
 
 
 def test_regularised_solve_is_stationary_and_spans_data_to_prior():

@@ -191,6 +191,9 @@ class _Barrier:
         self.newton_steps = self.cg_iterations = 0
         self.stalled = False
         self._root: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        # the tests of centred(), by (mu, x): the Newton step and H^-1/2 there, taken by the
+        # first Newton step of a centring that starts at a tested point
+        self._tested: dict[tuple[float, bytes], tuple[tuple, NDArray[np.float64]]] = {}
 
     def H(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         return (x @ self.S).reshape(4, 4)
@@ -219,6 +222,11 @@ class _Barrier:
     ) -> tuple[NDArray[np.float64], float] | None:
         """The Newton step d of F_mu at x and the Newton decrement squared; None when H is at
         the numerical boundary, where no barrier step is meaningful."""
+        tested = self._tested.get((mu, x.tobytes()))
+        if tested is not None:
+            self._root = (x, tested[1])
+            self.newton_steps += 1
+            return tested[0]
         w = self.w
         wH, V = np.linalg.eigh(self.H(x))
         if wH[0] <= _FLOOR * wH[-1]:
@@ -318,6 +326,8 @@ class _Barrier:
         ``_CENTRED`` (a warm start beside the path crawls along the cone's edge)."""
         step = self.newton_step(x, mu)
         self.newton_steps -= step is not None  # a test, not a step taken
+        if step is not None and self._root is not None:
+            self._tested[mu, x.tobytes()] = (step, self._root[1])
         return step is not None and step[1] <= _CENTRED * mu
 
     def centre(

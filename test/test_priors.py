@@ -14,7 +14,9 @@ from support import BAGS, GRAVITY, preprocess, run_cli, sums_of
 
 from fayet_ros import sim
 from fayet_ros.core import barrier as barrier_module
+from fayet_ros.core import estimator as estimator_module
 from fayet_ros.core import fayet, rotations
+from fayet_ros.core import posterior as posterior_module
 from fayet_ros.core.barrier import Terms, consistent_solve
 from fayet_ros.core.estimator import Estimator
 from fayet_ros.core.geometry import mesh_pseudo_inertia, min_volume_ellipsoid, open_edges
@@ -431,6 +433,49 @@ def _centred_recomputed(self, x, mu):
     step = self.newton_step(x, mu)
     self.newton_steps -= step is not None
     return step is not None and step[1] <= barrier_module._CENTRED * mu
+
+
+def test_a_last_centring_held_at_the_eigenvalue_floor_ends_where_its_crawl_would(monkeypatch):
+    # the 9 g ruler with its box in 0.5 s windows (bench row 5): the central point of the last
+    # mu lies below the eigenvalue floor, and its Newton steps were shortened to 2^-10 ...
+    # 2^-40 of themselves there; the centring now ends at the first such step. The reference:
+    # every recorded solve again with the crawl let run (to its step limit)
+    tool = TOOLS['ruler']
+    lo, hi = tool.bounding_box
+    prior = Prior(bounds=Bounds.box(lo, hi))
+    solves = []
+
+    def recorded(*args, **kwargs):
+        c = consistent_solve(*args, **kwargs)
+        solves.append((args, kwargs, c))
+        return c
+
+    monkeypatch.setattr(estimator_module, 'consistent_solve', recorded)
+    monkeypatch.setattr(posterior_module, 'consistent_solve', recorded)
+    windowed(tool_recording(tool, 1), prior, window=0.5)
+    evaluations = {'now': 0, 'crawl': 0}
+    value = barrier_module._Barrier.value
+    key = ['now']
+
+    def counted(self, x, mu):
+        evaluations[key[0]] += 1
+        return value(self, x, mu)
+
+    monkeypatch.setattr(barrier_module._Barrier, 'value', counted)
+    for args, kwargs, c in solves:
+        if not c.active:
+            continue
+        sums = args[0]
+        key[0] = 'now'
+        now = consistent_solve(*args, **kwargs)
+        key[0] = 'crawl'
+        with monkeypatch.context() as m:
+            m.setattr(barrier_module, '_CRAWL', 0.0)
+            crawl = consistent_solve(*args, **kwargs)
+        assert np.array_equal(now.Z, c.Z)
+        assert abs(sums.J(now.Z) - sums.J(crawl.Z)) <= 1e-12 * sums.c
+        assert np.linalg.norm(now.H - crawl.H) <= 1e-6 * np.linalg.norm(crawl.H)
+    assert evaluations['now'] < 0.8 * evaluations['crawl'], evaluations  # it did crawl
 
 
 def test_regularised_solve_is_stationary_and_spans_data_to_prior():

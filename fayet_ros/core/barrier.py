@@ -70,6 +70,8 @@ _FLOOR = 1e-10
 # unconstrained H)
 _INTERIOR = 1e-3
 _NEWTON_STEPS = 50  # per barrier parameter, at most
+# A last centring ends at a step this many times shorter than its damped Newton step
+_CRAWL = 1e-3
 _MU_START = 1e-2  # barrier parameter of a cold start, relative to c
 _MU_WARM = 1e3  # ... of a warm start, relative to mu_final
 # Largest Newton decrement (squared, of F_mu / mu) of a point near the central path: a warm
@@ -190,6 +192,7 @@ class _Barrier:
         self.h0 = self.E @ self.H0inv.reshape(16)  # <E_a, H0^-1>
         self.newton_steps = self.cg_iterations = 0
         self.stalled = False
+        self.last_t = 1.0  # the step length the last line search took
         self._root: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         # the tests of centred(), by (mu, x): the Newton step and H^-1/2 there, taken by the
         # first Newton step of a centring that starts at a tested point
@@ -316,6 +319,7 @@ class _Barrier:
             cand = x + t_step * d
             Fc = self.value(cand, mu)
             if Fc is not None and Fc <= F0 - 0.25 * t_step * decrement:
+                self.last_t = t_step
                 return cand, Fc
             t_step *= 0.5
         return None
@@ -334,8 +338,10 @@ class _Barrier:
         self, x: NDArray[np.float64], mu: float, *, final: bool = True
     ) -> NDArray[np.float64]:
         """Newton on F_mu from x, to the central path's point of this mu; not ``final``: only
-        near it (:meth:`centred`), where the next mu's Newton steps converge from as well.
-        ``stalled`` is set when a centring above the last mu ends before it is near."""
+        near it (:meth:`centred`), where the next mu's Newton steps converge from as well;
+        ``final``: also where a step came out ``_CRAWL`` times shorter than its damped Newton
+        step (held by the eigenvalue floor or F's rounding, not by F). ``stalled`` is set when
+        a centring above the last mu ends before it is near."""
         F = None
         for i in range(_NEWTON_STEPS):
             step = self.newton_step(x, mu)
@@ -352,6 +358,12 @@ class _Barrier:
             if moved is None:
                 break
             x, F = moved
+            weight = self.w + mu
+            if final and weight > 0 and self.last_t < _CRAWL / (1 + np.sqrt(decrement / weight)):
+                # F_mu / (w + mu) is self-concordant: in exact arithmetic the backtracking
+                # stops above half its damped step 1 / (1 + lam); far below it, the
+                # eigenvalue floor or F's rounding holds the step, and the next ones crawl
+                break
         self.stalled = self.stalled or not final
         return x
 

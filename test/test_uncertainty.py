@@ -26,6 +26,32 @@ def derived(x):
     return _vector(InertialParameters.from_pseudo_inertia(unvech(x[:10])))
 
 
+def test_the_derived_jacobian_is_the_central_differences_point_by_point():
+    # the (10, n) Jacobian from two batched evaluations against the ten pairs of single ones
+    # of InertialParameters.from_pseudo_inertia: the same numbers, to the last bit
+    rng = np.random.default_rng(7)
+    for layout in (INERTIAL, WITH_BIAS):
+        for _ in range(30):
+            Q, R = np.linalg.qr(rng.normal(size=(3, 3)))
+            rotation = Q * np.sign(np.diag(R))
+            rotation *= np.linalg.det(rotation)  # a rotation, det +1
+            body = box(
+                rng.uniform(0.01, 5.0), rng.uniform(0.005, 0.5, 3),
+                center=rng.normal(0.0, 0.1, 3), rotation=rotation,
+            )  # fmt: skip
+            x = layout.pack(body.pseudo_inertia)
+            if layout.bias:
+                x[10:] = rng.normal(size=layout.n - 10)
+            xh = x[:10]
+            h = 1e-7 * np.maximum(np.abs(xh), np.abs(xh).max() * 1e-6)
+            reference = np.zeros((10, layout.n))
+            for i in range(10):
+                e = np.zeros(layout.n)
+                e[i] = h[i]
+                reference[:, i] = (derived(x + e) - derived(x - e)) / (2 * h[i])
+            assert np.array_equal(derived_jacobian(x), reference)
+
+
 @pytest.mark.slow
 def test_two_sigma_coverage_over_50_noise_draws():
     body = sim.payload_body()
@@ -197,29 +223,3 @@ def test_scores_in_batches_equal_scores_block_by_block(noisy_recording, monkeypa
         for name in ('Y0', 'Y1', 'last'):
             a, b = getattr(batched, name), getattr(single, name)
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.abs(b).max(), err_msg=name)
-
-
-def test_the_derived_jacobian_is_the_central_differences_point_by_point():
-    # the (10, n) Jacobian from two batched evaluations against the ten pairs of single ones
-    # of InertialParameters.from_pseudo_inertia: the same numbers, to the last bit
-    rng = np.random.default_rng(7)
-    for layout in (INERTIAL, WITH_BIAS):
-        for _ in range(30):
-            Q, R = np.linalg.qr(rng.normal(size=(3, 3)))
-            rotation = Q * np.sign(np.diag(R))
-            rotation *= np.linalg.det(rotation)  # a rotation, det +1
-            body = box(
-                rng.uniform(0.01, 5.0), rng.uniform(0.005, 0.5, 3),
-                center=rng.normal(0.0, 0.1, 3), rotation=rotation,
-            )  # fmt: skip
-            x = layout.pack(body.pseudo_inertia)
-            if layout.bias:
-                x[10:] = rng.normal(size=layout.n - 10)
-            xh = x[:10]
-            h = 1e-7 * np.maximum(np.abs(xh), np.abs(xh).max() * 1e-6)
-            reference = np.zeros((10, layout.n))
-            for i in range(10):
-                e = np.zeros(layout.n)
-                e[i] = h[i]
-                reference[:, i] = (derived(x + e) - derived(x - e)) / (2 * h[i])
-            assert np.array_equal(derived_jacobian(x), reference)

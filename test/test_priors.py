@@ -6,13 +6,17 @@ from __future__ import annotations
 
 from dataclasses import replace
 import json
+import warnings
 
 import numpy as np
 import pytest
 from support import BAGS, GRAVITY, preprocess, run_cli, sums_of
 
 from fayet_ros import sim
+from fayet_ros.core import barrier as barrier_module
+from fayet_ros.core import estimator as estimator_module
 from fayet_ros.core import fayet, rotations
+from fayet_ros.core import posterior as posterior_module
 from fayet_ros.core.barrier import Terms, consistent_solve
 from fayet_ros.core.estimator import Estimator
 from fayet_ros.core.geometry import mesh_pseudo_inertia, min_volume_ellipsoid, open_edges
@@ -397,6 +401,83 @@ def test_a_solve_warm_from_the_last_windows_path_ends_where_a_cold_one_does():
     assert np.linalg.norm(warm.H - cold.H) <= 1e-6 * np.linalg.norm(cold.H)
 
 
+def test_a_warm_solve_that_takes_its_tested_newton_steps_is_the_one_that_recomputes_them(
+    monkeypatch,
+):
+    # the warm start's tests of centred() keep their Newton steps, which the first step of
+    # the centring from a tested point takes: the same iterates as recomputing them
+    samples = preprocess(tool_recording(TOOLS['needle_file'], 1))
+    n = len(samples.weights)
+    first, second = sums_of(samples, slice(0, n - 5)), sums_of(samples, slice(0, n))
+    c1 = consistent_solve(first)
+    kept = consistent_solve(second, c1.Z, path=c1.path)
+    taken = []
+    lookup = barrier_module._Barrier.newton_step
+
+    def counted(self, x, mu):
+        taken.append((mu, x.tobytes()) in self._tested)
+        return lookup(self, x, mu)
+
+    monkeypatch.setattr(barrier_module._Barrier, 'newton_step', counted)
+    consistent_solve(second, c1.Z, path=c1.path)
+    assert any(taken)  # the solve took a tested step (and the reference below recomputes it)
+    monkeypatch.setattr(barrier_module._Barrier, 'centred', _centred_recomputed)
+    recomputed = consistent_solve(second, c1.Z, path=c1.path)
+    assert np.array_equal(kept.Z, recomputed.Z)
+    assert kept.newton_steps == recomputed.newton_steps
+    assert all(np.array_equal(a[1], b[1]) for a, b in zip(kept.path, recomputed.path, strict=True))
+
+
+def _centred_recomputed(self, x, mu):
+    # centred() as before the tests kept their steps
+    step = self.newton_step(x, mu)
+    self.newton_steps -= step is not None
+    return step is not None and step[1] <= barrier_module._CENTRED * mu
+
+
+def test_a_last_centring_held_at_the_eigenvalue_floor_ends_where_its_crawl_would(monkeypatch):
+    # the 9 g ruler with its box in 0.5 s windows (bench row 5): the central point of the last
+    # mu lies below the eigenvalue floor, and its Newton steps were shortened to 2^-10 ...
+    # 2^-40 of themselves there; the centring now ends at the first such step. The reference:
+    # every recorded solve again with the crawl let run (to its step limit)
+    tool = TOOLS['ruler']
+    lo, hi = tool.bounding_box
+    prior = Prior(bounds=Bounds.box(lo, hi))
+    solves = []
+
+    def recorded(*args, **kwargs):
+        c = consistent_solve(*args, **kwargs)
+        solves.append((args, kwargs, c))
+        return c
+
+    monkeypatch.setattr(estimator_module, 'consistent_solve', recorded)
+    monkeypatch.setattr(posterior_module, 'consistent_solve', recorded)
+    windowed(tool_recording(tool, 1), prior, window=0.5)
+    evaluations = {'now': 0, 'crawl': 0}
+    value = barrier_module._Barrier.value
+    key = ['now']
+
+    def counted(self, x, mu):
+        evaluations[key[0]] += 1
+        return value(self, x, mu)
+
+    monkeypatch.setattr(barrier_module._Barrier, 'value', counted)
+    for args, kwargs, c in solves:
+        if not c.active:
+            continue
+        sums = args[0]
+        key[0] = 'now'
+        now = consistent_solve(*args, **kwargs)
+        key[0] = 'crawl'
+        with monkeypatch.context() as m:
+            m.setattr(barrier_module, '_CRAWL', 0.0)
+            crawl = consistent_solve(*args, **kwargs)
+        assert np.array_equal(now.Z, c.Z)
+        assert abs(sums.J(now.Z) - sums.J(crawl.Z)) <= 1e-12 * sums.c
+        assert np.linalg.norm(now.H - crawl.H) <= 1e-6 * np.linalg.norm(crawl.H)
+    assert evaluations['now'] < 0.8 * evaluations['crawl'], evaluations  # it did crawl
+
+
 def test_regularised_solve_is_stationary_and_spans_data_to_prior():
     tool = TOOLS['mallet']
     sw, S, est = _weighted_sums(tool)
@@ -624,6 +705,25 @@ def test_the_node_finds_the_weights_a_cold_solve_finds_after_a_start_at_rest():
         _, best = evidence_maximum(est, fine=False)
         assert r.log_evidence >= best - EVIDENCE_TOLERANCE, (r.lam, r.log_evidence, best)
     assert inertia_error(e.parameters, tool.body) < 0.05
+
+
+def test_a_start_at_rest_takes_the_noise_scale_of_its_residual():
+    # the first window at rest: the thin ruler's data-only H grows along the second moments
+    # the data do not see until the eigenvalue floor, where J's torque part cancels below 0;
+    # the noise scale from the residual fell to 1e-300 c and the evidence's A overflowed
+    tool = TOOLS['ruler']
+    rec = tool_recording(tool, 1)
+    settings = replace(OFFLINE, estimator=replace(OFFLINE.estimator, prior=mesh_prior(tool)))
+    ident = Identifier(replace(settings, window=1.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', RuntimeWarning)
+        estimates = ident.push(
+            PoseBatch(rec.pose_stamps, rec.positions, rec.quaternions),
+            WrenchBatch(rec.wrench_stamps, rec.forces, rec.torques),
+        )
+    residual = [e.prior.sigma2 for e in estimates if e.prior and e.prior.noise_from == 'residual']
+    assert len(residual) >= 2  # the first windows have too few blocks for the sandwich
+    assert np.all(np.isfinite(residual)) and min(residual) > 0.1 * max(residual), residual
 
 
 # ---------------------------------------------------------------------------- command line

@@ -18,7 +18,7 @@ from fayet_ros.pipeline.saving import confine, resolve_output_dir
 from fayet_ros.pipeline.settings_table import DEFAULT, SETTINGS, Param, time_offset_of
 from fayet_ros.preprocess.preprocessor import PreprocessSettings
 
-__all__ = ['POSE_SOURCES', 'PARAMETERS', 'NodeSettings', 'settings_from']
+__all__ = ['POSE_SOURCES', 'PARAMETERS', 'NodeSettings', 'node_usage', 'settings_from']
 
 
 @dataclass(frozen=True)
@@ -195,3 +195,21 @@ def settings_from(
         contact_delay=_number(values, 'contact_delay'),
     )
     return pipeline, node
+
+
+_USAGE = """usage: fayet_node [--ros-args -r pose:=TOPIC -r wrench:=TOPIC -p NAME:=VALUE ...]
+
+Live identification of a payload's mass, centre of mass and inertia from PoseStamped
+(pose) and WrenchStamped (wrench) topics, or with -p pose_source:=joint_states from
+JointState (joint_states) and the URDF (robot_description or -p urdf_file:=FILE); publishes
+inertia, ~/pseudo_inertia, ~/bias, ~/markers, ~/contact_wrench and /diagnostics, and offers
+~/reset and ~/save. Parameters:
+"""
+
+
+def node_usage() -> str:
+    """``fayet_node --help``: what it does and each parameter with its default."""
+    lines = [_USAGE]
+    for name, (default, descriptor) in PARAMETERS.items():
+        lines.append(f'  {name} (default {default!r}): {descriptor.description}')
+    return '\n'.join(lines)

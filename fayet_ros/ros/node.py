@@ -1,10 +1,9 @@
 """``fayet_node``: live identification of a payload's inertia from pose and wrench topics.
 
 The node is wiring around :class:`fayet_ros.pipeline.identifier.Identifier` (the same pipeline as
-``fayet_identify``): its parameters, subscriptions, publishers, timers and services. The
-subscription callbacks take the serialized messages, decode them with numpy
-(:mod:`fayet_ros.bag.cdr`) and push the arrays into the pipeline, which cuts them into windows
-of data time and returns an estimate per window; the node publishes it.
+``fayet_identify``): its parameters, subscriptions, publishers, timers and services. A timer
+takes the serialized input (:mod:`fayet_ros.ros.intake`) and pushes it in batches into the
+pipeline, which cuts it into windows of data time and returns an estimate per window.
 
 Words used at this edge (the pipeline's words are defined in :mod:`fayet_ros.pipeline.identifier`):
 
@@ -40,17 +39,14 @@ Words used at this edge (the pipeline's words are defined in :mod:`fayet_ros.pip
   rejected by cause, and the node goes on (a new robot_description is parsed on a thread of
   its own and taken when parsed; one above ``max_description_size`` is refused unread)
 
-Input: both subscriptions are best-effort (which matches best-effort and reliable
-publishers; ``qos_overrides./wrench.subscription.reliability:=reliable`` and likewise for
-the pose or joint states make them reliable at start-up) and keep the last ``queue_depth``
-messages, serialized (``raw``; one above ``max_message_size`` is dropped undecoded and
-counted, ``*_too_large``). They never wake the executor: a timer takes what is queued
-every ``_TAKE_PERIOD`` (:mod:`fayet_ros.ros.inbox`); what it took is held and goes into the
-pipeline every ``_PUSH_PERIOD``, decoded with numpy in one batch (forward kinematics once per
-batch; while ``~/contact_wrench`` has a subscriber, poses and wrenches are decoded at each
-take, every ``_CONTACT_TAKE_PERIOD``, and the contact wrench of each wrench taken published
-before the pipeline's work). What is published and how:
-:mod:`fayet_ros.ros.publishers`; ``~/save``: :mod:`fayet_ros.ros.save`.
+Input: both subscriptions are best-effort (they match best-effort and reliable publishers;
+``qos_overrides./wrench.subscription.reliability:=reliable``, likewise for the pose or joint
+states, makes one reliable) and keep the last ``queue_depth`` messages, serialized (one above
+``max_message_size`` dropped undecoded, counted ``*_too_large``). They never wake the
+executor: a timer takes what is queued every ``_TAKE_PERIOD`` (``_CONTACT_TAKE_PERIOD``
+while a causal ``~/contact_wrench`` is subscribed, published at the take) and pushes it
+every ``_PUSH_PERIOD``. Publishing: :mod:`fayet_ros.ros.publishers`; ``~/save``:
+:mod:`fayet_ros.ros.save`.
 """
 
 from __future__ import annotations
@@ -63,8 +59,6 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
-import numpy as np
-from numpy.typing import NDArray
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -88,13 +82,13 @@ from fayet_ros.bag import cdr
 from fayet_ros.pipeline.config import SettingsError
 from fayet_ros.pipeline.estimate import Estimate
 from fayet_ros.pipeline.identifier import Identifier
-from fayet_ros.pipeline.parameters import PARAMETERS, settings_from
+from fayet_ros.pipeline.parameters import PARAMETERS, node_usage, settings_from
 from fayet_ros.pipeline.settings_table import Param
-from fayet_ros.preprocess.batches import PoseBatch, WrenchBatch
 from fayet_ros.preprocess.stages.fir import MAX_CUTOFF_RATIO
 from fayet_ros.report.status import Frames, node_status
 from fayet_ros.robot.live import LiveJointStates
-from fayet_ros.ros.inbox import Inbox, PolledGroup, decode_joint_states
+from fayet_ros.ros.inbox import Inbox, PolledGroup
+from fayet_ros.ros.intake import NO_POSES, NO_WRENCHES, Intake
 from fayet_ros.ros.publishers import LATCHED, Publishers, status_msg
 from fayet_ros.ros.save import save_estimate
 
@@ -144,16 +138,15 @@ class FayetNode(Node):
         self.identifier = Identifier(pipeline, log=self._log)
         self._last_message = time.monotonic()
         self._last_diagnostics = -math.inf
-        self._wrench_frame: str | None = None  # header.frame_id of the first wrench
         self._error = ''  # a settings error the data showed (the diagnostics say it)
         self.robot: LiveJointStates | None = None
-        # input decoded but not yet pushed into the pipeline, (stamps, values) per decoding;
-        # what is not decoded yet waits in its inbox, serialized
-        self._held_pose: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
-        self._held_wrench: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
         self._pushed_at = time.monotonic()
         self._windows_seen = 0  # identifier.windows at the last contact wrench
         self._subscribe(self.get_parameter('queue_depth').value)
+        self.intake = Intake(
+            self._pose, self._wrench, identifier=self.identifier, robot=self.robot,
+            error=self.get_logger().error,
+        )  # fmt: skip
         self.outputs = Publishers(self)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/save', self._on_save)
@@ -260,12 +253,12 @@ class FayetNode(Node):
             return self.settings.body_frame
         if self.robot is not None and self.robot.body:
             return self.robot.body
-        return self._wrench_frame or _BODY
+        return self.intake.wrench_frame or _BODY
 
     @property
     def wrench_frame(self) -> str:
         """The frame of the recorded wrench (its bias, the contact wrench)."""
-        return self._wrench_frame or self.body_frame
+        return self.intake.wrench_frame or self.body_frame
 
     @property
     def contacts_published(self) -> int:
@@ -281,7 +274,7 @@ class FayetNode(Node):
 
     def _on_parsed(self) -> None:
         assert self.robot is not None
-        if self._holding:  # what was taken before goes in with the chain it came with
+        if self.intake.holding:  # what was taken before goes in with the chain it came with
             self._on_input(push=True)
         line = self.robot.take_parsed()
         if line is None:
@@ -319,7 +312,7 @@ class FayetNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, changes: list[Parameter]) -> None:
-        if self._holding:  # what was taken before the change goes in as it came
+        if self.intake.holding:  # what was taken before the change goes in as it came
             self._on_input(push=True)
         before = self.settings
         pipeline, self.settings = settings_from(self._values(), output_dir=before.output_dir)
@@ -359,26 +352,21 @@ class FayetNode(Node):
     def _on_take(self) -> None:
         """Take what the input subscriptions queued."""
         limit = self._drain_limit
-        took = self._pose.drain(limit) + self._wrench.drain(limit)
+        took = self.intake.take(limit)
         if took:
             self._last_message = time.monotonic()
-        if took or (self._holding and time.monotonic() - self._pushed_at >= _PUSH_PERIOD):
+        if took or (self.intake.holding and time.monotonic() - self._pushed_at >= _PUSH_PERIOD):
             self._on_input()
-
-    @property
-    def _holding(self) -> bool:
-        """Input taken that the pipeline has not had yet."""
-        return bool(self._held_pose or self._held_wrench or self._pose.raws or self._wrench.raws)
 
     def _on_input(self, *, push: bool = False) -> None:
         """The messages just taken held; every ``_PUSH_PERIOD`` (or ``push``) what is held
         goes into the pipeline, and the estimates of the windows it completes are published.
         Decoded at once only while ``~/contact_wrench`` has a subscriber (else when pushed):
         the causal contact wrench of each wrench taken goes out before the pipeline's work."""
-        pose, wrench = _NO_POSES, _NO_WRENCHES
+        pose, wrench = NO_POSES, NO_WRENCHES
         causal = self.settings.contact_filter == 'causal'
         if self.outputs.contact.get_subscription_count() > 0:
-            pose, wrench = self._decode_taken(kinematics=causal)
+            pose, wrench = self.intake.decode(kinematics=causal)
         if causal:  # from the poses so far
             self.outputs.contact_now(
                 self.identifier, pose, wrench, delay=self.settings.contact_delay,
@@ -402,9 +390,9 @@ class FayetNode(Node):
         """What is held into the pipeline, the estimates of the windows it completes
         published; False on a settings error (said; the data are counted and dropped)."""
         self._pushed_at = time.monotonic()
-        if not self._holding:
+        if not self.intake.holding:
             return True
-        pose, wrench = self._held_batches()
+        pose, wrench = self.intake.batches()
         try:
             estimates = self.identifier.push(pose, wrench)
         except SettingsError as err:  # the data are dropped (counted); the node goes on
@@ -415,76 +403,6 @@ class FayetNode(Node):
             self._publish(estimate)
         self._withdraw()
         return True
-
-    def _decode_taken(self, *, kinematics: bool = False) -> tuple[PoseBatch, WrenchBatch]:
-        """The poses and wrenches the inboxes hold, decoded (inboxes emptied, those left out
-        counted) and held; the batches of them: the wrench in B when it is moved from the
-        sensor's frame; no poses from joint states unless ``kinematics`` (they wait in their
-        inbox, serialized, for one forward kinematics of the whole batch)."""
-        for i in (self._pose, self._wrench):
-            self.identifier.count_rejected(f'{i.kind}_too_large', i.too_large)
-            i.too_large = 0
-        ws, wv, bad, frame_id = self._wrench.decode_wrenches()
-        self.identifier.count_rejected('wrench_undecodable', bad)
-        if frame_id is not None and self._wrench_frame is None:
-            self._wrench_frame = frame_id
-        robot = self.robot
-        if robot is not None and self._wrench_frame is not None:
-            was = robot.error
-            robot.set_sensor(self._wrench_frame)
-            if robot.error and robot.error != was:
-                self.get_logger().error(robot.error)
-        forces, torques = wv[:, :3], wv[:, 3:]
-        moved = robot.wrench if robot is not None else None
-        if moved is not None and len(ws):
-            forces, torques = moved.apply(forces, torques)
-            wv = np.column_stack([forces, torques])
-        if len(ws):
-            self._held_wrench.append((ws, wv))
-        ps, pv = np.zeros(0, np.int64), np.zeros((0, 7))
-        if robot is None and self._pose.raws:
-            ps, pv, bad = self._pose.decode()
-            self.identifier.count_rejected('pose_undecodable', bad)
-        elif robot is not None and kinematics and self._pose.raws:
-            # the causal contact wrench needs the newest poses now: FK of this take's batch
-            ps, positions, quaternions = self._joint_state_poses()
-            pv = np.column_stack([positions, quaternions])
-        if len(ps):
-            self._held_pose.append((ps, pv))
-        return PoseBatch(ps, pv[:, :3], pv[:, 3:]), WrenchBatch(ws, forces, torques)
-
-    def _held_batches(self) -> tuple[PoseBatch, WrenchBatch]:
-        """What is held as one pose and one wrench batch (emptied)."""
-        self._decode_taken()
-        ws, wv = _joined(self._held_wrench, 6)
-        self._held_wrench = []
-        if self.robot is not None and self._pose.raws:  # one FK of the joint states held
-            js, positions, quaternions = self._joint_state_poses()
-            if len(js):
-                self._held_pose.append((js, np.column_stack([positions, quaternions])))
-        ps, pv = _joined(self._held_pose, 7)
-        self._held_pose = []
-        return PoseBatch(ps, pv[:, :3], pv[:, 3:]), WrenchBatch(ws, wv[:, :3], wv[:, 3:])
-
-    def _drop_held(self) -> None:
-        for inbox in (self._pose, self._wrench):
-            inbox.raws.clear()
-        self._held_pose, self._held_wrench = [], []
-
-    def _joint_state_poses(self) -> PoseBatch:
-        """The joint states taken so far as poses of B (forward kinematics, one batch)."""
-        robot = self.robot
-        assert robot is not None
-        raws, self._pose.raws = self._pose.raws, []
-        stamps, groups, bad = decode_joint_states(raws)
-        self.identifier.count_rejected('joint_state_undecodable', bad)
-        error = robot.error
-        pose = robot.push(stamps, groups)
-        for cause, n in robot.take_rejected().items():
-            self.identifier.count_rejected(cause, n)
-        if robot.error and robot.error != error:
-            self.get_logger().error(robot.error)
-        return pose
 
     def _settings_error(self, reason: str) -> None:
         if reason != self._error:  # logged once per new problem
@@ -515,7 +433,7 @@ class FayetNode(Node):
     def status(self) -> DiagnosticStatus:
         """The diagnostic status of the identification (also published on /diagnostics),
         of every message taken (what is held goes into the pipeline first)."""
-        if self._holding:
+        if self.intake.holding:
             self._push_held()
         moved = self.robot.wrench if self.robot is not None else None
         status = node_status(
@@ -547,7 +465,7 @@ class FayetNode(Node):
         now = time.monotonic()
         flush_after = self.settings.flush_after
         silent = flush_after > 0 and now - self._last_message >= flush_after
-        if silent and self._holding:  # the held end first
+        if silent and self.intake.holding:  # the held end first
             self._on_input(push=True)
         if silent and self.identifier.needs_flush:
             try:
@@ -562,7 +480,7 @@ class FayetNode(Node):
             self._publish_diagnostics()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self._drop_held()
+        self.intake.drop()
         if self.robot is not None:
             self.robot.drop_held()
         response.message = self.identifier.reset()
@@ -598,8 +516,8 @@ class FayetNode(Node):
         """A clean shutdown: what is buffered goes into the sums and the state file is saved
         (:meth:`Identifier.save_on_exit`); publishes and logs nothing (the ROS context may be
         shut down already)."""
-        if self._holding:
-            pose, wrench = self._held_batches()
+        if self.intake.holding:
+            pose, wrench = self.intake.batches()
             try:
                 self.identifier.push(pose, wrench)
             except SettingsError:
@@ -607,38 +525,8 @@ class FayetNode(Node):
         return self.identifier.save_on_exit()
 
 
-_NO_POSES = PoseBatch(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 4)))
-_NO_WRENCHES = WrenchBatch(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)))
-
-
 def _untaken(raw: bytes) -> None:
     """The callback of the input subscriptions, never called (:class:`PolledGroup`)."""
-
-
-def _joined(
-    held: list[tuple[NDArray[np.int64], NDArray[np.float64]]], width: int
-) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    if not held:
-        return np.zeros(0, np.int64), np.zeros((0, width))
-    if len(held) == 1:
-        return held[0]
-    return np.concatenate([h[0] for h in held]), np.concatenate([h[1] for h in held])
-
-
-_USAGE = """usage: fayet_node [--ros-args -r pose:=TOPIC -r wrench:=TOPIC -p NAME:=VALUE ...]
-
-Live identification of a payload's mass, centre of mass and inertia from PoseStamped
-(pose) and WrenchStamped (wrench) topics, or with -p pose_source:=joint_states from
-JointState (joint_states) and the URDF (robot_description or -p urdf_file:=FILE); publishes
-inertia, ~/pseudo_inertia and /diagnostics, and offers ~/reset. Parameters:
-"""
-
-
-def _usage() -> str:
-    lines = [_USAGE]
-    for name, (default, descriptor) in PARAMETERS.items():
-        lines.append(f'  {name} (default {default!r}): {descriptor.description}')
-    return '\n'.join(lines)
 
 
 def main(args: list[str] | None = None) -> int:
@@ -649,7 +537,7 @@ def main(args: list[str] | None = None) -> int:
     argv = [NODE_NAME, *(sys.argv[1:] if args is None else args)]
     extra = rclpy.utilities.remove_ros_args(argv)[1:]
     if any(a in ('-h', '--help') for a in extra):
-        print(_usage())
+        print(node_usage())
         return 0
     if extra:
         print(

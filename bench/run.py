@@ -52,7 +52,7 @@ def main() -> int:
     m_ours, m_base = statistics.median(ours), statistics.median(base)
     print(f'fayet_identify --json   median {m_ours:.3f} s  (min {min(ours):.3f})')
     print(f'plain rosbags + numpy   median {m_base:.3f} s  (min {min(base):.3f})')
-    print(f'speed-up end to end     {m_base / m_ours:.2f}x   (target >= 3x)')
+    print(f'speed-up end to end     {m_base / m_ours:.2f}x   (target >= 4x)')
     _, _, out = timed([*identify, str(BAG30), '--json'])
     res = json.loads(out)
     e = res['error']

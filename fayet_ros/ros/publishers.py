@@ -1,7 +1,7 @@
 """What ``fayet_node`` publishes, and how each message is filled: the estimate (``inertia``,
 ``~/pseudo_inertia``, ``~/bias``, ``~/markers``, all latched), "no estimate" when it is
-withdrawn, ``~/contact_wrench`` per input wrench (``contact_filter: causal``: from the
-wrench's callback, :mod:`fayet_ros.pipeline.contact`; ``smoothed``: a filter delay later, from
+withdrawn, ``~/contact_wrench`` per input wrench (``contact_filter: causal``: as the
+node takes each wrench, :mod:`fayet_ros.pipeline.contact`; ``smoothed``: a filter delay later, from
 the filtered samples), and ``/diagnostics``. The node decides when;
 the frames come from it (B for the estimate, the wrench's own frame for the bias and the
 contact wrench).
@@ -53,6 +53,16 @@ _LEVELS = {
 def time_msg(stamp_ns: int) -> Time:
     sec, nsec = divmod(int(stamp_ns), NS)
     return Time(sec=int(sec), nanosec=int(nsec))
+
+
+def _sensor_axes(contact: np.ndarray, robot: LiveJointStates | None) -> np.ndarray:
+    """Contact wrenches (n, 6: force, torque in B) in the sensor's own axes when the wrench
+    was moved from its frame into B."""
+    moved = robot.wrench if robot is not None else None
+    if moved is None or not len(contact):
+        return contact
+    force, torque = moved.back(contact[:, :3], contact[:, 3:])
+    return np.column_stack([force, torque])
 
 
 def markers_msg(drawn: list[Shape], header: Header) -> MarkerArray:
@@ -201,19 +211,7 @@ class Publishers:
             time_offset=est.time_offset or 0.0,
         )  # fmt: skip
         ready = np.isfinite(contact).all(axis=1)
-        force, torque = contact[ready, :3], contact[ready, 3:]
-        moved = robot.wrench if robot is not None else None
-        if moved is not None and len(force):
-            force, torque = moved.back(force, torque)  # in the sensor's own axes
-        n = int(ready.sum())
-        if not n:
-            return
-        data, size = encode_stamped(
-            stamps[ready].astype(np.int64), np.column_stack([force, torque]), frame, 'wrench'
-        )
-        for at in range(0, n * size, size):
-            self.contact.publish(data[at : at + size])
-        self.contacts += n
+        self._send_contacts(stamps[ready], _sensor_axes(contact[ready], robot), frame)
 
     def contact_wrench(
         self,
@@ -238,26 +236,25 @@ class Publishers:
             self._contact_queue = _recent_stamps(queue)
         else:
             ready = np.all(np.isfinite(contact), axis=1)
-            force, torque = contact[ready, :3], contact[ready, 3:]
-            moved = robot.wrench if robot is not None else None
-            if moved is not None and len(force):
-                force, torque = moved.back(force, torque)  # in the sensor's own axes
             self._contact_queue = _recent_stamps(queue[~ready])
             self._contact_stamps = np.concatenate([self._contact_stamps, queue[ready]])
-            rows = np.column_stack([force, torque])
+            rows = _sensor_axes(contact[ready], robot)
             self._contact_out = np.concatenate([self._contact_out, rows])
         n = max(_CONTACT_BURST, 4 * len(stamps))
         now, self._contact_out = self._contact_out[:n], self._contact_out[n:]
         now_stamps, self._contact_stamps = self._contact_stamps[:n], self._contact_stamps[n:]
-        for stamp, row in zip(now_stamps.tolist(), now.tolist(), strict=True):
-            msg = WrenchStamped()
-            msg.header.stamp = time_msg(stamp)
-            msg.header.frame_id = frame
-            w = msg.wrench
-            w.force.x, w.force.y, w.force.z = row[0:3]
-            w.torque.x, w.torque.y, w.torque.z = row[3:6]
-            self.contact.publish(msg)
-        self.contacts += len(now)
+        self._send_contacts(now_stamps, now, frame)
+
+    def _send_contacts(self, stamps: np.ndarray, rows: np.ndarray, frame: str) -> None:
+        """One ``~/contact_wrench`` per row (force, torque), serialized at once (a message
+        object per row costs several times more in Python)."""
+        n = len(rows)
+        if not n:
+            return
+        data, size = encode_stamped(stamps.astype(np.int64), rows, frame, 'wrench')
+        for at in range(0, n * size, size):
+            self.contact.publish(data[at : at + size])
+        self.contacts += n
 
     def status(self, status: DiagnosticStatus, stamp: Any) -> None:
         """One status on ``/diagnostics``."""
